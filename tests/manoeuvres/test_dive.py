@@ -171,3 +171,19 @@ def test_adaptive_mesh_keeps_the_deflections_within_their_bounds_between_the_nod
     assert assess(auto, v).status == "optimal"
     assert v.depth_error_m < 0.1 and v.pitch_error_deg < 0.2
     assert auto.solution.tf == pytest.approx(paper.solution.tf, rel=5e-3)
+
+
+@pytest.mark.slow
+def test_planner_retries_a_failed_stage_and_matches_a_fresh_build():
+    """A planner built at 10 m / 85 m/s re-solving 30 m / 95 m/s: its N = 5 stage fails with
+    IPOPT's default barrier update (Restoration_Failed; a planner built at the case's own values
+    converges), the one retry with RETRY_OPTIONS converges, and the optimum equals a freshly built
+    solve_dive of that case to 1e-8 (the sweep's rows depend on it)."""
+    from supercav.manoeuvres.dive import DiveConfig, DivePlanner, solve_dive
+
+    r = DivePlanner(DiveConfig()).solve(depth=30.0, speed=95.0)
+    f = solve_dive(DiveConfig(depth=30.0, speed=95.0))
+    assert r.success and f.success
+    assert r.retried == (0,) and f.retried == ()
+    assert r.summary()["stages"][0]["retried"] is True
+    assert r.solution.tf == pytest.approx(f.solution.tf, rel=1e-8)

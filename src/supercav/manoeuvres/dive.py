@@ -239,6 +239,7 @@ class DiveResult(StagedStatus):
     stages: tuple[Solution, ...]
     warmup: Solution | None = None  # quasi-steady warm-up solve (config.guess == "straight")
     warm_started: bool = False  # True: only the final stage, warm-started from an earlier result
+    retried: tuple[int, ...] = ()  # stages re-solved with RETRY_OPTIONS after a failed attempt
 
     @property
     def solution(self) -> Solution:
@@ -271,8 +272,9 @@ class DiveResult(StagedStatus):
                         "final_time_s": float(s.tf),
                         "build_time_s": float(s.timings.get("build", float("nan"))),
                         "solve_time_s": float(s.timings.get("solve", float("nan"))),
-                        "mesh_iterations": len(s.mesh_history)}
-                       for s in self.stages],
+                        "mesh_iterations": len(s.mesh_history),
+                        "retried": k in self.retried}
+                       for k, s in enumerate(self.stages)],
         }
 
     def bound_violation(self, points: int = 40) -> float:
@@ -308,6 +310,13 @@ _PARAMETRIC_BOUNDS = ("delta_N_max", "delta_F_max", "rate_N_max", "rate_F_max")
 # meshes) and at most 8 mesh iterations (docs/reproduction.md, "Adaptive mesh")
 AUTO_BOUND_POINTS = 10
 AUTO_MAX_ITERATIONS = 8
+# A stage whose IPOPT run fails is solved once more from the same guess with the adaptive
+# (Mehrotra-type) barrier update instead of IPOPT's monotone default. Found by the sweep: a planner
+# built at 10 m / 85 m/s re-solving 30 m / 95 m/s ended its N = 5 stage in Restoration_Failed
+# after 1510 iterations, while planners built at 30 m / 85, 10 m / 95, 20 m / 95, 30 m / 90 m/s
+# converged (the NLP scaling follows the build values); with this option it converges in 20
+# iterations to the same optimum (3.1236768261663 s, 1e-15). benchmarks/README.md, "Sweep".
+RETRY_OPTIONS = (("ipopt.mu_strategy", "adaptive"),)
 
 
 class DivePlanner:
@@ -398,15 +407,25 @@ class DivePlanner:
             if not warmup.success:
                 return DiveResult(config=cfg, trim=tr, stages=(warmup,), warmup=warmup)
             g = warmup
+        retried = []
         for k, solver in enumerate(self.solvers):
-            sol = solver.solve(dive_parameters(cfg, tr, k), guess=g)
+            pk = dive_parameters(cfg, tr, k)
+            sol = solver.solve(pk, guess=g)
+            if not sol.success and "ipopt.mu_strategy" not in dict(cfg.ipopt_options):
+                # one retry of a failed stage with IPOPT's adaptive barrier update (no rebuild)
+                retry = solver.solve(pk, guess=g, options=dict(RETRY_OPTIONS))
+                retried.append(k)
+                if retry.success:  # the stage's time counts both attempts
+                    retry.timings["solve"] += sol.timings["solve"]
+                    sol = retry
             stages.append(sol)
             if not sol.success:
                 break
             g = sol
         if cfg.mesh == "auto" and stages and stages[-1].success:
             stages.append(self._adaptive(cfg, tr, stages[-1]))
-        return DiveResult(config=cfg, trim=tr, stages=tuple(stages), warmup=warmup)
+        return DiveResult(config=cfg, trim=tr, stages=tuple(stages), warmup=warmup,
+                          retried=tuple(retried))
 
     def _adaptive(self, cfg: DiveConfig, tr, guess: Solution) -> Solution:
         """The final stage on the hp-adaptive mesh (supercav.tdgpm.adaptive) from the coarse

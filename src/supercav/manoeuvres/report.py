@@ -73,7 +73,10 @@ def _failure_reason(result: Any) -> str:
         return (f"IPOPT reached the wall-clock limit ipopt.max_wall_time = {limit:g} s in "
                 f"{label} after {stage.iterations} iterations (raise it in [ipopt] or use a "
                 f"coarser mesh)")
-    return f"IPOPT did not converge: {status} in {label} after {stage.iterations} iterations"
+    retry = (" (and again with mu_strategy adaptive)"
+             if k in getattr(result, "retried", ()) else "")
+    return (f"IPOPT did not converge: {status} in {label} after {stage.iterations} "
+            f"iterations{retry}")
 
 
 def assess(result: Any, verification: Any = None,

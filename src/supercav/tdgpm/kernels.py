@@ -16,12 +16,46 @@ build time is that of the kernels (independent of the mesh) plus index bookkeepi
 
 from __future__ import annotations
 
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-__all__ = ["Block", "assemble", "Assembled"]
+__all__ = ["Block", "assemble", "Assembled", "jit_enabled", "jit_cache_dir", "JIT_FLAGS"]
+
+# Compiled kernels (optional, off by default): every kernel and its Jacobian / Hessian Functions
+# are generated as C, compiled with the system C compiler into a shared library and loaded with
+# ``casadi.external``; the library is cached on disk under a hash of the kernel (its serialized SX
+# Function, the CasADi version and the flags), so a kernel is compiled once per machine. Measured
+# on the dive (benchmarks/README.md): the Lagrangian Hessian 5.5 -> 0.9 ms per evaluation at
+# N = 20, bitwise the same values.
+JIT_FLAGS = ("-O1", "-fPIC", "-shared")  # -O2: same speed here, 2.3x the compile time
+_JIT_VERSION = "1"  # bump when the generated code's layout changes
+
+
+def jit_enabled(jit=None) -> bool:
+    """``jit`` if given, else the environment variable SUPERCAV_JIT (1 / yes / true / on)."""
+    if jit is None:
+        jit = os.environ.get("SUPERCAV_JIT", "").strip().lower() in ("1", "yes", "true", "on")
+    return bool(jit)
+
+
+def jit_cache_dir() -> Path:
+    """SUPERCAV_CACHE (or ~/.cache/supercav) / kernels."""
+    base = os.environ.get("SUPERCAV_CACHE") or os.path.join(os.path.expanduser("~"), ".cache",
+                                                            "supercav")
+    return Path(base) / "kernels"
+
+
+def _compiler():
+    cc = os.environ.get("CC", "cc")
+    return shutil.which(cc) or shutil.which("gcc") or shutil.which("clang")
 
 
 @dataclass(frozen=True)
@@ -86,26 +120,94 @@ def _nz(expr: ca.MX) -> ca.MX:
 
 
 class _Kernel:
-    """A block's kernel with its derivative Functions (built once per block)."""
+    """A block's kernel with its derivative Functions (built once per block): ``fn`` (v, d, p) ->
+    out, ``jac`` (v, d, p) -> (out, dout/dv), ``hess`` (v, d, p, lam) -> triu(d2 lam.out/dv2);
+    SX Functions, or their compiled counterparts when ``compiled`` (see :func:`_compile`)."""
 
-    def __init__(self, block: Block, n_p: int):
+    def __init__(self, block: Block, n_p: int, jit: bool = False):
+        self.fn = block.fn
+        self.nv = block.fn.size1_in(0)
+        self.k = block.fn.numel_out(0)
+        self.compiled = False
+        if jit and self._load(block):
+            return
+        self._derive(block, n_p)
+        if jit:
+            self._compile(block)
+
+    def _derive(self, block: Block, n_p: int):
         fn = block.fn
         nv, nd = fn.size1_in(0), fn.size1_in(1)
         v, d, p = ca.SX.sym("v", nv), ca.SX.sym("d", nd), ca.SX.sym("p", n_p)
         out = fn(v, d, p)
-        k = out.numel()
         J = ca.jacobian(out, v)
-        lam = ca.SX.sym("lam", k)
+        lam = ca.SX.sym("lam", self.k)
         H = ca.triu(ca.hessian(ca.dot(lam, out), v)[0])
         self.jac = ca.Function(f"{block.name}_jac", [v, d, p], [out, J])
         self.hess = ca.Function(f"{block.name}_hess", [v, d, p, lam], [H])
         self.spJ = J.sparsity()
         self.spH = H.sparsity()
-        self.nv, self.k = nv, k
+
+    # ------------------------------------------------------------------- compiled kernels
+    def _key(self, block: Block) -> str:
+        h = hashlib.sha256()
+        for part in (_JIT_VERSION, ca.__version__, " ".join(JIT_FLAGS), block.fn.serialize()):
+            h.update(part.encode())
+            h.update(b"\0")
+        return h.hexdigest()[:32]
+
+    def _load(self, block: Block) -> bool:
+        """Load the cached library of this kernel; False if there is none (or it is unusable)."""
+        self._path = jit_cache_dir() / f"k_{self._key(block)}.so"
+        if not self._path.is_file():
+            return False
+        try:
+            fn = ca.external("kfn", str(self._path))
+            jac = ca.external("kjac", str(self._path))
+            hess = ca.external("khess", str(self._path))
+        except Exception:  # a corrupt or foreign file: rebuild it
+            return False
+        self.fn, self.jac, self.hess = fn, jac, hess
+        self.spJ = jac.sparsity_out(1)
+        self.spH = hess.sparsity_out(0)
+        self.compiled = True
+        return True
+
+    def _compile(self, block: Block):
+        """Generate C for fn / jac / hess, compile it into the cache (written atomically) and load
+        it; without a working C compiler keep the SX Functions (silently)."""
+        cc = _compiler()
+        if cc is None:
+            return
+        path = self._path
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=path.parent) as tmp:
+                src = Path(tmp) / "k.c"
+                cg = ca.CodeGenerator("k.c", {"with_header": False})
+                cg.add(_renamed(block.fn, "kfn"))
+                cg.add(_renamed(self.jac, "kjac"))
+                cg.add(_renamed(self.hess, "khess"))
+                src.write_text(cg.dump())
+                lib = Path(tmp) / "k.so"
+                subprocess.run([cc, *JIT_FLAGS, str(src), "-o", str(lib), "-lm"], check=True,
+                               capture_output=True, timeout=1800)
+                os.replace(lib, path)  # atomic: a reader sees the whole library or none
+        except (OSError, subprocess.SubprocessError):
+            return
+        self._load(block)
 
 
-def assemble(blocks: list[Block], n_w: int, n_p: int, name: str = "tdgpm") -> Assembled:
-    """Build the NLP Functions of ``blocks`` over a decision vector of ``n_w`` entries."""
+def _renamed(fn: ca.Function, name: str) -> ca.Function:
+    """``fn`` under another name (the symbol in the generated library)."""
+    return ca.Function(name, fn.sx_in(), fn.call(fn.sx_in()), fn.name_in(), fn.name_out())
+
+
+def assemble(blocks: list[Block], n_w: int, n_p: int, name: str = "tdgpm",
+             jit: bool = False) -> Assembled:
+    """Build the NLP Functions of ``blocks`` over a decision vector of ``n_w`` entries; with
+    ``jit`` the kernels are compiled C (cached on disk, see :func:`jit_cache_dir`) where a C
+    compiler is found, else SX Functions."""
     w = ca.MX.sym("x", n_w)
     p = ca.MX.sym("p", n_p)
     lam_f = ca.MX.sym("lam_f")
@@ -117,7 +219,7 @@ def assemble(blocks: list[Block], n_w: int, n_p: int, name: str = "tdgpm") -> As
     n_g = row
     lam_g = ca.MX.sym("lam_g", n_g)
 
-    kern = {id(b): _Kernel(b, n_p) for b in blocks}
+    kern = {id(b): _Kernel(b, n_p, jit) for b in blocks}
     g_parts, f_parts = [], []
     jac_vals, jac_rows, jac_cols = [], [], []
     grad_vals, grad_slots = [], []
@@ -132,7 +234,7 @@ def assemble(blocks: list[Block], n_w: int, n_p: int, name: str = "tdgpm") -> As
         idx = np.asarray(b.idx, dtype=np.int64).reshape(n, K.nv)
         V = ca.reshape(w[idx.ravel().tolist()], K.nv, n)
         D = ca.DM(np.asarray(b.data, dtype=float).reshape(n, -1).T)
-        fmap = b.fn.map(n)
+        fmap = K.fn.map(n)
         jmap = K.jac.map(n)
         hmap = K.hess.map(n)
         out = fmap(V, D, p)

@@ -11,6 +11,7 @@ from dataclasses import replace
 import casadi as ca
 import numpy as np
 
+from .kernels import jit_enabled
 from .problem import MultiPhaseProblem, OptimalControlProblem
 from .solution import PhasedSolution, Solution
 from .transcription import Transcription
@@ -21,6 +22,11 @@ _DEFAULT_OPTIONS = {
     "ipopt.print_level": 0,
     "ipopt.sb": "yes",  # suppress the IPOPT banner
     "print_time": False,
+    # the multipliers of the parameters are not used: skip the reverse-mode gradient of the whole
+    # NLP that nlpsol otherwise builds at start-up and evaluates after every solve (and that the
+    # compiled kernels could not provide)
+    "calc_lam_p": False,
+    "no_nlp_grad": True,
 }
 # MUMPS fill-reducing ordering when the user sets none: AMD (0) for small NLPs, METIS (5) for large
 # ones, instead of IPOPT's automatic choice (7). Measured on the dive (benchmarks/README.md): the
@@ -237,7 +243,7 @@ class Solver:
 
     def __init__(self, problem, mesh=20, *, guess=None, options: dict | None = None,
                  scaling: dict | None = None, margin: int = 1, parameters: dict | None = None,
-                 bound_points: int = 0):
+                 bound_points: int = 0, jit: bool | None = None):
         if not isinstance(problem, (OptimalControlProblem, MultiPhaseProblem)):
             raise ValueError("ocp must be an OptimalControlProblem or a MultiPhaseProblem")
         if isinstance(margin, bool) or not isinstance(margin, int) or margin < 0:
@@ -255,6 +261,7 @@ class Solver:
         self.rebuilds = 0
         tic = time.perf_counter()
         self.transcription = tr = Transcription(problem, mesh, scaling, bound_points)
+        self.jit = tr.jit = jit_enabled(jit)
         self.mesh = tr.mesh
         opts.setdefault("ipopt.mumps_pivot_order", 0 if tr.n_w <= _ORDERING_SWITCH else 5)
         windows = None

@@ -222,6 +222,7 @@ class Transcription:
         self.has_delays = any(t.n_z for t in self.traces)
         self._layout()
         self._kernel_cache: dict = {}
+        self.jit = False  # compiled kernels (kernels.assemble); set by the Solver
         self.windows: tuple | None = None
         self.nlp: Assembled | None = None
 
@@ -670,7 +671,7 @@ class Transcription:
                                                     [ca.SX(0)]),
                                 np.array([[0]]), np.zeros((1, 0)), objective=True))
         order = [b for b in blocks if not b.objective] + [b for b in blocks if b.objective]
-        self.nlp = assemble(order, self.n_w, self.ocp.n_parameters)
+        self.nlp = assemble(order, self.n_w, self.ocp.n_parameters, jit=self.jit)
         if self.nlp.n_g != row:
             raise RuntimeError("transcription: constraint layout mismatch")
         self.n_g = row

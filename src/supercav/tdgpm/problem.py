@@ -344,29 +344,49 @@ class OptimalControlProblem:
             if k != m:
                 raise ValueError(f"control_history(s) must return n_controls={m} values, got {k}")
 
-        def fake_past(_s):
-            return ca.SX.sym("xp", n)
+        # the delayed times asked for are recorded (unchecked here) so that the transcription can
+        # reuse this trace instead of calling the user's functions again (supercav.tdgpm
+        # .transcription._Trace; the dive's dynamics take ~0.2 s to trace)
+        calls: list = []
 
-        fake_past.control = lambda _s: ca.SX.sym("up", m)
-        k = _size_of(self.call("dynamics", t, x, u, fake_past, p=psym))
+        def fake_past(s_):
+            z = ca.SX.sym("xp", n)
+            calls.append((s_, z, False))
+            return z
+
+        def fake_past_control(s_):
+            z = ca.SX.sym("up", m)
+            calls.append((s_, z, True))
+            return z
+
+        fake_past.control = fake_past_control
+        f_out = self.call("dynamics", t, x, u, fake_past, p=psym)
+        k = _size_of(f_out)
         if k != n:
             raise ValueError(f"dynamics must return n_states={n} derivatives, got {k}")
+        L_out = None
         if self.running_cost is not None:
-            k = _size_of(self.call("running_cost", t, x, u, p=psym))
+            L_out = self.call("running_cost", t, x, u, p=psym)
+            k = _size_of(L_out)
             if k != 1:
                 raise ValueError(f"running_cost must return a scalar, got {k} values")
         if self.terminal_cost is not None:
             k = _size_of(self.call("terminal_cost", t, x, t, x, p=psym))
             if k != 1:
                 raise ValueError(f"terminal_cost must return a scalar, got {k} values")
+        g_out = None
         if self.path_constraints is None:
             if self.path_bounds is not None:
                 raise ValueError("path_bounds given without path_constraints")
             put(self, "n_path", 0)
         else:
-            put(self, "n_path", _size_of(self.call("path_constraints", t, x, u, p=psym)))
+            g_out = self.call("path_constraints", t, x, u, p=psym)
+            put(self, "n_path", _size_of(g_out))
             if self.path_bounds is None:
                 raise ValueError("path_constraints requires path_bounds=(lower list, upper list)")
+        put(self, "_pretrace", {"t": t, "x": x, "u": u, "p": [psym[k] for k in self.param_names],
+                                "dynamics": f_out, "calls": tuple(calls),
+                                "running_cost": L_out, "path_constraints": g_out})
         bd = self._bounds_for(pdef)
         put(self, "t0_bounds", bd.t0)
         put(self, "tf_bounds", bd.tf)

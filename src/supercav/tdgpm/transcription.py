@@ -117,16 +117,29 @@ class _Trace:
 
     def __init__(self, ocp: OptimalControlProblem):
         n, m, q = ocp.n_states, ocp.n_controls, ocp.n_path
-        tp, xp, up = ca.SX.sym("t"), ca.SX.sym("x", n), ca.SX.sym("u", m)
-        psym = ca.SX.sym("p", ocp.n_parameters)
-        pmap = ParameterValues(ocp.param_names, [psym[k] for k in range(ocp.n_parameters)])
-        past, calls = recording_past(n, m)
-        f = as_column(ocp.call("dynamics", tp, xp, up, past, p=pmap), n, "dynamics")
+        pre = getattr(ocp, "_pretrace", None)
+        if pre is not None and _pretrace_usable(pre, m):
+            # the problem's own size checks already traced the user's functions: reuse that trace
+            tp, xp, up = pre["t"], pre["x"], pre["u"]
+            psym = ca.vertcat(*pre["p"]) if pre["p"] else ca.SX.sym("p", 0)
+            pmap = ParameterValues(ocp.param_names, list(pre["p"]))
+            calls = [(ca.SX(sv), z, ctl) for sv, z, ctl in pre["calls"]]
+            f = as_column(pre["dynamics"], n, "dynamics")
+            L = (as_column(pre["running_cost"], 1, "running_cost")
+                 if ocp.running_cost is not None else ca.SX(0))
+            g = (as_column(pre["path_constraints"], q, "path_constraints")
+                 if q else ca.SX(0, 1))
+        else:
+            tp, xp, up = ca.SX.sym("t"), ca.SX.sym("x", n), ca.SX.sym("u", m)
+            psym = ca.SX.sym("p", ocp.n_parameters)
+            pmap = ParameterValues(ocp.param_names, [psym[k] for k in range(ocp.n_parameters)])
+            past, calls = recording_past(n, m)
+            f = as_column(ocp.call("dynamics", tp, xp, up, past, p=pmap), n, "dynamics")
+            L = (as_column(ocp.call("running_cost", tp, xp, up, p=pmap), 1, "running_cost")
+                 if ocp.running_cost is not None else ca.SX(0))
+            g = (as_column(ocp.call("path_constraints", tp, xp, up, p=pmap), q,
+                           "path_constraints") if q else ca.SX(0, 1))
         self.n_calls = len(calls)
-        L = (as_column(ocp.call("running_cost", tp, xp, up, p=pmap), 1, "running_cost")
-             if ocp.running_cost is not None else ca.SX(0))
-        g = (as_column(ocp.call("path_constraints", tp, xp, up, p=pmap), q, "path_constraints")
-             if q else ca.SX(0, 1))
         outs = ca.vertcat(f, L, g)
         lifted, zu, s_used = [], [], []
         for sv, z, ctl in calls:
@@ -160,6 +173,20 @@ class _Trace:
             x0, xf = ca.SX.sym("x0", n), ca.SX.sym("xf", n)
             val = as_column(ocp.call("terminal_cost", t0, x0, tf, xf, p=pmap), 1, "terminal_cost")
             self.terminal = ca.Function("tdgpm_terminal", [t0, x0, tf, xf, psym], [val])
+
+
+def _pretrace_usable(pre: dict, m: int) -> bool:
+    """The problem's size-check trace can stand for the transcription's: every past(s) call had
+    a scalar SX-compatible s (else the fresh trace raises the proper error)."""
+    for sv, _z, ctl in pre["calls"]:
+        if isinstance(sv, ca.MX) or (ctl and m == 0):
+            return False
+        try:
+            if ca.SX(sv).numel() != 1:
+                return False
+        except Exception:
+            return False
+    return True
 
 
 def _trace_of(ocp: OptimalControlProblem) -> _Trace:

@@ -35,7 +35,7 @@ __all__ = ["Block", "assemble", "Assembled", "jit_enabled", "jit_cache_dir", "JI
 # Function, the CasADi version and the flags), so a kernel is compiled once per machine. Measured
 # on the dive (benchmarks/README.md): the Lagrangian Hessian 5.5 -> 0.9 ms per evaluation at
 # N = 20, bitwise the same values.
-JIT_FLAGS = ("-O1", "-fPIC", "-shared")  # -O2: same speed here, 2.3x the compile time
+JIT_FLAGS = tuple(os.environ.get("SUPERCAV_JIT_FLAGS", "-O1").split()) + ("-fPIC", "-shared")
 _JIT_VERSION = "1"  # bump when the generated code's layout changes
 
 
@@ -133,7 +133,7 @@ class _Kernel:
             return
         self._derive(block, n_p)
         if jit:
-            self._compile(block)
+            self._start_compile(block)
 
     def _derive(self, block: Block, n_p: int):
         fn = block.fn
@@ -173,28 +173,43 @@ class _Kernel:
         self.compiled = True
         return True
 
-    def _compile(self, block: Block):
-        """Generate C for fn / jac / hess, compile it into the cache (written atomically) and load
-        it; without a working C compiler keep the SX Functions (silently)."""
+    def _start_compile(self, block: Block):
+        """Generate C for fn / jac / hess and start compiling it in the background (several
+        kernels compile at once); :meth:`finish` waits, moves the library into the cache
+        (atomically) and loads it. Without a working C compiler the SX Functions stay."""
+        self._job = None
         cc = _compiler()
         if cc is None:
             return
-        path = self._path
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=path.parent) as tmp:
-                src = Path(tmp) / "k.c"
-                cg = ca.CodeGenerator("k.c", {"with_header": False})
-                cg.add(_renamed(block.fn, "kfn"))
-                cg.add(_renamed(self.jac, "kjac"))
-                cg.add(_renamed(self.hess, "khess"))
-                src.write_text(cg.dump())
-                lib = Path(tmp) / "k.so"
-                subprocess.run([cc, *JIT_FLAGS, str(src), "-o", str(lib), "-lm"], check=True,
-                               capture_output=True, timeout=1800)
-                os.replace(lib, path)  # atomic: a reader sees the whole library or none
+            self._path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = tempfile.mkdtemp(dir=self._path.parent, prefix=".build-")
+            src = Path(tmp) / "k.c"
+            cg = ca.CodeGenerator("k.c", {"with_header": False})
+            cg.add(_renamed(block.fn, "kfn"))
+            cg.add(_renamed(self.jac, "kjac"))
+            cg.add(_renamed(self.hess, "khess"))
+            src.write_text(cg.dump())
+            lib = Path(tmp) / "k.so"
+            proc = subprocess.Popen([cc, *JIT_FLAGS, str(src), "-o", str(lib), "-lm"],
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         except (OSError, subprocess.SubprocessError):
             return
+        self._job = (proc, tmp, lib, block)
+
+    def finish(self):
+        """Wait for a compile started by :meth:`_start_compile` and load its library."""
+        job, self._job = getattr(self, "_job", None), None
+        if job is None:
+            return
+        proc, tmp, lib, block = job
+        try:
+            if proc.wait(timeout=3600) == 0:
+                os.replace(lib, self._path)  # atomic: a reader sees the whole library or none
+        except (OSError, subprocess.SubprocessError):
+            proc.kill()
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
         self._load(block)
 
 
@@ -220,6 +235,8 @@ def assemble(blocks: list[Block], n_w: int, n_p: int, name: str = "tdgpm",
     lam_g = ca.MX.sym("lam_g", n_g)
 
     kern = {id(b): _Kernel(b, n_p, jit) for b in blocks}
+    for K in kern.values():  # compiled kernels: wait for the compiles started above
+        K.finish()
     g_parts, f_parts = [], []
     jac_vals, jac_rows, jac_cols = [], [], []
     grad_vals, grad_slots = [], []

@@ -331,14 +331,14 @@ class Solver:
             lam = (np.array(extra["lam_x"]), np.array(extra["lam_g"]))
         else:
             T, X, U = initial_guess(tr, guess, bds)
-            Z = tr.lifted_values(T, X, U, pvec)
+            Z = tr.lifted_values(T, X, U, pvec)  # checks the guess
             if tr.has_delays:
                 needed = tr.windows_for(T, X, U, Z, pvec, self.margin)
                 if not all(set(nw) <= set(cw) for nw, cw in zip(needed, tr.windows,
                                                                  strict=True)):
                     t_build += self._widen(needed)
                     lbw, ubw, lbg, ubg, bds = tr.bounds(pvec)
-            w0 = tr.pack(T, X, U, pvec, check=True)
+            w0 = tr.pack(T, X, U, pvec, Z=Z)
         w0 = np.clip(w0, lbw, ubw)
         tic = time.perf_counter()
         rounds = 0
@@ -351,7 +351,8 @@ class Solver:
             wv = np.array(res["x"]).ravel()
             T, X, U = tr.unpack(wv)
             Zs = tr.unpack_z(wv)
-            if tr.windows_hold(T, X, U, Zs, pvec, tr.windows) or rounds >= 3:
+            windows_ok = tr.windows_hold(T, X, U, Zs, pvec, tr.windows)
+            if windows_ok or rounds >= 3:
                 break
             # a delayed time left its window: widen from the solution and solve again from it
             rounds += 1
@@ -362,7 +363,6 @@ class Solver:
             w0 = np.clip(wv, lbw, ubw)
             lam = None
         t_solve = time.perf_counter() - tic
-        windows_ok = tr.windows_hold(T, X, U, Zs, pvec, tr.windows)
         stats = dict(solver.stats())
         status = str(stats.get("return_status", "unknown"))
         success = bool(stats.get("success", False)) and windows_ok

@@ -900,14 +900,18 @@ class Transcription:
         return True
 
     # ---------------------------------------------------------------------------- (un)packing
-    def pack(self, T, X: np.ndarray, U: np.ndarray, pvec=None, check: bool = True) -> np.ndarray:
+    def pack(self, T, X: np.ndarray, U: np.ndarray, pvec=None, check: bool = True,
+             Z=None) -> np.ndarray:
         """Physical (T, X n x points, U m x M) -> scaled NLP vector (lifted values consistent);
-        with ``check``, the delayed times and the problem's values at the guess are checked."""
+        with ``check``, the delayed times and the problem's values at the guess are checked.
+        ``Z``: the lifted values of this (T, X, U) from :meth:`lifted_values` (with its check),
+        if already computed."""
         pvec = self._p(pvec)
         T = np.asarray(T, dtype=float).ravel()
         X = np.asarray(X, dtype=float).reshape(self.n, self.n_points)
         U = np.asarray(U, dtype=float).reshape(self.m, self.n_lg)
-        Z = self.lifted_values(T, X, U, pvec, check=check)
+        if Z is None:
+            Z = self.lifted_values(T, X, U, pvec, check=check)
         w = np.zeros(self.n_w)
         w[:self.nT] = T / self.st
         w[self.ix] = X / self.sx[:, None]

@@ -92,6 +92,7 @@ class Assembled:
     hess_lag: ca.Function
     n_g: int
     row_offsets: tuple[int, ...]  # first g row of every constraint block, in block order
+    n_compiled: int = 0  # kernels evaluated as compiled C (jit), the others in CasADi's SX VM
 
 
 def _csc(nrow: int, ncol: int, rows: np.ndarray, cols: np.ndarray):
@@ -318,4 +319,5 @@ def assemble(blocks: list[Block], n_w: int, n_p: int, name: str = "tdgpm",
     hess_fn = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [hess],
                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
     return Assembled(f=f_fn, g=g_fn, grad_f=grad_fn, jac_g=jac_fn, hess_lag=hess_fn, n_g=n_g,
-                     row_offsets=tuple(offsets))
+                     row_offsets=tuple(offsets),
+                     n_compiled=sum(K.compiled for K in kern.values()))

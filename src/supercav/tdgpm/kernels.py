@@ -71,6 +71,10 @@ class Block:
     idx: np.ndarray
     data: np.ndarray
     objective: bool = False
+    # (fn_h, v_idx, d_idx): the same Hessian from a smaller kernel fn_h(v[v_idx], d[d_idx], p)
+    # (fn - fn_h is linear in v), e.g. the collocation defect without its D X part: fn_h does
+    # not depend on the segment's degree, so its Hessian is derived (and compiled) once for all
+    hess_part: tuple | None = None
 
     @property
     def n_inst(self) -> int:
@@ -120,98 +124,163 @@ def _nz(expr: ca.MX) -> ca.MX:
     return ca.sparsity_cast(expr, ca.Sparsity.dense(expr.nnz(), 1))
 
 
-class _Kernel:
-    """A block's kernel with its derivative Functions (built once per block): ``fn`` (v, d, p) ->
-    out, ``jac`` (v, d, p) -> (out, dout/dv), ``hess`` (v, d, p, lam) -> triu(d2 lam.out/dv2);
-    SX Functions, or their compiled counterparts when ``compiled`` (see :func:`_compile`)."""
+_MEMO: dict = {}  # (unit key, cache dir or None) -> (Functions, compiled): once per process
+_MEMO_SIZE = 64  # entries kept (oldest dropped first); ours
 
-    def __init__(self, block: Block, n_p: int, jit: bool = False):
-        self.fn = block.fn
-        self.nv = block.fn.size1_in(0)
-        self.k = block.fn.numel_out(0)
-        self.compiled = False
-        if jit and self._load(block):
+
+def _unit_key(kind: str, fn: ca.Function, n_p: int) -> str:
+    """Hash of a kernel unit: what it derives (kind), the kernel (its serialized SX Function),
+    the CasADi version and the compiler flags."""
+    h = hashlib.sha256()
+    for part in (_JIT_VERSION, ca.__version__, " ".join(JIT_FLAGS), kind, str(n_p),
+                 fn.serialize()):
+        h.update(part.encode())
+        h.update(b"\0")
+    return h.hexdigest()[:32]
+
+
+class _Unit:
+    """The derivative Functions of one SX kernel Function: ``"fj"`` (fn and its Jacobian
+    ``jac`` (v, d, p) -> (out, dout/dv)) or ``"h"`` (``hess`` (v, d, p, lam) ->
+    triu(d2 lam.out/dv2)); SX Functions, or compiled ones (``compiled``) loaded from the cache
+    or compiled into it. Memoised per process by the unit's hash."""
+
+    _NAMES = {"fj": ("fn", "jac"), "h": ("hess",)}
+
+    def __init__(self, kind: str, fn: ca.Function, n_p: int, jit: bool):
+        self.kind, self.src, self.n_p, self.jit = kind, fn, n_p, jit
+        self.key = _unit_key(kind, fn, n_p)
+        self.path = jit_cache_dir() / f"k_{self.key}.so"
+        self._job = None
+        self._memo_key = (self.key, str(self.path.parent) if jit else None)
+        memo = _MEMO.get(self._memo_key)
+        if memo is not None:
+            self.funcs, self.compiled = memo
             return
-        self._derive(block, n_p)
+        self.compiled = False
+        if jit and self._load():
+            return
+        self.funcs = self._derive()
         if jit:
-            self._start_compile(block)
+            self._start_compile()
+        else:
+            self._remember()
 
-    def _derive(self, block: Block, n_p: int):
-        fn = block.fn
+    def _remember(self):
+        _MEMO[self._memo_key] = (self.funcs, self.compiled)
+        while len(_MEMO) > _MEMO_SIZE:
+            _MEMO.pop(next(iter(_MEMO)))
+
+    def _derive(self) -> dict:
+        fn = self.src
         nv, nd = fn.size1_in(0), fn.size1_in(1)
-        v, d, p = ca.SX.sym("v", nv), ca.SX.sym("d", nd), ca.SX.sym("p", n_p)
+        v, d, p = ca.SX.sym("v", nv), ca.SX.sym("d", nd), ca.SX.sym("p", self.n_p)
         out = fn(v, d, p)
-        J = ca.jacobian(out, v)
-        lam = ca.SX.sym("lam", self.k)
+        if self.kind == "fj":
+            J = ca.jacobian(out, v)
+            return {"fn": fn, "jac": ca.Function(f"{fn.name()}_jac", [v, d, p], [out, J])}
+        lam = ca.SX.sym("lam", out.numel())
         H = ca.triu(ca.hessian(ca.dot(lam, out), v)[0])
-        self.jac = ca.Function(f"{block.name}_jac", [v, d, p], [out, J])
-        self.hess = ca.Function(f"{block.name}_hess", [v, d, p, lam], [H])
-        self.spJ = J.sparsity()
-        self.spH = H.sparsity()
+        return {"hess": ca.Function(f"{fn.name()}_hess", [v, d, p, lam], [H])}
 
-    # ------------------------------------------------------------------- compiled kernels
-    def _key(self, block: Block) -> str:
-        h = hashlib.sha256()
-        for part in (_JIT_VERSION, ca.__version__, " ".join(JIT_FLAGS), block.fn.serialize()):
-            h.update(part.encode())
-            h.update(b"\0")
-        return h.hexdigest()[:32]
-
-    def _load(self, block: Block) -> bool:
-        """Load the cached library of this kernel; False if there is none (or it is unusable)."""
-        self._path = jit_cache_dir() / f"k_{self._key(block)}.so"
-        if not self._path.is_file():
+    def _load(self) -> bool:
+        """Load the cached library of this unit; False if there is none (or it is unusable)."""
+        if not self.path.is_file():
             return False
         try:
-            fn = ca.external("kfn", str(self._path))
-            jac = ca.external("kjac", str(self._path))
-            hess = ca.external("khess", str(self._path))
-        except Exception:  # a corrupt or foreign file: rebuild it
+            funcs = {n: ca.external(f"k{n}", str(self.path)) for n in self._NAMES[self.kind]}
+        except Exception:  # a corrupt or foreign file: compile it again
             return False
-        self.fn, self.jac, self.hess = fn, jac, hess
-        self.spJ = jac.sparsity_out(1)
-        self.spH = hess.sparsity_out(0)
-        self.compiled = True
+        self.funcs, self.compiled = funcs, True
+        self._remember()
         return True
 
-    def _start_compile(self, block: Block):
-        """Generate C for fn / jac / hess and start compiling it in the background (several
-        kernels compile at once); :meth:`finish` waits, moves the library into the cache
-        (atomically) and loads it. Without a working C compiler the SX Functions stay."""
-        self._job = None
+    def _start_compile(self):
+        """Generate C for the unit's Functions and start compiling it in the background (all
+        units of a build compile at once); :meth:`finish` waits, moves the library into the
+        cache (atomically) and loads it. Without a working C compiler the SX Functions stay."""
         cc = _compiler()
         if cc is None:
+            self._remember()
             return
         try:
-            self._path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = tempfile.mkdtemp(dir=self._path.parent, prefix=".build-")
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = tempfile.mkdtemp(dir=self.path.parent, prefix=".build-")
             src = Path(tmp) / "k.c"
             cg = ca.CodeGenerator("k.c", {"with_header": False})
-            cg.add(_renamed(block.fn, "kfn"))
-            cg.add(_renamed(self.jac, "kjac"))
-            cg.add(_renamed(self.hess, "khess"))
+            for n in self._NAMES[self.kind]:
+                cg.add(_renamed(self.funcs[n], f"k{n}"))
             src.write_text(cg.dump())
             lib = Path(tmp) / "k.so"
             proc = subprocess.Popen([cc, *JIT_FLAGS, str(src), "-o", str(lib), "-lm"],
                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         except (OSError, subprocess.SubprocessError):
+            self._remember()
             return
-        self._job = (proc, tmp, lib, block)
+        self._job = (proc, tmp, lib)
 
     def finish(self):
         """Wait for a compile started by :meth:`_start_compile` and load its library."""
-        job, self._job = getattr(self, "_job", None), None
+        job, self._job = self._job, None
         if job is None:
             return
-        proc, tmp, lib, block = job
+        proc, tmp, lib = job
         try:
             if proc.wait(timeout=3600) == 0:
-                os.replace(lib, self._path)  # atomic: a reader sees the whole library or none
+                os.replace(lib, self.path)  # atomic: a reader sees the whole library or none
         except (OSError, subprocess.SubprocessError):
             proc.kill()
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
-        self._load(block)
+        if not self._load():
+            self._remember()  # compile failed: keep the SX Functions
+
+
+class _Kernel:
+    """A block's kernel with its derivative Functions: ``fn``, ``jac`` (unit "fj" of the block's
+    kernel) and ``hess`` (unit "h" of the kernel or of its ``hess_part``, whose local variables
+    are ``hv`` and data ``hd`` of the kernel's, None: all)."""
+
+    def __init__(self, block: Block, n_p: int, jit: bool = False):
+        self.nv = block.fn.size1_in(0)
+        self.k = block.fn.numel_out(0)
+        self.fj = _Unit("fj", block.fn, n_p, jit)
+        if block.hess_part is None:
+            self.h = _Unit("h", block.fn, n_p, jit)
+            self.hv = self.hd = None
+        else:
+            fn_h, hv, hd = block.hess_part
+            self.h = _Unit("h", fn_h, n_p, jit)
+            self.hv = np.asarray(hv, dtype=np.int64)
+            self.hd = np.asarray(hd, dtype=np.int64)
+
+    def finish(self):
+        self.fj.finish()
+        self.h.finish()
+
+    @property
+    def compiled(self) -> bool:
+        return self.fj.compiled and self.h.compiled
+
+    @property
+    def fn(self) -> ca.Function:
+        return self.fj.funcs["fn"]
+
+    @property
+    def jac(self) -> ca.Function:
+        return self.fj.funcs["jac"]
+
+    @property
+    def hess(self) -> ca.Function:
+        return self.h.funcs["hess"]
+
+    @property
+    def spJ(self) -> ca.Sparsity:
+        return self.jac.sparsity_out(1)
+
+    @property
+    def spH(self) -> ca.Sparsity:
+        return self.hess.sparsity_out(0)
 
 
 def _renamed(fn: ca.Function, name: str) -> ca.Function:
@@ -274,8 +343,13 @@ def assemble(blocks: list[Block], n_w: int, n_p: int, name: str = "tdgpm",
             jac_rows.append((r0 + inst * K.k + jr[None, :]).ravel())
             jac_cols.append(idx[:, jc].ravel())
             lam = ca.reshape(lam_g[r0:r0 + n * K.k], K.k, n)
-        H = hmap(V, D, p, lam)
+        if K.hv is None:
+            H = hmap(V, D, p, lam)
+        else:  # the Hessian of the smaller kernel on its local variables and data
+            H = hmap(V[K.hv.tolist(), :], D[K.hd.tolist(), :], p, lam)
         hr, hc = (np.asarray(a, dtype=np.int64) for a in K.spH.get_triplet())
+        if K.hv is not None:
+            hr, hc = K.hv[hr], K.hv[hc]
         gr, gc = idx[:, hr].ravel(), idx[:, hc].ravel()
         hess_vals.append(_nz(H))
         hess_rows.append(np.minimum(gr, gc))

@@ -428,6 +428,21 @@ class Transcription:
         v = ca.vertcat(Ts, xs, us, zs, ca.vec(Xs))
         return ca.Function(f"k_collocation{N}_{k}", [v, d, p], [out])
 
+    def _collocation_hess_kernel(self, k: int) -> ca.Function:
+        """The nonlinear part of the collocation kernel of phase k (its Hessian is the
+        kernel's): v = [T, xs, us, zs], d = [t coef, a coef, b coef] -> [-h f / state scale,
+        path constraints]; it does not depend on the segment's degree N."""
+        q, c = self.phases[k].n_path, self.nT + 1
+        Ts, xs, us, zs, T = self._syms(k)
+        d, p = ca.SX.sym("d", 3 * c), ca.SX.sym("p", self.ocp.n_parameters)
+        t = _lin([d[j] for j in range(c)], T)
+        a = _lin([d[c + j] for j in range(c)], T)
+        b = _lin([d[2 * c + j] for j in range(c)], T)
+        f, _L, g, _S = self._node_eval(k, t, xs, us, zs, p)
+        rhs = -((b - a) / 2 * f / ca.DM(self.sx))
+        out = ca.vertcat(rhs, g) if q else rhs
+        return ca.Function(f"k_collocation_nl{k}", [ca.vertcat(Ts, xs, us, zs), d, p], [out])
+
     def _running_kernel(self, k: int) -> ca.Function:
         """v = [T, xs, us, zs], d = [t coef, a coef, b coef, w_i] -> h w_i L / objective scale."""
         c = self.nT + 1
@@ -611,10 +626,15 @@ class Transcription:
                     drows.append(np.arange(row, row + n))
                     row += n + q
                 self.defect_rows[k] = np.array(drows)
+            n_loc = nT + n + self.m + self.traces[ph].n_z  # [T, x_i, u_i, z_i] lead v
+            hpart = (self._kernel(("col_nl", ph),
+                                  lambda ph=ph: self._collocation_hess_kernel(ph)),
+                     np.arange(n_loc), np.arange(3 * (nT + 1)))
             blocks.append(Block(f"collocation{N}_{ph}",
                                 self._kernel(("col", N, ph),
                                              lambda N=N, ph=ph: self._collocation_kernel(N, ph)),
-                                np.array(rows_idx).astype(np.int64), np.array(data)))
+                                np.array(rows_idx).astype(np.int64), np.array(data),
+                                hess_part=hpart))
         # state bounds between the nodes (bound_points per segment), grouped by N
         self.bound_rows = {}
         if self.bound_points:

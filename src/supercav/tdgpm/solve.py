@@ -238,7 +238,8 @@ class Solver:
     outside its window, the NLP is rebuilt with wider windows (counted in ``rebuilds`` and in the
     solution's ``timings["build"]``) -- never silently wrong. ``bound_points`` > 0 also imposes
     the state bounds at that many equally spaced points inside every segment (linear rows on the
-    state polynomial), so the bounds hold between the nodes too.
+    state polynomial), so the bounds hold between the nodes too. ``jit``: compiled kernels (C,
+    cached on disk; docs/tdgpm.md); None: the environment variable SUPERCAV_JIT (default off).
     """
 
     def __init__(self, problem, mesh=20, *, guess=None, options: dict | None = None,
@@ -420,7 +421,8 @@ class Solver:
 
 def solve(ocp, mesh=20, guess=None, options: dict | None = None,
           scaling: dict | None = None, parameters: dict | None = None,
-          tolerance: float | None = None, bound_points: int = 0, **adaptive):
+          tolerance: float | None = None, bound_points: int = 0, jit: bool | None = None,
+          **adaptive):
     """Solve ``ocp`` by the (time-delay) Gauss pseudospectral method with IPOPT (one call: builds
     a :class:`Solver` and solves once; ``timings["build"]`` is its build time).
 
@@ -442,12 +444,17 @@ def solve(ocp, mesh=20, guess=None, options: dict | None = None,
         (x_phys = scale * x_nlp); defaults from the problem's bounds and boundary values.
     parameters : values of the problem's runtime parameters (defaults from the problem).
     bound_points : state bounds also at this many equally spaced points inside every segment.
+    jit : compiled kernels (see :class:`Solver`; None: SUPERCAV_JIT, default off). With
+        ``mesh="auto"`` only the environment variable decides (``jit`` is a ValueError).
 
     Never raises for non-convergence: check ``Solution.success`` / ``status``.
     """
     if isinstance(mesh, str):
         if mesh != "auto":
             raise ValueError(f"mesh must be a Mesh, an int N >= 1 or 'auto', got {mesh!r}")
+        if jit is not None:
+            raise ValueError("jit: with mesh='auto' set the environment variable SUPERCAV_JIT "
+                             "instead (the adaptive loop builds its own solvers)")
         from .adaptive import adaptive_solve
 
         res = adaptive_solve(ocp, tolerance=1e-6 if tolerance is None else tolerance,
@@ -461,7 +468,7 @@ def solve(ocp, mesh=20, guess=None, options: dict | None = None,
     if adaptive or tolerance is not None:
         raise ValueError("tolerance and adaptive options need mesh='auto'")
     solver = Solver(ocp, mesh, guess=guess, options=options, scaling=scaling,
-                    parameters=parameters, bound_points=bound_points)
+                    parameters=parameters, bound_points=bound_points, jit=jit)
     sol = solver.solve(parameters=parameters, guess=guess)
     sol.timings["build"] = solver.build_time + sol.timings["build"]
     return sol

@@ -189,3 +189,24 @@ def test_reused_trace_still_rejects_an_mx_delayed_time():
         running_cost=lambda t, x, u: u[0] ** 2, t0=0.0, tf=1.0, initial_state=[1.0])
     with pytest.raises(ValueError, match="scalar"):
         solve(ocp, mesh=4)
+
+
+@pytest.mark.slow
+def test_dive_same_optimum_with_compiled_kernels(cache, monkeypatch):
+    """The dive's coarse stage (N = 5) with compiled kernels: the SX optimum (bitwise in practice;
+    asserted to 1e-12), and a re-solve for another depth the same as the SX planner's."""
+    from supercav.manoeuvres.dive import DiveConfig, DivePlanner
+
+    cfg = DiveConfig(depth=10.0, nodes=(5,))
+    out = {}
+    for jit in ("0", "1"):
+        monkeypatch.setenv("SUPERCAV_JIT", jit)
+        planner = DivePlanner(cfg)
+        out[jit] = (planner.solvers[0].transcription.nlp.n_compiled,
+                    planner.solve(), planner.solve(depth=15.0))
+    assert out["0"][0] == 0 and out["1"][0] > 0
+    for k in (1, 2):
+        a, b = out["0"][k], out["1"][k]
+        assert a.success and b.success
+        assert b.solution.tf == pytest.approx(a.solution.tf, rel=1e-12)
+        assert b.solution.iterations == a.solution.iterations

@@ -21,6 +21,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -196,9 +197,10 @@ class _Unit:
         return True
 
     def _start_compile(self):
-        """Generate C for the unit's Functions and start compiling it in the background (all
-        units of a build compile at once); :meth:`finish` waits, moves the library into the
-        cache (atomically) and loads it. Without a working C compiler the SX Functions stay."""
+        """Generate C for the unit's Functions into a temporary directory of the cache; the
+        compile itself runs in :func:`_compile_all` (all units of a build, as many at once as
+        there are cores), then :meth:`finish` moves the library into the cache (atomically) and
+        loads it. Without a working C compiler the SX Functions stay."""
         cc = _compiler()
         if cc is None:
             self._remember()
@@ -211,29 +213,50 @@ class _Unit:
             for n in self._NAMES[self.kind]:
                 cg.add(_renamed(self.funcs[n], f"k{n}"))
             src.write_text(cg.dump())
-            lib = Path(tmp) / "k.so"
-            proc = subprocess.Popen([cc, *JIT_FLAGS, str(src), "-o", str(lib), "-lm"],
-                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        except (OSError, subprocess.SubprocessError):
+        except OSError:
             self._remember()
             return
-        self._job = (proc, tmp, lib)
+        lib = Path(tmp) / "k.so"
+        self._job = ([cc, *JIT_FLAGS, str(src), "-o", str(lib), "-lm"], tmp, lib)
 
-    def finish(self):
-        """Wait for a compile started by :meth:`_start_compile` and load its library."""
+    def compile(self) -> bool:
+        """Run the compile prepared by :meth:`_start_compile` (True: the library was built)."""
+        if self._job is None:
+            return False
+        cmd, _tmp, _lib = self._job
+        try:
+            return subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                  timeout=3600).returncode == 0
+        except (OSError, subprocess.SubprocessError):
+            return False
+
+    def finish(self, built: bool):
+        """Move a library that :meth:`compile` built into the cache and load it."""
         job, self._job = self._job, None
         if job is None:
             return
-        proc, tmp, lib = job
+        _cmd, tmp, lib = job
         try:
-            if proc.wait(timeout=3600) == 0:
+            if built:
                 os.replace(lib, self.path)  # atomic: a reader sees the whole library or none
-        except (OSError, subprocess.SubprocessError):
-            proc.kill()
+        except OSError:
+            pass
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
         if not self._load():
             self._remember()  # compile failed: keep the SX Functions
+
+
+def _compile_all(units: list[_Unit]):
+    """Compile the prepared units, as many at once as there are cores, and load them."""
+    todo = [u for u in units if u._job is not None]
+    if not todo:
+        return
+    workers = max(1, min(len(todo), os.cpu_count() or 1))
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        built = list(pool.map(_Unit.compile, todo))
+    for u, ok in zip(todo, built, strict=True):
+        u.finish(ok)
 
 
 class _Kernel:
@@ -254,9 +277,9 @@ class _Kernel:
             self.hv = np.asarray(hv, dtype=np.int64)
             self.hd = np.asarray(hd, dtype=np.int64)
 
-    def finish(self):
-        self.fj.finish()
-        self.h.finish()
+    @property
+    def units(self) -> tuple[_Unit, _Unit]:
+        return self.fj, self.h
 
     @property
     def compiled(self) -> bool:
@@ -305,8 +328,7 @@ def assemble(blocks: list[Block], n_w: int, n_p: int, name: str = "tdgpm",
     lam_g = ca.MX.sym("lam_g", n_g)
 
     kern = {id(b): _Kernel(b, n_p, jit) for b in blocks}
-    for K in kern.values():  # compiled kernels: wait for the compiles started above
-        K.finish()
+    _compile_all([u for K in kern.values() for u in K.units])  # jit: compile what is missing
     g_parts, f_parts = [], []
     jac_vals, jac_rows, jac_cols = [], [], []
     grad_vals, grad_slots = [], []

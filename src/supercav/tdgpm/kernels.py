@@ -16,12 +16,47 @@ build time is that of the kernels (independent of the mesh) plus index bookkeepi
 
 from __future__ import annotations
 
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-__all__ = ["Block", "assemble", "Assembled"]
+__all__ = ["Block", "assemble", "Assembled", "jit_enabled", "jit_cache_dir", "JIT_FLAGS"]
+
+# Compiled kernels (optional, off by default): every kernel and its Jacobian / Hessian Functions
+# are generated as C, compiled with the system C compiler into a shared library and loaded with
+# ``casadi.external``; the library is cached on disk under a hash of the kernel (its serialized SX
+# Function, the CasADi version and the flags), so a kernel is compiled once per machine. Measured
+# on the dive (benchmarks/README.md): the Lagrangian Hessian 5.5 -> 0.9 ms per evaluation at
+# N = 20, bitwise the same values.
+JIT_FLAGS = tuple(os.environ.get("SUPERCAV_JIT_FLAGS", "-O1").split()) + ("-fPIC", "-shared")
+_JIT_VERSION = "1"  # bump when the generated code's layout changes
+
+
+def jit_enabled(jit=None) -> bool:
+    """``jit`` if given, else the environment variable SUPERCAV_JIT (1 / yes / true / on)."""
+    if jit is None:
+        jit = os.environ.get("SUPERCAV_JIT", "").strip().lower() in ("1", "yes", "true", "on")
+    return bool(jit)
+
+
+def jit_cache_dir() -> Path:
+    """SUPERCAV_CACHE (or ~/.cache/supercav) / kernels."""
+    base = os.environ.get("SUPERCAV_CACHE") or os.path.join(os.path.expanduser("~"), ".cache",
+                                                            "supercav")
+    return Path(base) / "kernels"
+
+
+def _compiler():
+    cc = os.environ.get("CC", "cc")
+    return shutil.which(cc) or shutil.which("gcc") or shutil.which("clang")
 
 
 @dataclass(frozen=True)
@@ -37,6 +72,10 @@ class Block:
     idx: np.ndarray
     data: np.ndarray
     objective: bool = False
+    # (fn_h, v_idx, d_idx): the same Hessian from a smaller kernel fn_h(v[v_idx], d[d_idx], p)
+    # (fn - fn_h is linear in v), e.g. the collocation defect without its D X part: fn_h does
+    # not depend on the segment's degree, so its Hessian is derived (and compiled) once for all
+    hess_part: tuple | None = None
 
     @property
     def n_inst(self) -> int:
@@ -58,6 +97,7 @@ class Assembled:
     hess_lag: ca.Function
     n_g: int
     row_offsets: tuple[int, ...]  # first g row of every constraint block, in block order
+    n_compiled: int = 0  # kernels evaluated as compiled C (jit), the others in CasADi's SX VM
 
 
 def _csc(nrow: int, ncol: int, rows: np.ndarray, cols: np.ndarray):
@@ -85,27 +125,197 @@ def _nz(expr: ca.MX) -> ca.MX:
     return ca.sparsity_cast(expr, ca.Sparsity.dense(expr.nnz(), 1))
 
 
-class _Kernel:
-    """A block's kernel with its derivative Functions (built once per block)."""
+_MEMO: dict = {}  # (unit key, cache dir or None) -> (Functions, compiled): once per process
+_MEMO_SIZE = 64  # entries kept (oldest dropped first); ours
 
-    def __init__(self, block: Block, n_p: int):
-        fn = block.fn
+
+def _unit_key(kind: str, fn: ca.Function, n_p: int) -> str:
+    """Hash of a kernel unit: what it derives (kind), the kernel (its serialized SX Function),
+    the CasADi version and the compiler flags."""
+    h = hashlib.sha256()
+    for part in (_JIT_VERSION, ca.__version__, " ".join(JIT_FLAGS), kind, str(n_p),
+                 fn.serialize()):
+        h.update(part.encode())
+        h.update(b"\0")
+    return h.hexdigest()[:32]
+
+
+class _Unit:
+    """The derivative Functions of one SX kernel Function: ``"fj"`` (fn and its Jacobian
+    ``jac`` (v, d, p) -> (out, dout/dv)) or ``"h"`` (``hess`` (v, d, p, lam) ->
+    triu(d2 lam.out/dv2)); SX Functions, or compiled ones (``compiled``) loaded from the cache
+    or compiled into it. Memoised per process by the unit's hash."""
+
+    _NAMES = {"fj": ("fn", "jac"), "h": ("hess",)}
+
+    def __init__(self, kind: str, fn: ca.Function, n_p: int, jit: bool):
+        self.kind, self.src, self.n_p, self.jit = kind, fn, n_p, jit
+        self.key = _unit_key(kind, fn, n_p)
+        self.path = jit_cache_dir() / f"k_{self.key}.so"
+        self._job = None
+        self._memo_key = (self.key, str(self.path.parent) if jit else None)
+        memo = _MEMO.get(self._memo_key)
+        if memo is not None:
+            self.funcs, self.compiled = memo
+            return
+        self.compiled = False
+        if jit and self._load():
+            return
+        self.funcs = self._derive()
+        if jit:
+            self._start_compile()
+        else:
+            self._remember()
+
+    def _remember(self):
+        _MEMO[self._memo_key] = (self.funcs, self.compiled)
+        while len(_MEMO) > _MEMO_SIZE:
+            _MEMO.pop(next(iter(_MEMO)))
+
+    def _derive(self) -> dict:
+        fn = self.src
         nv, nd = fn.size1_in(0), fn.size1_in(1)
-        v, d, p = ca.SX.sym("v", nv), ca.SX.sym("d", nd), ca.SX.sym("p", n_p)
+        v, d, p = ca.SX.sym("v", nv), ca.SX.sym("d", nd), ca.SX.sym("p", self.n_p)
         out = fn(v, d, p)
-        k = out.numel()
-        J = ca.jacobian(out, v)
-        lam = ca.SX.sym("lam", k)
+        if self.kind == "fj":
+            J = ca.jacobian(out, v)
+            return {"fn": fn, "jac": ca.Function(f"{fn.name()}_jac", [v, d, p], [out, J])}
+        lam = ca.SX.sym("lam", out.numel())
         H = ca.triu(ca.hessian(ca.dot(lam, out), v)[0])
-        self.jac = ca.Function(f"{block.name}_jac", [v, d, p], [out, J])
-        self.hess = ca.Function(f"{block.name}_hess", [v, d, p, lam], [H])
-        self.spJ = J.sparsity()
-        self.spH = H.sparsity()
-        self.nv, self.k = nv, k
+        return {"hess": ca.Function(f"{fn.name()}_hess", [v, d, p, lam], [H])}
+
+    def _load(self) -> bool:
+        """Load the cached library of this unit; False if there is none (or it is unusable)."""
+        if not self.path.is_file():
+            return False
+        try:
+            funcs = {n: ca.external(f"k{n}", str(self.path)) for n in self._NAMES[self.kind]}
+        except Exception:  # a corrupt or foreign file: compile it again
+            return False
+        self.funcs, self.compiled = funcs, True
+        self._remember()
+        return True
+
+    def _start_compile(self):
+        """Generate C for the unit's Functions into a temporary directory of the cache; the
+        compile itself runs in :func:`_compile_all` (all units of a build, as many at once as
+        there are cores), then :meth:`finish` moves the library into the cache (atomically) and
+        loads it. Without a working C compiler the SX Functions stay."""
+        cc = _compiler()
+        if cc is None:
+            self._remember()
+            return
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = tempfile.mkdtemp(dir=self.path.parent, prefix=".build-")
+            src = Path(tmp) / "k.c"
+            cg = ca.CodeGenerator("k.c", {"with_header": False})
+            for n in self._NAMES[self.kind]:
+                cg.add(_renamed(self.funcs[n], f"k{n}"))
+            src.write_text(cg.dump())
+        except OSError:
+            self._remember()
+            return
+        lib = Path(tmp) / "k.so"
+        self._job = ([cc, *JIT_FLAGS, str(src), "-o", str(lib), "-lm"], tmp, lib)
+
+    def compile(self) -> bool:
+        """Run the compile prepared by :meth:`_start_compile` (True: the library was built)."""
+        if self._job is None:
+            return False
+        cmd, _tmp, _lib = self._job
+        try:
+            return subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                  timeout=3600).returncode == 0
+        except (OSError, subprocess.SubprocessError):
+            return False
+
+    def finish(self, built: bool):
+        """Move a library that :meth:`compile` built into the cache and load it."""
+        job, self._job = self._job, None
+        if job is None:
+            return
+        _cmd, tmp, lib = job
+        try:
+            if built:
+                os.replace(lib, self.path)  # atomic: a reader sees the whole library or none
+        except OSError:
+            pass
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        if not self._load():
+            self._remember()  # compile failed: keep the SX Functions
 
 
-def assemble(blocks: list[Block], n_w: int, n_p: int, name: str = "tdgpm") -> Assembled:
-    """Build the NLP Functions of ``blocks`` over a decision vector of ``n_w`` entries."""
+def _compile_all(units: list[_Unit]):
+    """Compile the prepared units, as many at once as there are cores, and load them."""
+    todo = [u for u in units if u._job is not None]
+    if not todo:
+        return
+    workers = max(1, min(len(todo), os.cpu_count() or 1))
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        built = list(pool.map(_Unit.compile, todo))
+    for u, ok in zip(todo, built, strict=True):
+        u.finish(ok)
+
+
+class _Kernel:
+    """A block's kernel with its derivative Functions: ``fn``, ``jac`` (unit "fj" of the block's
+    kernel) and ``hess`` (unit "h" of the kernel or of its ``hess_part``, whose local variables
+    are ``hv`` and data ``hd`` of the kernel's, None: all)."""
+
+    def __init__(self, block: Block, n_p: int, jit: bool = False):
+        self.nv = block.fn.size1_in(0)
+        self.k = block.fn.numel_out(0)
+        self.fj = _Unit("fj", block.fn, n_p, jit)
+        if block.hess_part is None:
+            self.h = _Unit("h", block.fn, n_p, jit)
+            self.hv = self.hd = None
+        else:
+            fn_h, hv, hd = block.hess_part
+            self.h = _Unit("h", fn_h, n_p, jit)
+            self.hv = np.asarray(hv, dtype=np.int64)
+            self.hd = np.asarray(hd, dtype=np.int64)
+
+    @property
+    def units(self) -> tuple[_Unit, _Unit]:
+        return self.fj, self.h
+
+    @property
+    def compiled(self) -> bool:
+        return self.fj.compiled and self.h.compiled
+
+    @property
+    def fn(self) -> ca.Function:
+        return self.fj.funcs["fn"]
+
+    @property
+    def jac(self) -> ca.Function:
+        return self.fj.funcs["jac"]
+
+    @property
+    def hess(self) -> ca.Function:
+        return self.h.funcs["hess"]
+
+    @property
+    def spJ(self) -> ca.Sparsity:
+        return self.jac.sparsity_out(1)
+
+    @property
+    def spH(self) -> ca.Sparsity:
+        return self.hess.sparsity_out(0)
+
+
+def _renamed(fn: ca.Function, name: str) -> ca.Function:
+    """``fn`` under another name (the symbol in the generated library)."""
+    return ca.Function(name, fn.sx_in(), fn.call(fn.sx_in()), fn.name_in(), fn.name_out())
+
+
+def assemble(blocks: list[Block], n_w: int, n_p: int, name: str = "tdgpm",
+             jit: bool = False) -> Assembled:
+    """Build the NLP Functions of ``blocks`` over a decision vector of ``n_w`` entries; with
+    ``jit`` the kernels are compiled C (cached on disk, see :func:`jit_cache_dir`) where a C
+    compiler is found, else SX Functions."""
     w = ca.MX.sym("x", n_w)
     p = ca.MX.sym("p", n_p)
     lam_f = ca.MX.sym("lam_f")
@@ -117,7 +327,8 @@ def assemble(blocks: list[Block], n_w: int, n_p: int, name: str = "tdgpm") -> As
     n_g = row
     lam_g = ca.MX.sym("lam_g", n_g)
 
-    kern = {id(b): _Kernel(b, n_p) for b in blocks}
+    kern = {id(b): _Kernel(b, n_p, jit) for b in blocks}
+    _compile_all([u for K in kern.values() for u in K.units])  # jit: compile what is missing
     g_parts, f_parts = [], []
     jac_vals, jac_rows, jac_cols = [], [], []
     grad_vals, grad_slots = [], []
@@ -132,7 +343,7 @@ def assemble(blocks: list[Block], n_w: int, n_p: int, name: str = "tdgpm") -> As
         idx = np.asarray(b.idx, dtype=np.int64).reshape(n, K.nv)
         V = ca.reshape(w[idx.ravel().tolist()], K.nv, n)
         D = ca.DM(np.asarray(b.data, dtype=float).reshape(n, -1).T)
-        fmap = b.fn.map(n)
+        fmap = K.fn.map(n)
         jmap = K.jac.map(n)
         hmap = K.hess.map(n)
         out = fmap(V, D, p)
@@ -154,8 +365,13 @@ def assemble(blocks: list[Block], n_w: int, n_p: int, name: str = "tdgpm") -> As
             jac_rows.append((r0 + inst * K.k + jr[None, :]).ravel())
             jac_cols.append(idx[:, jc].ravel())
             lam = ca.reshape(lam_g[r0:r0 + n * K.k], K.k, n)
-        H = hmap(V, D, p, lam)
+        if K.hv is None:
+            H = hmap(V, D, p, lam)
+        else:  # the Hessian of the smaller kernel on its local variables and data
+            H = hmap(V[K.hv.tolist(), :], D[K.hd.tolist(), :], p, lam)
         hr, hc = (np.asarray(a, dtype=np.int64) for a in K.spH.get_triplet())
+        if K.hv is not None:
+            hr, hc = K.hv[hr], K.hv[hc]
         gr, gc = idx[:, hr].ravel(), idx[:, hc].ravel()
         hess_vals.append(_nz(H))
         hess_rows.append(np.minimum(gr, gc))
@@ -199,4 +415,5 @@ def assemble(blocks: list[Block], n_w: int, n_p: int, name: str = "tdgpm") -> As
     hess_fn = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [hess],
                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
     return Assembled(f=f_fn, g=g_fn, grad_f=grad_fn, jac_g=jac_fn, hess_lag=hess_fn, n_g=n_g,
-                     row_offsets=tuple(offsets))
+                     row_offsets=tuple(offsets),
+                     n_compiled=sum(K.compiled for K in kern.values()))

@@ -11,6 +11,7 @@ from dataclasses import replace
 import casadi as ca
 import numpy as np
 
+from .kernels import jit_enabled
 from .problem import MultiPhaseProblem, OptimalControlProblem
 from .solution import PhasedSolution, Solution
 from .transcription import Transcription
@@ -21,6 +22,11 @@ _DEFAULT_OPTIONS = {
     "ipopt.print_level": 0,
     "ipopt.sb": "yes",  # suppress the IPOPT banner
     "print_time": False,
+    # the multipliers of the parameters are not used: skip the reverse-mode gradient of the whole
+    # NLP that nlpsol otherwise builds at start-up and evaluates after every solve (and that the
+    # compiled kernels could not provide)
+    "calc_lam_p": False,
+    "no_nlp_grad": True,
 }
 # MUMPS fill-reducing ordering when the user sets none: AMD (0) for small NLPs, METIS (5) for large
 # ones, instead of IPOPT's automatic choice (7). Measured on the dive (benchmarks/README.md): the
@@ -232,12 +238,13 @@ class Solver:
     outside its window, the NLP is rebuilt with wider windows (counted in ``rebuilds`` and in the
     solution's ``timings["build"]``) -- never silently wrong. ``bound_points`` > 0 also imposes
     the state bounds at that many equally spaced points inside every segment (linear rows on the
-    state polynomial), so the bounds hold between the nodes too.
+    state polynomial), so the bounds hold between the nodes too. ``jit``: compiled kernels (C,
+    cached on disk; docs/tdgpm.md); None: the environment variable SUPERCAV_JIT (default off).
     """
 
     def __init__(self, problem, mesh=20, *, guess=None, options: dict | None = None,
                  scaling: dict | None = None, margin: int = 1, parameters: dict | None = None,
-                 bound_points: int = 0):
+                 bound_points: int = 0, jit: bool | None = None):
         if not isinstance(problem, (OptimalControlProblem, MultiPhaseProblem)):
             raise ValueError("ocp must be an OptimalControlProblem or a MultiPhaseProblem")
         if isinstance(margin, bool) or not isinstance(margin, int) or margin < 0:
@@ -255,6 +262,7 @@ class Solver:
         self.rebuilds = 0
         tic = time.perf_counter()
         self.transcription = tr = Transcription(problem, mesh, scaling, bound_points)
+        self.jit = tr.jit = jit_enabled(jit)
         self.mesh = tr.mesh
         opts.setdefault("ipopt.mumps_pivot_order", 0 if tr.n_w <= _ORDERING_SWITCH else 5)
         windows = None
@@ -324,14 +332,14 @@ class Solver:
             lam = (np.array(extra["lam_x"]), np.array(extra["lam_g"]))
         else:
             T, X, U = initial_guess(tr, guess, bds)
-            Z = tr.lifted_values(T, X, U, pvec)
+            Z = tr.lifted_values(T, X, U, pvec)  # checks the guess
             if tr.has_delays:
                 needed = tr.windows_for(T, X, U, Z, pvec, self.margin)
                 if not all(set(nw) <= set(cw) for nw, cw in zip(needed, tr.windows,
                                                                  strict=True)):
                     t_build += self._widen(needed)
                     lbw, ubw, lbg, ubg, bds = tr.bounds(pvec)
-            w0 = tr.pack(T, X, U, pvec, check=True)
+            w0 = tr.pack(T, X, U, pvec, Z=Z)
         w0 = np.clip(w0, lbw, ubw)
         tic = time.perf_counter()
         rounds = 0
@@ -344,7 +352,8 @@ class Solver:
             wv = np.array(res["x"]).ravel()
             T, X, U = tr.unpack(wv)
             Zs = tr.unpack_z(wv)
-            if tr.windows_hold(T, X, U, Zs, pvec, tr.windows) or rounds >= 3:
+            windows_ok = tr.windows_hold(T, X, U, Zs, pvec, tr.windows)
+            if windows_ok or rounds >= 3:
                 break
             # a delayed time left its window: widen from the solution and solve again from it
             rounds += 1
@@ -355,7 +364,6 @@ class Solver:
             w0 = np.clip(wv, lbw, ubw)
             lam = None
         t_solve = time.perf_counter() - tic
-        windows_ok = tr.windows_hold(T, X, U, Zs, pvec, tr.windows)
         stats = dict(solver.stats())
         status = str(stats.get("return_status", "unknown"))
         success = bool(stats.get("success", False)) and windows_ok
@@ -413,7 +421,8 @@ class Solver:
 
 def solve(ocp, mesh=20, guess=None, options: dict | None = None,
           scaling: dict | None = None, parameters: dict | None = None,
-          tolerance: float | None = None, bound_points: int = 0, **adaptive):
+          tolerance: float | None = None, bound_points: int = 0, jit: bool | None = None,
+          **adaptive):
     """Solve ``ocp`` by the (time-delay) Gauss pseudospectral method with IPOPT (one call: builds
     a :class:`Solver` and solves once; ``timings["build"]`` is its build time).
 
@@ -435,12 +444,17 @@ def solve(ocp, mesh=20, guess=None, options: dict | None = None,
         (x_phys = scale * x_nlp); defaults from the problem's bounds and boundary values.
     parameters : values of the problem's runtime parameters (defaults from the problem).
     bound_points : state bounds also at this many equally spaced points inside every segment.
+    jit : compiled kernels (see :class:`Solver`; None: SUPERCAV_JIT, default off). With
+        ``mesh="auto"`` only the environment variable decides (``jit`` is a ValueError).
 
     Never raises for non-convergence: check ``Solution.success`` / ``status``.
     """
     if isinstance(mesh, str):
         if mesh != "auto":
             raise ValueError(f"mesh must be a Mesh, an int N >= 1 or 'auto', got {mesh!r}")
+        if jit is not None:
+            raise ValueError("jit: with mesh='auto' set the environment variable SUPERCAV_JIT "
+                             "instead (the adaptive loop builds its own solvers)")
         from .adaptive import adaptive_solve
 
         res = adaptive_solve(ocp, tolerance=1e-6 if tolerance is None else tolerance,
@@ -454,7 +468,7 @@ def solve(ocp, mesh=20, guess=None, options: dict | None = None,
     if adaptive or tolerance is not None:
         raise ValueError("tolerance and adaptive options need mesh='auto'")
     solver = Solver(ocp, mesh, guess=guess, options=options, scaling=scaling,
-                    parameters=parameters, bound_points=bound_points)
+                    parameters=parameters, bound_points=bound_points, jit=jit)
     sol = solver.solve(parameters=parameters, guess=guess)
     sol.timings["build"] = solver.build_time + sol.timings["build"]
     return sol

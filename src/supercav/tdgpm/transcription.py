@@ -117,16 +117,29 @@ class _Trace:
 
     def __init__(self, ocp: OptimalControlProblem):
         n, m, q = ocp.n_states, ocp.n_controls, ocp.n_path
-        tp, xp, up = ca.SX.sym("t"), ca.SX.sym("x", n), ca.SX.sym("u", m)
-        psym = ca.SX.sym("p", ocp.n_parameters)
-        pmap = ParameterValues(ocp.param_names, [psym[k] for k in range(ocp.n_parameters)])
-        past, calls = recording_past(n, m)
-        f = as_column(ocp.call("dynamics", tp, xp, up, past, p=pmap), n, "dynamics")
+        pre = getattr(ocp, "_pretrace", None)
+        if pre is not None and _pretrace_usable(pre, m):
+            # the problem's own size checks already traced the user's functions: reuse that trace
+            tp, xp, up = pre["t"], pre["x"], pre["u"]
+            psym = ca.vertcat(*pre["p"]) if pre["p"] else ca.SX.sym("p", 0)
+            pmap = ParameterValues(ocp.param_names, list(pre["p"]))
+            calls = [(ca.SX(sv), z, ctl) for sv, z, ctl in pre["calls"]]
+            f = as_column(pre["dynamics"], n, "dynamics")
+            L = (as_column(pre["running_cost"], 1, "running_cost")
+                 if ocp.running_cost is not None else ca.SX(0))
+            g = (as_column(pre["path_constraints"], q, "path_constraints")
+                 if q else ca.SX(0, 1))
+        else:
+            tp, xp, up = ca.SX.sym("t"), ca.SX.sym("x", n), ca.SX.sym("u", m)
+            psym = ca.SX.sym("p", ocp.n_parameters)
+            pmap = ParameterValues(ocp.param_names, [psym[k] for k in range(ocp.n_parameters)])
+            past, calls = recording_past(n, m)
+            f = as_column(ocp.call("dynamics", tp, xp, up, past, p=pmap), n, "dynamics")
+            L = (as_column(ocp.call("running_cost", tp, xp, up, p=pmap), 1, "running_cost")
+                 if ocp.running_cost is not None else ca.SX(0))
+            g = (as_column(ocp.call("path_constraints", tp, xp, up, p=pmap), q,
+                           "path_constraints") if q else ca.SX(0, 1))
         self.n_calls = len(calls)
-        L = (as_column(ocp.call("running_cost", tp, xp, up, p=pmap), 1, "running_cost")
-             if ocp.running_cost is not None else ca.SX(0))
-        g = (as_column(ocp.call("path_constraints", tp, xp, up, p=pmap), q, "path_constraints")
-             if q else ca.SX(0, 1))
         outs = ca.vertcat(f, L, g)
         lifted, zu, s_used = [], [], []
         for sv, z, ctl in calls:
@@ -160,6 +173,20 @@ class _Trace:
             x0, xf = ca.SX.sym("x0", n), ca.SX.sym("xf", n)
             val = as_column(ocp.call("terminal_cost", t0, x0, tf, xf, p=pmap), 1, "terminal_cost")
             self.terminal = ca.Function("tdgpm_terminal", [t0, x0, tf, xf, psym], [val])
+
+
+def _pretrace_usable(pre: dict, m: int) -> bool:
+    """The problem's size-check trace can stand for the transcription's: every past(s) call had
+    a scalar SX-compatible s (else the fresh trace raises the proper error)."""
+    for sv, _z, ctl in pre["calls"]:
+        if isinstance(sv, ca.MX) or (ctl and m == 0):
+            return False
+        try:
+            if ca.SX(sv).numel() != 1:
+                return False
+        except Exception:
+            return False
+    return True
 
 
 def _trace_of(ocp: OptimalControlProblem) -> _Trace:
@@ -222,6 +249,7 @@ class Transcription:
         self.has_delays = any(t.n_z for t in self.traces)
         self._layout()
         self._kernel_cache: dict = {}
+        self.jit = False  # compiled kernels (kernels.assemble); set by the Solver
         self.windows: tuple | None = None
         self.nlp: Assembled | None = None
 
@@ -399,6 +427,21 @@ class Transcription:
         out = ca.vertcat(defect, g) if q else defect
         v = ca.vertcat(Ts, xs, us, zs, ca.vec(Xs))
         return ca.Function(f"k_collocation{N}_{k}", [v, d, p], [out])
+
+    def _collocation_hess_kernel(self, k: int) -> ca.Function:
+        """The nonlinear part of the collocation kernel of phase k (its Hessian is the
+        kernel's): v = [T, xs, us, zs], d = [t coef, a coef, b coef] -> [-h f / state scale,
+        path constraints]; it does not depend on the segment's degree N."""
+        q, c = self.phases[k].n_path, self.nT + 1
+        Ts, xs, us, zs, T = self._syms(k)
+        d, p = ca.SX.sym("d", 3 * c), ca.SX.sym("p", self.ocp.n_parameters)
+        t = _lin([d[j] for j in range(c)], T)
+        a = _lin([d[c + j] for j in range(c)], T)
+        b = _lin([d[2 * c + j] for j in range(c)], T)
+        f, _L, g, _S = self._node_eval(k, t, xs, us, zs, p)
+        rhs = -((b - a) / 2 * f / ca.DM(self.sx))
+        out = ca.vertcat(rhs, g) if q else rhs
+        return ca.Function(f"k_collocation_nl{k}", [ca.vertcat(Ts, xs, us, zs), d, p], [out])
 
     def _running_kernel(self, k: int) -> ca.Function:
         """v = [T, xs, us, zs], d = [t coef, a coef, b coef, w_i] -> h w_i L / objective scale."""
@@ -583,10 +626,15 @@ class Transcription:
                     drows.append(np.arange(row, row + n))
                     row += n + q
                 self.defect_rows[k] = np.array(drows)
+            n_loc = nT + n + self.m + self.traces[ph].n_z  # [T, x_i, u_i, z_i] lead v
+            hpart = (self._kernel(("col_nl", ph),
+                                  lambda ph=ph: self._collocation_hess_kernel(ph)),
+                     np.arange(n_loc), np.arange(3 * (nT + 1)))
             blocks.append(Block(f"collocation{N}_{ph}",
                                 self._kernel(("col", N, ph),
                                              lambda N=N, ph=ph: self._collocation_kernel(N, ph)),
-                                np.array(rows_idx).astype(np.int64), np.array(data)))
+                                np.array(rows_idx).astype(np.int64), np.array(data),
+                                hess_part=hpart))
         # state bounds between the nodes (bound_points per segment), grouped by N
         self.bound_rows = {}
         if self.bound_points:
@@ -670,7 +718,7 @@ class Transcription:
                                                     [ca.SX(0)]),
                                 np.array([[0]]), np.zeros((1, 0)), objective=True))
         order = [b for b in blocks if not b.objective] + [b for b in blocks if b.objective]
-        self.nlp = assemble(order, self.n_w, self.ocp.n_parameters)
+        self.nlp = assemble(order, self.n_w, self.ocp.n_parameters, jit=self.jit)
         if self.nlp.n_g != row:
             raise RuntimeError("transcription: constraint layout mismatch")
         self.n_g = row
@@ -872,14 +920,18 @@ class Transcription:
         return True
 
     # ---------------------------------------------------------------------------- (un)packing
-    def pack(self, T, X: np.ndarray, U: np.ndarray, pvec=None, check: bool = True) -> np.ndarray:
+    def pack(self, T, X: np.ndarray, U: np.ndarray, pvec=None, check: bool = True,
+             Z=None) -> np.ndarray:
         """Physical (T, X n x points, U m x M) -> scaled NLP vector (lifted values consistent);
-        with ``check``, the delayed times and the problem's values at the guess are checked."""
+        with ``check``, the delayed times and the problem's values at the guess are checked.
+        ``Z``: the lifted values of this (T, X, U) from :meth:`lifted_values` (with its check),
+        if already computed."""
         pvec = self._p(pvec)
         T = np.asarray(T, dtype=float).ravel()
         X = np.asarray(X, dtype=float).reshape(self.n, self.n_points)
         U = np.asarray(U, dtype=float).reshape(self.m, self.n_lg)
-        Z = self.lifted_values(T, X, U, pvec, check=check)
+        if Z is None:
+            Z = self.lifted_values(T, X, U, pvec, check=check)
         w = np.zeros(self.n_w)
         w[:self.nT] = T / self.st
         w[self.ix] = X / self.sx[:, None]

@@ -371,8 +371,13 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     from supercav.export import check_target, is_good_set, write_set
     from supercav.io import write_csv_atomic
     from supercav.manoeuvres.config import check_ipopt_options, check_trim
-    from supercav.manoeuvres.library import assess_manoeuvre, plan
-    from supercav.manoeuvres.report import dive_record, summary_lines, trajectory_table
+    from supercav.manoeuvres.library import (
+        assess_manoeuvre,
+        check_start,
+        plan,
+        trajectory_table,
+    )
+    from supercav.manoeuvres.report import dive_record, summary_lines
     from supercav.manoeuvres.spec import load_spec
     from supercav.manoeuvres.verify import verify_dive
     from supercav.vehicle.trim import trim
@@ -389,6 +394,10 @@ def _cmd_plan(args: argparse.Namespace) -> int:
             check_trim(replace(cfg, bounds=ph.bounds), tr)
         except ValueError as exc:
             raise CliError(f"phase[{k}].bounds: {exc}") from None
+    try:
+        check_start(spec, tr)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
     out = check_target(Path(args.out if args.out else f"out/plan/{spec.name}"))
 
     def work() -> int:
@@ -412,8 +421,10 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         record["out"] = str(dest)
         files = {"trajectory.csv": lambda path: write_csv_atomic(path,
                                                                  *trajectory_table(result))}
-        for name, make in (("trajectory.png", plots.trajectory_figure),
-                           ("pitch.png", plots.pitch_figure)):
+        figs = [("trajectory.png", plots.trajectory_figure), ("pitch.png", plots.pitch_figure)]
+        if result.thrust_controlled and result.success:
+            figs.append(("thrust.png", plots.thrust_figure))
+        for name, make in figs:
             files[name] = (lambda path, make=make:
                            make(result).savefig(path, format="png", dpi=120))
         _set_phase("writing")

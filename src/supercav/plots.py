@@ -27,6 +27,7 @@ __all__ = [
     "guidance_figure",
     "guidance_solve_time_figure",
     "guidance_comparison_figure",
+    "thrust_figure",
 ]
 
 _POINTS = 401  # -, plotting points per curve (our choice: smooth at figure resolution)
@@ -434,5 +435,31 @@ def manoeuvre_figure(results, points: int = 401) -> Figure:
     ax.legend(fontsize=8)
     bx.set_xlabel("t [s]")
     bx.set_ylabel("pitch theta [deg]")
+    fig.tight_layout()
+    return fig
+
+
+def thrust_figure(results, points: int = 401) -> Figure:
+    """Thrust [N] (top) and speed [m/s] (bottom) against time of manoeuvre results
+    (``ManoeuvreResult.thrust``: the planned thrust control, or the constant trim thrust)."""
+    fig = Figure(figsize=(8.0, 5.0))
+    FigureCanvasAgg(fig)
+    ax, bx = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
+    for res in _as_list(results):
+        sol = res.solution
+        t = np.linspace(float(sol.t0), float(sol.tf), points)
+        x = np.asarray(sol.state(t))
+        (line,) = ax.plot(t, res.thrust(t), label=res.spec.name)
+        bx.plot(t, x[:, 2], color=line.get_color(), label=res.spec.name)
+        th = res.spec.thrust
+        if th is not None:
+            for v in (th.min_N, th.max_N):
+                ax.axhline(v, color="0.5", lw=1.0, ls="--")
+    ax.set_ylabel("thrust T [N]")
+    bx.set_ylabel("speed V [m/s]")
+    bx.set_xlabel("t [s]")
+    for a in (ax, bx):
+        a.grid(True, alpha=0.3)
+        a.legend(fontsize=8)
     fig.tight_layout()
     return fig

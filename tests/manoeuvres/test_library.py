@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 
 from supercav.manoeuvres.dive import DiveConfig, solve_dive
-from supercav.manoeuvres.library import build_problem, plan
+from supercav.manoeuvres.library import assess_manoeuvre, build_problem, plan
 from supercav.manoeuvres.report import assess
 from supercav.manoeuvres.spec import dive_spec, load_spec, spec_from_dict
 from supercav.manoeuvres.verify import verify_dive
 from supercav.tdgpm import MultiPhaseProblem, OptimalControlProblem
+from supercav.vehicle import trim
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "manoeuvres"
 DEG = math.pi / 180.0
@@ -42,6 +43,27 @@ def _spec(**phase):
     ({"phase": [{"end": {"depth": 1.0}}], "start": {"depth": -3.0}}, "start.depth"),
     ({"phase": [{"end": {"depth": 1.0}}], "solver": {"y0": -3.0}}, "solver.y0"),
     ({"phase": [{"end": {"depth": 1.0}}], "wobble": 1}, "wobble"),
+    # thrust as a control
+    ({"phase": [{"end": {"depth": 1.0}}], "controls": {"thrust": {"max_N": 5e3}}},
+     "controls.thrust.rate_max_N_s"),
+    ({"phase": [{"end": {"depth": 1.0}}],
+      "controls": {"thrust": {"min_N": 6e3, "max_N": 5e3, "rate_max_N_s": 1e3}}},
+     "controls.thrust.min_N"),
+    ({"phase": [{"end": {"depth": 1.0}}],
+      "controls": {"thrust": {"max_N": 5e3, "rate_max_N_s": -1.0}}},
+     "controls.thrust.rate_max_N_s"),
+    ({"phase": [{"end": {"depth": 1.0}}],
+      "controls": {"thrust": {"max_N": 5e3, "rate_max_N_s": 1e3, "rate": 1}}},
+     "controls.thrust.rate"),
+    ({"phase": [{"end": {"depth": 1.0}}], "controls": {"fins": 1}}, "controls.fins"),
+    ({"phase": [{"end": {"depth": 1.0, "thrust_N": 3000.0}}]}, "phase[0].end.thrust_N"),
+    ({"phase": [{"end": {"depth": 1.0, "thrust_N": 9000.0}}],
+      "controls": {"thrust": {"max_N": 5e3, "rate_max_N_s": 1e3}}}, "phase[0].end.thrust_N"),
+    ({"phase": [{"end": {"depth": 1.0, "delta_N_deg": "end_trim"}}]}, "phase[0].end"),
+    ({"phase": [{"end": {"depth": 1.0, "speed": 80.0, "pitch_deg": "end_trim"}}]},
+     "phase[0].end.pitch_deg"),
+    ({"phase": [{"end": {"depth": 1.0, "speed": 80.0}}], "objective": "max_final_speed"},
+     "objective"),
 ])
 def test_spec_errors_name_the_field(data, field):
     with pytest.raises(ValueError, match=field.replace("[", r"\[").replace("]", r"\]")):
@@ -69,6 +91,59 @@ def test_build_problem_kinds():
     assert two.n_phases == 2 and two.phases[0].n_states == 8
     nc = build_problem(load_spec(EXAMPLES / "no_contact.toml"))
     assert nc.n_states == 9  # the contact integral
+
+
+def test_thrust_control_spec_and_problem():
+    s = load_spec(EXAMPLES / "speed_change.toml")
+    assert s.thrust is not None and s.thrust.max_N == 7040.0
+    c = s.phases[0].end_of(8)
+    assert c.end_trim and not c.trim
+    prob = build_problem(s)
+    assert prob.n_states == 9 and prob.n_controls == 3  # thrust state, thrust-rate control
+    # with a no-contact limit too, the contact integral comes after the thrust
+    d = _spec(end={"depth": 5.0}, path={"h0_max": 0.0})
+    d["controls"] = {"thrust": {"max_N": 7000.0, "rate_max_N_s": 7000.0}}
+    assert build_problem(spec_from_dict(d)).n_states == 10
+
+
+def test_thrust_range_must_hold_the_start_trim(tmp_path, capsys):
+    from supercav.cli import main
+    from supercav.manoeuvres.library import check_start
+
+    d = _spec()
+    d["controls"] = {"thrust": {"min_N": 0.0, "max_N": 3000.0, "rate_max_N_s": 1e3}}
+    s = spec_from_dict(d)
+    with pytest.raises(ValueError, match=r"controls\.thrust: the start trim thrust 3520"):
+        check_start(s, trim(s.base.params, speed=85.0))
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[start]\ndepth = 10.0\n[controls]\nthrust = {max_N = 3000.0, '
+                   'rate_max_N_s = 1000.0}\n[[phase]]\n[phase.end]\ndepth = 5.0\n')
+    out = tmp_path / "out"
+    assert main(["plan", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "controls.thrust" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_simulate_with_a_thrust_history_matches_the_constant():
+    """A thrust history that is constant gives the scalar-thrust flight (same rhs), and a
+    lower thrust history slows the vehicle (the history is really used)."""
+    from supercav.manoeuvres.flight import constant_controls, simulate
+
+    tr = trim(DiveConfig().params, speed=85.0)
+    u = constant_controls(tr.delta_N, tr.delta_F)
+    x0 = (0.0, -10.0, 85.0, 0.0, 0.0, 0.0)
+    a = simulate(u, x0, (0.0, 0.2), thrust=tr.thrust)
+    b = simulate(u, x0, (0.0, 0.2), thrust=lambda t: tr.thrust)
+    assert np.max(np.abs(a.x[-1] - b.x[-1])) < 1e-9
+    c = simulate(u, x0, (0.0, 0.2), thrust=lambda t: tr.thrust * (1.0 - t))
+    # linearised m dV/dt = T - D(V), D = T_trim (V / 85)^2: dV' = -T_trim t / m - dV / tau with
+    # tau = m V / (2 T_trim), so dV(t) = -(T_trim / m) (tau t - tau^2 (1 - exp(-t / tau)))
+    m = DiveConfig().params.m
+    tau = m * 85.0 / (2.0 * tr.thrust)
+    dv = tr.thrust / m * (tau * 0.2 - tau ** 2 * (1.0 - math.exp(-0.2 / tau)))
+    assert b.x[-1, 2] - c.x[-1, 2] == pytest.approx(dv, rel=0.02)
+    assert np.allclose(c.thrust, tr.thrust * (1.0 - c.t))
 
 
 # ---------------------------------------------------------------- the dive as a spec
@@ -100,12 +175,13 @@ def _check_end(spec, res):
     for ph, got in zip(spec.phases, res.phases_summary(), strict=True):
         es = got["end_state"]
         keys = {0: "x_m", 1: "depth_m", 2: "speed_mps", 3: "path_angle_deg", 4: "pitch_deg",
-                5: "omega_degps", 6: "delta_N_deg", 7: "delta_F_deg"}
+                5: "omega_degps", 6: "delta_N_deg", 7: "delta_F_deg", 8: "thrust_N"}
         for idx, c in ph.end:
-            f = 1.0 if idx < 3 else 1.0 / DEG
+            f = 1.0 if idx in (0, 1, 2, 8) else 1.0 / DEG
             lo, hi = (c.lo * f, c.hi * f)
-            if c.trim:
-                lo = hi = (res.trim.delta_N, res.trim.delta_F)[idx - 6] / DEG
+            if c.trim or c.end_trim:
+                t = res.trim if c.trim else trim(spec.base.params, speed=ph.end_of(2).lo)
+                lo = hi = {6: t.delta_N / DEG, 7: t.delta_F / DEG, 8: t.thrust}[idx]
             assert lo - 1e-6 <= es[keys[idx]] <= hi + 1e-6, (keys[idx], es[keys[idx]])
 
 
@@ -118,6 +194,38 @@ def test_builtin_optimal(name):
     assert res.constraint_violation_max() <= 0.01
     assert ver.depth_error_m < 0.1 and ver.pitch_error_deg < 0.2 and ver.speed_error_rel < 0.005
     assert a.status == "optimal"
+
+
+@pytest.mark.slow
+def test_speed_change_optimal_with_the_planned_thrust():
+    """speed_change.toml: 85 -> 75 m/s while diving 10 m, thrust a control; optimal at N = 5
+    then 12 x 5; the replay uses the planned thrust history (with the trim thrust instead it
+    misses the speed by far more than 0.5 %)."""
+    from supercav.manoeuvres.flight import simulate
+    from supercav.manoeuvres.verify import _controls_of
+
+    spec, res, ver, _ = _run("speed_change")
+    a = assess_manoeuvre(res, ver)
+    assert res.solver_status == "converged", res.status
+    _check_end(spec, res)
+    sol = res.solution
+    assert sol.x[-1, 2] == pytest.approx(75.0, abs=1e-6)
+    tt = np.linspace(sol.t0, sol.tf, 401)
+    f = res.thrust(tt)
+    assert f.min() < 0.9 * res.trim.thrust and f.max() > 1.5 * res.trim.thrust
+    assert f.min() >= -1e-6 and f.max() <= 7040.0 * (1 + 1e-6)
+    # the rate bound holds at the LG nodes (the rate is a node-valued control, like the
+    # deflection rates; between them the thrust polynomial's slope is not bounded)
+    rate = np.asarray(sol.control(np.asarray(sol.t_lg)))[:, 2]
+    assert np.max(np.abs(rate)) <= 7040.0 * (1 + 1e-6)
+    assert res.constraint_violation_max() <= 0.01
+    assert ver.depth_error_m < 0.1 and ver.pitch_error_deg < 0.2 and ver.speed_error_rel < 0.005
+    assert a.status == "optimal", a.reason
+    # the same controls at the constant trim thrust: the speed is not followed
+    ctl = _controls_of(res, float(sol.t0), float(sol.tf))
+    const = simulate(ctl, np.asarray(sol.initial_state)[:6], (sol.t0, sol.tf),
+                     params=res.config.params, thrust=res.trim.thrust)
+    assert abs(const.x[-1, 2] - 75.0) / 75.0 > 0.02
 
 
 @pytest.mark.slow

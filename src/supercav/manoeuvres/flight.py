@@ -258,7 +258,7 @@ class SimulationResult:
     u: np.ndarray
     success: bool
     message: str
-    thrust: float
+    thrust: float | np.ndarray  # N; an array (at t) when simulated with a thrust history
     loads: dict[str, np.ndarray]
     nfev: int
     n_steps: int
@@ -320,6 +320,8 @@ def _check_common(controls: Any, samples: Any, thrust: Any) -> float:
         raise ValueError("controls: must be a callable t -> (delta_N, delta_F) [rad]")
     if isinstance(samples, bool) or not isinstance(samples, int) or not 2 <= samples <= 200:
         raise ValueError(f"samples: must be an integer in [2, 200], got {samples!r}")
+    if callable(thrust):
+        return thrust  # a thrust history t -> N (the manoeuvre library's thrust control)
     thrust = float(thrust)
     if not (math.isfinite(thrust) and thrust >= 0):
         raise ValueError(f"thrust: must be finite and >= 0 N, got {thrust}")
@@ -376,7 +378,9 @@ def _single_rhs(cv: Any, controls: Any, thrust: float, external_force: Any = Non
                        [fn(t_s, X, U, past_rest, T)])
     call = NumericFunction(full)  # one evaluation buffer per simulation (not shared)
     a_t, a_x, a_u, a_xs, a_rows, a_thrust = call.args
-    a_thrust[0] = thrust
+    thrust_at = thrust if callable(thrust) else None
+    if thrust_at is None:
+        a_thrust[0] = thrust
     control_at = _control_function(controls)
     jn = np.arange(1, m) / (m - 1)
     two_L = 2.0 * cv.params.L
@@ -391,6 +395,8 @@ def _single_rhs(cv: Any, controls: Any, thrust: float, external_force: Any = Non
         a_rows[:] = r.reshape(-1)
         if not compiled:
             a_u[:] = control_at(t)
+        if thrust_at is not None:
+            a_thrust[0] = thrust_at(t)
         if external_force is None:
             return run()
         out = run()
@@ -440,7 +446,9 @@ def simulate(
 
     controls: callable t -> (delta_N, delta_F) [rad] or a schedule (its ``breakpoints`` make the
     stepper restart at its discontinuities). x0: the state at t_span[0]. params: VehicleParams
-    (default ``supercav.vehicle.params.DEFAULT``). thrust [N]. history: callable s -> state for
+    (default ``supercav.vehicle.params.DEFAULT``). thrust [N], or a callable t -> N (a thrust
+    history, e.g. a planned thrust control; ``SimulationResult.thrust`` is then its values at
+    the output times). history: callable s -> state for
     s < t0 (or a ``dde.InitialHistory``, possibly vectorised); default: the straight level flight
     through x0 at speed x0[2] and pitch x0[4] (``level_flight_history``), i.e. the trim flight
     when x0 is level. history may also be a ``dde.History`` (e.g. a previous result's
@@ -487,6 +495,8 @@ def simulate(
         + tuple(getattr(external_force, "breakpoints", ())), events=events,
     )
     u = np.array([control_at(float(tk)) for tk in integ.t]).reshape(-1, 2)
+    if callable(thrust):  # the thrust history at the output times
+        thrust = np.array([float(thrust(float(tk))) for tk in integ.t])
     loads = _loads_at(cv, integ, u, thrust)
     return SimulationResult(
         t=integ.t, x=integ.y, u=u, success=integ.success, message=integ.message, thrust=thrust,
@@ -548,7 +558,9 @@ def simulate_legs(
     fn, compiled = _sampled_rhs(cv, controls, K)
     call = NumericFunction(fn)
     a_t, a_x, a_u, a_p, a_thrust = call.args
-    a_thrust[:] = thrust
+    thrust_at = thrust if callable(thrust) else None
+    if thrust_at is None:
+        a_thrust[:] = thrust
     control_at = _control_function(controls)
     rest = a_p.reshape(K, m - 1, 6)
     jn = np.arange(1, m) / (m - 1)
@@ -572,6 +584,8 @@ def simulate_legs(
         a_x[:] = z
         if not compiled:
             a_u[:] = np.array([control_at(float(tk)) for tk in t]).reshape(-1)
+        if thrust_at is not None:
+            a_thrust[:] = [thrust_at(float(tk)) for tk in t]
         return run() * h_rep
 
     def lags(tau: float, z: np.ndarray) -> np.ndarray:
@@ -645,7 +659,7 @@ def summarize(result: SimulationResult) -> dict[str, Any]:
         "omega_final_radps": float(final[5]),
         "max_depth_drift_m": float(np.max(np.abs(x[:, 1] - x[0, 1]))),
         "max_abs_theta_change_rad": float(np.max(np.abs(x[:, 4] - x[0, 4]))),
-        "thrust_N": float(result.thrust),
+        "thrust_N": float(np.mean(result.thrust)),  # the constant thrust (mean of a history)
         "n_steps": int(result.n_steps),
         "nfev": int(result.nfev),
         "n_unresolved_delays": int(result.n_unresolved),

@@ -16,7 +16,7 @@ one of ``solve_dive`` (tests/manoeuvres/test_library.py).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as ca
@@ -33,9 +33,10 @@ from ..vehicle.compiled import compiled_vehicle
 from ..vehicle.dynamics import derivative_from_loads
 from ..vehicle.forces import EXACT
 from .dive import StagedStatus, _dive_functions, delayed_track, dive_parameters
-from .spec import ManoeuvreSpec
+from .spec import THRUST, ManoeuvreSpec
 
 __all__ = ["build_problem", "plan", "ManoeuvreResult", "plain_guess", "assess_manoeuvre",
+           "check_start", "end_trims", "n_states", "trajectory_table",
            "FINE_SEGMENTS", "FINE_NODES", "BOUND_POINTS", "CONSTRAINT_TOLERANCE"]
 
 _DEG = math.pi / 180.0
@@ -114,38 +115,97 @@ def _has_contact(spec: ManoeuvreSpec) -> bool:
     return any(ph.contact for ph in spec.phases)
 
 
+def n_states(spec: ManoeuvreSpec) -> int:
+    """States of the spec's problem: the dive's 8, the thrust (index THRUST = 8) with
+    ``[controls] thrust``, then the contact integral z with a no-contact limit."""
+    return 8 + (spec.thrust is not None) + _has_contact(spec)
+
+
+def end_trims(spec: ManoeuvreSpec) -> dict:
+    """{phase index: Trim} at the fixed end speed of every phase that asks for ``end_trim``."""
+    out = {}
+    for k, ph in enumerate(spec.phases):
+        if any(c.end_trim for _, c in ph.end):
+            v = ph.end_of(2).lo
+            tk = trim(spec.base.params, speed=v)
+            if not getattr(tk, "success", True):
+                raise ValueError(f"phase[{k}].end.speed: trim at {v:g} m/s did not converge "
+                                 f"('end_trim')")
+            out[k] = tk
+    return out
+
+
+def _trim_value(c, idx: int, tr, tr_end) -> float:
+    """The value of a 'trim' / 'end_trim' end condition of state idx (deflection or thrust)."""
+    t = tr if c.trim else tr_end
+    return float({6: t.delta_N, 7: t.delta_F, THRUST: t.thrust}[idx])
+
+
+def check_start(spec: ManoeuvreSpec, tr) -> None:
+    """ValueError (one line, the field named) if the start trim ``tr`` is outside the thrust
+    control's range, or an 'end_trim' thrust is; called by :func:`plan` and the CLI before any
+    solve."""
+    th = spec.thrust
+    if th is None:
+        return
+    if not th.min_N <= tr.thrust <= th.max_N:
+        raise ValueError(f"controls.thrust: the start trim thrust {tr.thrust:.1f} N at "
+                         f"{spec.base.speed:g} m/s must lie in [min_N, max_N] = "
+                         f"[{th.min_N:g}, {th.max_N:g}] N")
+    for k, tk in end_trims(spec).items():
+        c = spec.phases[k].end_of(THRUST)
+        if c is not None and c.end_trim and not th.min_N <= tk.thrust <= th.max_N:
+            raise ValueError(f"phase[{k}].end.thrust_N: the end trim thrust {tk.thrust:.1f} N "
+                             f"must lie in [controls.thrust.min_N, max_N] = [{th.min_N:g}, "
+                             f"{th.max_N:g}] N")
+
+
 def _functions(spec: ManoeuvreSpec, k: int):
-    """(dynamics, history, n_states) of phase k: the dive's (8 states), or with the contact
-    integral z as a 9th state when any phase has a no-contact limit (same loads, plus h0)."""
+    """(dynamics, history, n_states) of phase k: the dive's (8 states); with thrust as a control
+    the thrust T as a 9th state (T' = u[2]) that replaces the constant trim thrust in the loads;
+    with a no-contact limit in any phase the contact integral z as the last state (same loads,
+    plus h0)."""
     cfg = spec.base
     dyn, hist = _dive_functions(cfg)
-    if not _has_contact(spec):
+    thr = spec.thrust is not None
+    contact = _has_contact(spec)
+    if not thr and not contact:
         return dyn, hist, 8
     lim = spec.phases[k].path.h0_max
     pv = cfg.params
 
     def history(s, p):
-        return list(hist(s, p)) + [0.0 * s]
+        h = list(hist(s, p))
+        if thr:
+            h.append(p["thrust"] + 0.0 * s)
+        return h + [0.0 * s] if contact else h
 
     def dynamics(t, x, u, past, p):
         X, ages, track = delayed_track(cfg, t, x, past)
-        ld = loads(X, [x[6], x[7]], track, ages, pv, p["thrust"], ContactModel(p["contact_width"]))
+        T = x[THRUST] if thr else p["thrust"]
+        ld = loads(X, [x[6], x[7]], track, ages, pv, T, ContactModel(p["contact_width"]))
         f = derivative_from_loads(X, ld, pv) + [u[0], u[1]]
+        if thr:
+            f.append(u[2])
+        if not contact:
+            return f
         if lim is None:
             return f + [0.0 * X[2]]
         e = ca.fmax(0.0, ld.h0_raw - lim) / CONTACT_SCALE
         return f + [e * e]
 
-    return dynamics, history, 9
+    return dynamics, history, n_states(spec)
 
 
-def _phase_problem(spec: ManoeuvreSpec, k: int, tr, depths, stage: int) -> OptimalControlProblem:
+def _phase_problem(spec: ManoeuvreSpec, k: int, tr, depths, stage: int,
+                   trims_end: dict | None = None) -> OptimalControlProblem:
     cfg = spec.base
     ph = spec.phases[k]
     b = ph.bounds
+    th = spec.thrust
     y0 = cfg.y0
     dynamics, history, n = _functions(spec, k)
-    trims = (float(tr.delta_N), float(tr.delta_F))
+    tr_end = (trims_end or {}).get(k)
     ya, yb = y0 - depths[k], y0 - depths[k + 1]
     span = max(abs(ya - yb), _MIN_SPAN)
     y_lo, y_hi = min(ya, yb) - 0.5 * span, max(ya, yb) + 0.5 * span
@@ -156,23 +216,35 @@ def _phase_problem(spec: ManoeuvreSpec, k: int, tr, depths, stage: int) -> Optim
 
     final: list[Any] = [None] * n
     for idx, c in ph.end:
-        if c.trim:
-            final[idx] = trims[idx - 6]
+        if c.trim or c.end_trim:
+            final[idx] = _trim_value(c, idx, tr, tr_end)
             continue
         lo_v, hi_v = (y0 - c.hi, y0 - c.lo) if idx == 1 else (c.lo, c.hi)
         final[idx] = lo_v if lo_v == hi_v else (lo_v, hi_v)
     if k == 0:
-        initial: list[Any] = [0.0, y0, cfg.speed, 0.0, 0.0, 0.0, trims[0], trims[1]]
+        initial: list[Any] = [0.0, y0, cfg.speed, 0.0, 0.0, 0.0, float(tr.delta_N),
+                              float(tr.delta_F)]
     else:
         initial = [None] * n
-    scale_z = []
-    if n == 9:
+    extra_scale = []
+    u_lo, u_hi = [-b.rate_N_max, -b.rate_F_max], [b.rate_N_max, b.rate_F_max]
+    u_scale = [b.rate_N_max, b.rate_F_max]
+    if th is not None:
+        lo.append(th.min_N)
+        hi.append(th.max_N)
+        if k == 0:
+            initial.append(float(tr.thrust))
+        extra_scale.append(max(float(tr.thrust), 1.0))
+        u_lo.append(-th.rate_max_N_s)
+        u_hi.append(th.rate_max_N_s)
+        u_scale.append(th.rate_max_N_s)
+    if _has_contact(spec):
         lo.append(0.0)
         hi.append(None)
-        final[8] = (0.0, CONTACT_BUDGET)
+        final[n - 1] = (0.0, CONTACT_BUDGET)
         if k == 0:
             initial.append(0.0)
-        scale_z = [CONTACT_BUDGET]
+        extra_scale.append(CONTACT_BUDGET)
     tmin = [q.bounds.tf_min for q in spec.phases]
     tmax = [q.bounds.tf_max for q in spec.phases]
     t0 = 0.0 if k == 0 else (sum(tmin[:k]), sum(tmax[:k]))
@@ -196,18 +268,29 @@ def _phase_problem(spec: ManoeuvreSpec, k: int, tr, depths, stage: int) -> Optim
     running = None
     if ew > 0.0:
         def running(t, x, u, p):
-            return ew * ((u[0] / b.rate_N_max) ** 2 + (u[1] / b.rate_F_max) ** 2)
-    terminal = (lambda t0_, xa, tf_, xb, p: tw * tf_) if (last and tw > 0.0) else None
+            e = (u[0] / b.rate_N_max) ** 2 + (u[1] / b.rate_F_max) ** 2
+            if th is not None:
+                e = e + (u[2] / th.rate_max_N_s) ** 2
+            return ew * e
+    terminal = None
+    if last and spec.objective == "max_final_speed":
+        v_ref = cfg.speed
+
+        def terminal(t0_, xa, tf_, xb, p):
+            return -xb[2] / v_ref  # J = -V(t_f) / V0: the largest final speed
+    elif last and tw > 0.0:
+        def terminal(t0_, xa, tf_, xb, p):
+            return tw * tf_
     dmax = max(max(abs(d) for d in depths), 1.0)
     scale = [max(cfg.speed * 3.0, 1.0), dmax, cfg.speed, 0.05, 0.05, 0.5,
-             b.delta_N_max, b.delta_F_max] + scale_z
+             b.delta_N_max, b.delta_F_max] + extra_scale
     return OptimalControlProblem(
-        n_states=n, n_controls=2, dynamics=dynamics, history=history,
+        n_states=n, n_controls=len(u_lo), dynamics=dynamics, history=history,
         running_cost=running, terminal_cost=terminal, t0=t0, tf=tf,
         initial_state=initial, final_state=final, state_bounds=(lo, hi),
-        control_bounds=([-b.rate_N_max, -b.rate_F_max], [b.rate_N_max, b.rate_F_max]),
+        control_bounds=(u_lo, u_hi),
         path_constraints=path, path_bounds=path_bounds, state_scale=scale,
-        control_scale=[b.rate_N_max, b.rate_F_max],
+        control_scale=u_scale,
         parameters=dive_parameters(cfg, tr, stage))
 
 
@@ -216,24 +299,32 @@ def build_problem(spec: ManoeuvreSpec, trim_result=None, stage: int = -1):
     runtime parameters as the dive's (``dive.PARAMETERS``; the contact width of ``stage``)."""
     tr = trim(spec.base.params, speed=spec.base.speed) if trim_result is None else trim_result
     depths = _end_depths(spec)
-    probs = [_phase_problem(spec, k, tr, depths, stage) for k in range(len(spec.phases))]
+    te = end_trims(spec)
+    probs = [_phase_problem(spec, k, tr, depths, stage, te) for k in range(len(spec.phases))]
     return probs[0] if len(probs) == 1 else MultiPhaseProblem(tuple(probs))
 
 
 def plain_guess(spec: ManoeuvreSpec, tr) -> dict:
     """Straight glides between the phase end depths (dive.initial_guess per phase: positions on
-    the line at the trim speed, path angle and pitch of the line, trim deflections, zero rates)."""
+    the line at the trim speed, path angle and pitch of the line, trim deflections, zero rates).
+    With thrust as a control the speed goes linearly to a phase's given end speed (the middle
+    of a range) and the thrust linearly to its 'end_trim' / fixed end value (else it stays at
+    the start trim thrust)."""
     cfg = spec.base
     depths = _end_depths(spec)
     taus = _durations(spec)
     T = np.concatenate([[0.0], np.cumsum(taus)])
+    n = n_states(spec)
+    thr = spec.thrust is not None
+    te = end_trims(spec) if thr else {}
+    v_a, f_a = cfg.speed, float(tr.thrust)
     ts, xs = [], []
     for k, tau in enumerate(taus):
         t = np.linspace(0.0, tau, 11)
         s = t / tau
         dd = depths[k + 1] - depths[k]
         gamma = -math.atan2(dd, cfg.speed * tau)
-        x = np.zeros((t.size, 9 if _has_contact(spec) else 8))
+        x = np.zeros((t.size, n))
         x[:, 0] = cfg.speed * (t + T[k])
         x[:, 1] = cfg.y0 - depths[k] - dd * s
         x[:, 2] = cfg.speed
@@ -241,10 +332,22 @@ def plain_guess(spec: ManoeuvreSpec, tr) -> dict:
         x[:, 4] = gamma
         x[:, 6] = tr.delta_N
         x[:, 7] = tr.delta_F
+        if thr:
+            ph = spec.phases[k]
+            cv, cf = ph.end_of(2), ph.end_of(THRUST)
+            v_b = v_a if cv is None else 0.5 * (cv.lo + cv.hi)
+            f_b = f_a
+            if cf is not None:
+                f_b = (_trim_value(cf, THRUST, tr, te.get(k)) if (cf.trim or cf.end_trim)
+                       else 0.5 * (cf.lo + cf.hi))
+            x[:, 2] = v_a + (v_b - v_a) * s
+            x[:, THRUST] = f_a + (f_b - f_a) * s
+            v_a, f_a = v_b, f_b
         ts.append(t + T[k])
         xs.append(x)
     t = np.concatenate(ts)
-    g = {"t": t, "x": np.concatenate(xs), "u": np.zeros((t.size, 2))}
+    g = {"t": t, "x": np.concatenate(xs),
+         "u": np.zeros((t.size, 3 if thr else 2))}
     if len(taus) == 1:
         g["tf"] = float(T[-1])
     else:
@@ -284,6 +387,7 @@ class ManoeuvreResult(StagedStatus):
     trim: Any
     stages: tuple
     nodes_used: tuple = ()
+    end_trims: dict = field(default_factory=dict)  # phase -> Trim of its 'end_trim' values
 
     @property
     def config(self):
@@ -306,6 +410,51 @@ class ManoeuvreResult(StagedStatus):
     def controls(self, t):
         t = np.atleast_1d(np.asarray(t, dtype=float))
         return np.asarray(self.stages[-1].state(t))[:, 6:8]
+
+    @property
+    def thrust_controlled(self) -> bool:
+        return self.spec.thrust is not None
+
+    def thrust(self, t) -> np.ndarray:
+        """Thrust [N] at times t: the planned thrust state with ``[controls] thrust``, else the
+        start's constant trim thrust."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if not self.thrust_controlled:
+            return np.full(t.shape, float(self.trim.thrust))
+        return np.asarray(self.stages[-1].state(t), dtype=float)[:, THRUST].copy()
+
+    def thrust_schedule(self):
+        """The planned thrust history as a callable t -> N for the forward replay
+        (``verify.verify_dive``): per segment the Chebyshev interpolant of the thrust state
+        polynomial (flight.PolynomialControls, checked against the state to round-off), or
+        None at constant trim thrust."""
+        if not self.thrust_controlled:
+            return None
+        from .flight import PolynomialControls
+
+        sol = self.solution
+        breaks = np.asarray(sol.breaks, dtype=float)
+        t_lg = np.asarray(sol.t_lg, dtype=float)
+        # a state polynomial has one degree more than the LG nodes inside its segment
+        degrees = [int(np.count_nonzero((t_lg > a) & (t_lg < b))) + 1
+                   for a, b in zip(breaks[:-1], breaks[1:], strict=True)]
+
+        def both(t):
+            v = self.thrust(t)
+            return np.column_stack([v, v])
+
+        poly = PolynomialControls.from_function(both, breaks, degrees)
+        probe = np.linspace(breaks[0], breaks[-1], 97)
+        ref = self.thrust(probe)
+        if np.max(np.abs(poly.values(probe)[:, 0] - ref)) > 1e-9 * (1.0 + np.max(np.abs(ref))):
+            def plain(t):
+                return float(self.thrust(min(max(t, breaks[0]), breaks[-1]))[0])
+            return plain
+
+        def fast(t):
+            return float(poly.values([t])[0, 0])
+
+        return fast
 
     def _grid(self, points: int = 40):
         out = []
@@ -340,6 +489,11 @@ class ManoeuvreResult(StagedStatus):
                                  ("alpha", np.abs(x[:, 4] - x[:, 3]) - b.alpha_max,
                                   b.alpha_max)):
                 put(f"phase{k}.{name}", max(np.max(v), 0.0) / abs(lim))
+            th = self.spec.thrust
+            if th is not None:
+                scale = max(th.max_N, 1.0)
+                put(f"phase{k}.thrust_min", max(np.max(th.min_N - x[:, THRUST]), 0.0) / scale)
+                put(f"phase{k}.thrust_max", max(np.max(x[:, THRUST] - th.max_N), 0.0) / scale)
             d = y0 - x[:, 1]
             for name, pts, sign in (("floor", ph.path.floor, 1.0),
                                     ("ceiling", ph.path.ceiling, -1.0)):
@@ -355,8 +509,8 @@ class ManoeuvreResult(StagedStatus):
                     / max(ph.path.h0_max, CONTACT_SCALE))
             xe = np.asarray(self.phase_solutions[k].final_state, dtype=float)
             for idx, c in ph.end:
-                if c.trim:
-                    lo = hi = (self.trim.delta_N, self.trim.delta_F)[idx - 6]
+                if c.trim or c.end_trim:
+                    lo = hi = _trim_value(c, idx, self.trim, self.end_trims.get(k))
                 else:
                     lo, hi = c.lo, c.hi
                 v = (y0 - xe[1]) if idx == 1 else xe[idx]
@@ -380,7 +534,7 @@ class ManoeuvreResult(StagedStatus):
             past[before] = np.asarray(level(s[before]), dtype=float).T
         past = past.reshape(len(t), cfg.samples, 6)
         past[:, 0] = x[:, :6]
-        return cv.evaluate_loads(x[:, :6], x[:, 6:8], past, ages, self.trim.thrust)["h0"]
+        return cv.evaluate_loads(x[:, :6], x[:, 6:8], past, ages, self.thrust(t))["h0"]
 
     def constraint_violation_max(self, points: int = 40) -> float:
         v = self.constraint_violations(points)
@@ -399,6 +553,8 @@ class ManoeuvreResult(StagedStatus):
                                       "omega_degps": float(xe[5] / _DEG),
                                       "delta_N_deg": float(xe[6] / _DEG),
                                       "delta_F_deg": float(xe[7] / _DEG)}})
+            if self.thrust_controlled:
+                out[-1]["end_state"]["thrust_N"] = float(xe[THRUST])
         return out
 
     def summary(self) -> dict:
@@ -406,7 +562,12 @@ class ManoeuvreResult(StagedStatus):
         x = np.asarray(sol.x)
         tt = np.linspace(sol.t0, sol.tf, 401)
         xs = np.asarray(sol.state(tt))
-        return {
+        extra = {}
+        if self.thrust_controlled:
+            f = self.thrust(tt)
+            extra["thrust"] = {"min_N": float(np.min(f)), "max_N": float(np.max(f)),
+                               "final_N": float(f[-1]), "trim_N": float(self.trim.thrust)}
+        return extra | {
             "name": self.spec.name,
             "final_time_s": float(sol.tf),
             "horizontal_distance_m": float(x[-1, 0] - x[0, 0]),
@@ -447,6 +608,8 @@ def plan(spec: ManoeuvreSpec, trim_result=None) -> ManoeuvreResult:
     tr = trim(cfg.params, speed=cfg.speed) if trim_result is None else trim_result
     if not getattr(tr, "success", True):
         raise ValueError(f"start.speed: trim at {cfg.speed:g} m/s did not converge")
+    check_start(spec, tr)
+    te = end_trims(spec)
     problem = build_problem(spec, tr)
     multi = len(spec.phases) > 1
     guess0 = plain_guess(spec, tr)
@@ -466,7 +629,26 @@ def plan(spec: ManoeuvreSpec, trim_result=None) -> ManoeuvreResult:
         if not sol.success:
             break
         g = sol
-    return ManoeuvreResult(spec=spec, trim=tr, stages=tuple(stages), nodes_used=tuple(used))
+    return ManoeuvreResult(spec=spec, trim=tr, stages=tuple(stages), nodes_used=tuple(used),
+                           end_trims=te)
+
+
+def trajectory_table(result: ManoeuvreResult, points: int | None = None):
+    """``report.trajectory_table`` of a manoeuvre (t, states, deflections, rates, h0) plus, with
+    thrust as a control, the thrust ``thrust_N`` and its rate ``thrust_rate_N_s``."""
+    from .report import TRAJECTORY_POINTS
+    from .report import trajectory_table as base
+
+    n = TRAJECTORY_POINTS if points is None else points
+    header, rows = base(result, n)
+    if not result.thrust_controlled:
+        return header, rows
+    sol = result.solution
+    t = np.linspace(float(sol.t0), float(sol.tf), n)
+    f = result.thrust(t)
+    rate = np.asarray(sol.control(t), dtype=float)[:, 2]
+    rows = [r + [float(a), float(b)] for r, a, b in zip(rows, f, rate, strict=True)]
+    return header + ["thrust_N", "thrust_rate_N_s"], rows
 
 
 def assess_manoeuvre(result: ManoeuvreResult, verification=None, *, replay_error=None):

@@ -209,7 +209,7 @@ def trajectory_table(result: Any, points: int = TRAJECTORY_POINTS
     cols = [t, x[:, 0], x[:, 1], x[:, 2], *np.degrees(x[:, 3:6]).T, *np.degrees(d).T]
     if result.config.formulation == "rate":
         header += ["rate_N_degps", "rate_F_degps"]
-        cols += list(np.degrees(np.asarray(sol.control(t), dtype=float)).T)
+        cols += list(np.degrees(np.asarray(sol.control(t), dtype=float)[:, :2]).T)
     header.append("h0_m")
     cols.append(transom_immersion(result, t))
     return header, np.column_stack(cols).tolist()

@@ -20,11 +20,13 @@ from typing import Any
 from .. import _validate as V
 from .config import DiveBounds, DiveConfig, _read_table, config_from_dict
 
-__all__ = ["EndCondition", "PathLimits", "PhaseSpec", "ManoeuvreSpec", "spec_from_dict",
-           "load_spec", "END_KEYS", "OBJECTIVES", "dive_spec"]
+__all__ = ["EndCondition", "PathLimits", "PhaseSpec", "ManoeuvreSpec", "ThrustControl",
+           "spec_from_dict", "load_spec", "END_KEYS", "OBJECTIVES", "dive_spec", "THRUST"]
 
 _DEG = math.pi / 180.0
-OBJECTIVES = ("min_time", "min_effort", "mix")
+OBJECTIVES = ("min_time", "min_effort", "mix", "max_final_speed")
+#: state index of the thrust when it is a control ([controls] thrust): after the deflections
+THRUST = 8
 # end-condition key in a file -> (state index, factor to SI, unit shown, range allowed in SI)
 END_KEYS = {
     "x": (0, 1.0, "m", (0.0, 1.0e4)),
@@ -35,26 +37,31 @@ END_KEYS = {
     "omega_degps": (5, _DEG, "deg/s", (-180 * _DEG, 180 * _DEG)),
     "delta_N_deg": (6, _DEG, "deg", (-10 * _DEG, 10 * _DEG)),
     "delta_F_deg": (7, _DEG, "deg", (-10 * _DEG, 10 * _DEG)),
+    "thrust_N": (THRUST, 1.0, "N", (0.0, 1.0e6)),  # only with [controls] thrust
 }
+_TRIMMABLE = (6, 7, THRUST)
 
 
 @dataclass(frozen=True)
 class EndCondition:
     """One end condition in SI: ``lo == hi`` fixed, ``lo < hi`` a range, ``trim`` = the start's
-    trim deflection (deflections only)."""
+    trim value, ``end_trim`` = the level trim at the phase's fixed end speed (deflections and
+    thrust only)."""
 
     lo: float
     hi: float
     trim: bool = False
+    end_trim: bool = False
 
 
 def _end_condition(key: str, value: Any, prefix: str) -> EndCondition:
     idx, factor, unit, (lo, hi) = END_KEYS[key]
     name = prefix + key
-    if value == "trim":
-        if idx < 6:
-            raise ValueError(f"{name}: 'trim' is allowed for delta_N_deg / delta_F_deg only")
-        return EndCondition(0.0, 0.0, trim=True)
+    if value in ("trim", "end_trim"):
+        if idx not in _TRIMMABLE:
+            raise ValueError(f"{name}: {value!r} is allowed for delta_N_deg / delta_F_deg / "
+                             f"thrust_N only")
+        return EndCondition(0.0, 0.0, trim=value == "trim", end_trim=value == "end_trim")
     if isinstance(value, list):
         if len(value) != 2:
             raise ValueError(f"{name} must be a number or a [lo, hi] pair, got {value!r}")
@@ -97,6 +104,42 @@ class PathLimits:
 
 
 @dataclass(frozen=True)
+class ThrustControl:
+    """Thrust as a bounded control with a rate limit (``[controls] thrust``): the thrust T [N]
+    becomes a state between ``min_N`` and ``max_N`` driven by its rate dT/dt [N/s], a control
+    bounded by +-``rate_max_N_s``; it starts at the start's trim thrust. Absent: the paper's
+    constant trim thrust."""
+
+    min_N: float = 0.0
+    max_N: float = 0.0
+    rate_max_N_s: float = 0.0
+
+    def __post_init__(self):
+        V.real(self.min_N, "controls.thrust.min_N", 0.0, 1.0e6, "N")
+        V.real(self.max_N, "controls.thrust.max_N", 0.0, 1.0e6, "N", lo_open=True)
+        V.real(self.rate_max_N_s, "controls.thrust.rate_max_N_s", 0.0, 1.0e8, "N/s",
+               lo_open=True)
+        if self.min_N >= self.max_N:
+            raise ValueError(f"controls.thrust.min_N must be < max_N = {self.max_N:g} N, got "
+                             f"{self.min_N:g}")
+
+
+def _thrust_from_dict(data: Any) -> ThrustControl:
+    if not isinstance(data, dict):
+        raise ValueError("controls.thrust must be a table {min_N = ..., max_N = ..., "
+                         "rate_max_N_s = ...}")
+    keys = ("min_N", "max_N", "rate_max_N_s")
+    for key in data:
+        if key not in keys:
+            raise ValueError(f"unknown key controls.thrust.{key} (allowed: {', '.join(keys)})")
+    for key in ("max_N", "rate_max_N_s"):
+        if key not in data:
+            raise ValueError(f"controls.thrust.{key} must be given (N, N/s)")
+    return ThrustControl(min_N=data.get("min_N", 0.0), max_N=data["max_N"],
+                         rate_max_N_s=data["rate_max_N_s"])
+
+
+@dataclass(frozen=True)
 class PhaseSpec:
     """One phase: end conditions (state index -> EndCondition), bounds, path constraints."""
 
@@ -129,6 +172,7 @@ class ManoeuvreSpec:
     effort_weight: float = 0.0
     mesh: str = "segments"
     fine_segments: int = 8
+    thrust: ThrustControl | None = None  # None: the paper's constant trim thrust
 
     def __post_init__(self):
         V.integer(self.fine_segments, "fine_segments", 1, 24)
@@ -142,12 +186,34 @@ class ManoeuvreSpec:
             tw, ew = 1.0, 0.0
         elif self.objective == "min_effort":
             tw, ew = 0.0, 1.0
+        elif self.objective == "max_final_speed":
+            tw, ew = 0.0, 0.0
+            c = self.phases[-1].end_of(2)
+            if c is not None and c.lo == c.hi:
+                raise ValueError(f"objective = 'max_final_speed' needs a free or bounded final "
+                                 f"speed, but phase[{len(self.phases) - 1}].end.speed is fixed")
         elif tw + ew <= 0.0:
             raise ValueError("time_weight + effort_weight must be > 0 for objective = 'mix'")
         object.__setattr__(self, "time_weight", tw)
         object.__setattr__(self, "effort_weight", ew)
         if self.base.formulation != "rate":
             raise ValueError("formulation must be 'rate' in a manoeuvre spec")
+        for k, ph in enumerate(self.phases):
+            if self.thrust is None and ph.end_of(THRUST) is not None:
+                raise ValueError(f"phase[{k}].end.thrust_N needs thrust as a control "
+                                 f"([controls] thrust = {{min_N, max_N, rate_max_N_s}})")
+            if self.thrust is not None:
+                c = ph.end_of(THRUST)
+                if c is not None and not (c.trim or c.end_trim) and not (
+                        self.thrust.min_N <= c.lo and c.hi <= self.thrust.max_N):
+                    raise ValueError(f"phase[{k}].end.thrust_N must lie in [controls.thrust."
+                                     f"min_N, max_N] = [{self.thrust.min_N:g}, "
+                                     f"{self.thrust.max_N:g}] N")
+            if any(c.end_trim for _, c in ph.end):
+                c = ph.end_of(2)
+                if c is None or c.lo != c.hi:
+                    raise ValueError(f"phase[{k}].end: 'end_trim' needs a fixed end speed "
+                                     f"(phase[{k}].end.speed = a number)")
         if self.phases[-1].end_of(1) is None:
             raise ValueError(f"phase[{len(self.phases) - 1}].end.depth must be given in the "
                              f"last phase")
@@ -156,7 +222,7 @@ class ManoeuvreSpec:
 _PHASE_KEYS = ("end", "bounds", "path")
 _PATH_KEYS = ("floor", "ceiling", "h0_max")
 _TOP_KEYS = ("name", "objective", "time_weight", "effort_weight", "mesh", "fine_segments",
-             "vehicle", "start", "solver", "phase")
+             "vehicle", "start", "solver", "phase", "controls")
 
 
 def _phase_from_dict(data: Any, k: int, base_bounds: DiveBounds) -> PhaseSpec:
@@ -246,12 +312,19 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
     nm = data.get("name", name)
     if not isinstance(nm, str):
         raise ValueError("name must be a string")
+    controls = data.get("controls", {})
+    if not isinstance(controls, dict):
+        raise ValueError("controls must be a table")
+    for key in controls:
+        if key != "thrust":
+            raise ValueError(f"unknown key controls.{key} (allowed: thrust)")
+    thrust = _thrust_from_dict(controls["thrust"]) if "thrust" in controls else None
     return ManoeuvreSpec(name=nm, phases=ph, base=base,
                          objective=data.get("objective", "min_time"),
                          time_weight=data.get("time_weight", 1.0),
                          effort_weight=data.get("effort_weight", 0.0),
                          mesh=data.get("mesh", "segments"),
-                         fine_segments=data.get("fine_segments", 8))
+                         fine_segments=data.get("fine_segments", 8), thrust=thrust)
 
 
 def load_spec(path: str | Path) -> ManoeuvreSpec:

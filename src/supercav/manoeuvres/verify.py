@@ -130,6 +130,11 @@ def verify_dive(result, samples: int | None = None, local: bool = True,
     cfg = result.config
     sol = result.solution
     p, thrust = cfg.params, result.trim.thrust
+    # a planned thrust history (manoeuvre library, [controls] thrust) replaces the trim thrust
+    schedule = getattr(result, "thrust_schedule", None)
+    schedule = schedule() if callable(schedule) else None
+    if schedule is not None:
+        thrust = schedule
     m = cfg.samples if samples is None else samples
     t0, tf = float(sol.t0), float(sol.tf)
     level = level_flight_history(cfg.speed, cfg.y0)
@@ -172,7 +177,9 @@ def verify_dive(result, samples: int | None = None, local: bool = True,
     past[:, 0] = col_fine  # age 0: the state itself
     u_fine = (controls.values(t_eval) if isinstance(controls, PolynomialControls)
               else np.array([controls(t) for t in t_eval]))
-    h0_fine = cv.evaluate_loads(col_fine, u_fine, past, ages, thrust)["h0"]
+    thrust_fine = (np.array([schedule(float(tk)) for tk in t_eval]) if schedule is not None
+                   else thrust)
+    h0_fine = cv.evaluate_loads(col_fine, u_fine, past, ages, thrust_fine)["h0"]
 
     ok = bool(rep.success)
     return Verification(

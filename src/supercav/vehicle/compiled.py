@@ -124,15 +124,16 @@ class CompiledVehicle:
 
     def evaluate_loads(self, state, control, past, ages, thrust) -> dict[str, np.ndarray]:
         """Loads of k cases in one mapped call: state (k, 6), control (k, 2), past (k, m, 6),
-        ages (k, m), thrust float -> {name: (k,)}."""
+        ages (k, m), thrust float or (k,) -> {name: (k,)}."""
         state = np.asarray(state, dtype=float).reshape(-1, 6)
         k = state.shape[0]
         if self.loads is None or k == 0:
             return {name: np.empty(0) for name in self.load_names}
         fn = self.loads_map(k)
+        thrust = np.broadcast_to(np.asarray(thrust, dtype=float).reshape(1, -1), (1, k))
         out = fn(state.T, np.asarray(control, dtype=float).reshape(k, 2).T,
                  np.asarray(past, dtype=float).reshape(k, -1).T,
-                 np.asarray(ages, dtype=float).reshape(k, -1).T, np.full((1, k), float(thrust)))
+                 np.asarray(ages, dtype=float).reshape(k, -1).T, thrust)
         values = np.asarray(out, dtype=float).reshape(len(self.load_names), k)
         return {name: values[i].copy() for i, name in enumerate(self.load_names)}
 

@@ -228,6 +228,36 @@ def test_speed_change_optimal_with_the_planned_thrust():
     assert abs(const.x[-1, 2] - 75.0) / 75.0 > 0.02
 
 
+def _thrust_dive(objective, tf=None):
+    ph = {"end": {"depth": 10.0, "path_angle_deg": 0.0, "pitch_deg": 0.0, "omega_degps": 0.0}}
+    if tf is not None:
+        ph["bounds"] = {"tf_min": tf[0], "tf_max": tf[1]}
+    return spec_from_dict({"name": objective, "objective": objective, "fine_segments": 12,
+                           "start": {"depth": 10.0, "speed": 85.0},
+                           "controls": {"thrust": {"max_N": 7040.0, "rate_max_N_s": 1000.0}},
+                           "phase": [ph]})
+
+
+@pytest.mark.slow
+def test_max_final_speed_beats_min_time():
+    """objective = "max_final_speed" (final speed free, final time bounded to [t*, 1.25 t*] of
+    the min-time dive with the same thrust control): it flies the whole window (t_f at its upper
+    bound), ends faster than the min-time dive (measured 106.91 against 102.29 m/s) and its
+    replay verifies."""
+    fast = plan(_thrust_dive("min_time"))
+    assert fast.solver_status == "converged"
+    t_star, v_star = float(fast.solution.tf), float(fast.solution.x[-1, 2])
+    res = plan(_thrust_dive("max_final_speed", (t_star, 1.25 * t_star)))
+    assert res.solver_status == "converged", res.status
+    sol = res.solution
+    assert float(sol.tf) == pytest.approx(1.25 * t_star, rel=1e-6)
+    assert float(sol.x[-1, 2]) > v_star + 2.0
+    assert float(res.stages[-1].objective) == pytest.approx(-float(sol.x[-1, 2]) / 85.0,
+                                                            rel=1e-9)
+    ver = verify_dive(res)
+    assert assess_manoeuvre(res, ver).status == "optimal"
+
+
 @pytest.mark.slow
 def test_climb_is_up_and_s_passes_the_waypoint():
     _, climb, _, _ = _run("climb")

@@ -21,6 +21,12 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "manoeuvres"
 DEG = math.pi / 180.0
 
 
+# a steady level past at 85 m/s as samples (0.1 s back, > the 0.06 s memory at speed_min)
+_PAST = {"t_s": [-0.1, -0.05, 0.0], "x_m": [-8.5, -4.25, 0.0], "depth_m": [0.0, 0.0, 0.0],
+         "speed_mps": [85.0, 85.0, 85.0], "path_angle_deg": [0.0, 0.0, 0.0],
+         "pitch_deg": [0.0, 0.0, 0.0], "omega_degps": [0.0, 0.0, 0.0]}
+
+
 def _spec(**phase):
     return {"start": {"depth": 10.0, "speed": 85.0}, "phase": [phase or {"end": {"depth": 5.0}}]}
 
@@ -64,6 +70,28 @@ def _spec(**phase):
      "phase[0].end.pitch_deg"),
     ({"phase": [{"end": {"depth": 1.0, "speed": 80.0}}], "objective": "max_final_speed"},
      "objective"),
+    # a given start state and its past
+    ({"phase": [{"end": {"depth": 1.0}}], "start": {"state": {"pitch": 0.01}}},
+     "start.state.pitch"),
+    ({"phase": [{"end": {"depth": 1.0}}], "start": {"state": {"speed": 80.0}}},
+     "start.state.speed"),
+    ({"phase": [{"end": {"depth": 1.0}}], "start": {"state": {"pitch_deg": 25.0}}},
+     "start.state.pitch_deg"),
+    ({"phase": [{"end": {"depth": 1.0}}], "start": {"past": "wobbly"}}, "start.past"),
+    ({"phase": [{"end": {"depth": 1.0}}], "start": {"past": _PAST | {"t_s": [-0.1, -0.1, 0.0]}}},
+     r"start.past.t_s[1]"),
+    ({"phase": [{"end": {"depth": 1.0}}], "start": {"past": _PAST | {"t_s": [-0.2, -0.1, -0.05]}}},
+     r"start.past.t_s[2]"),
+    ({"phase": [{"end": {"depth": 1.0}}], "start": {"past": _PAST | {"t_s": [-0.05, -0.01, 0.0]}}},
+     r"start.past.t_s[0]"),
+    ({"phase": [{"end": {"depth": 1.0}}], "start": {"past": _PAST | {"x_m": [0.0, 1.0]}}},
+     r"start.past.x_m"),
+    ({"phase": [{"end": {"depth": 1.0}}], "start": {"past": _PAST, "speed": 80.0}},
+     r"start.speed"),
+    ({"phase": [{"end": {"depth": 1.0}}],
+      "start": {"past": _PAST, "state": {"omega_degps": 1.0}}}, r"start.state.omega_degps"),
+    ({"phase": [{"end": {"depth": 1.0}}], "start": {"past": _PAST | {"wind": [1, 2, 3]}}},
+     r"start.past.wind"),
 ])
 def test_spec_errors_name_the_field(data, field):
     with pytest.raises(ValueError, match=field.replace("[", r"\[").replace("]", r"\]")):
@@ -144,6 +172,61 @@ def test_simulate_with_a_thrust_history_matches_the_constant():
     dv = tr.thrust / m * (tau * 0.2 - tau ** 2 * (1.0 - math.exp(-0.2 / tau)))
     assert b.x[-1, 2] - c.x[-1, 2] == pytest.approx(dv, rel=0.02)
     assert np.allclose(c.thrust, tr.thrust * (1.0 - c.t))
+
+
+@pytest.mark.parametrize("start", [{"state": {}}, {"past": _PAST}, {"past": "steady"}])
+def test_level_trim_given_as_a_start_state_is_the_default_start(start):
+    """The level trim start written out (an empty start state with its steady past, or the
+    trim flight as samples) gives the default start's optimum (one coarse stage, N = 5)."""
+    def one(extra):
+        d = {"start": {"depth": 10.0, "speed": 85.0} | extra, "mesh": "paper",
+             "solver": {"nodes": [5]},
+             "phase": [{"end": {"depth": 5.0, "path_angle_deg": 0.0, "pitch_deg": 0.0}}]}
+        return plan(spec_from_dict(d))
+
+    ref, got = one({}), one(start)
+    assert got.spec.start is not None and ref.spec.start is None
+    assert ref.solver_status == got.solver_status == "converged"
+    assert abs(float(got.solution.tf) - float(ref.solution.tf)) < 1e-9
+    assert np.max(np.abs(np.asarray(got.solution.x) - np.asarray(ref.solution.x))) < 1e-7
+
+
+@pytest.mark.slow
+def test_start_from_the_waypoint_state_and_past_is_the_s_manoeuvre_tail():
+    """Principle of optimality with the delay: the S-manoeuvre's second phase is the optimum
+    from its waypoint state *and past*. A one-phase spec that starts from the waypoint state
+    (omega 3.4 deg/s, the deflections there, the S's thrust) with phase 1's last 0.08 s as the
+    sampled past (2 ms apart) finds the same duration and end state (measured: 2.3092337 against
+    2.3092342 s, x 27 um apart), and its replay with that past verifies."""
+    s = plan(load_spec(EXAMPLES / "s_manoeuvre.toml"))
+    assert s.solver_status == "converged"
+    p1, p2 = s.phase_solutions
+    t1 = float(p1.tf)
+    ts = np.linspace(t1 - 0.08, t1, 41)
+    X = np.asarray(p1.state(ts))
+    xe = np.asarray(p1.final_state)
+    past = {"t_s": [float(v) for v in ts - t1], "x_m": list(X[:, 0]), "depth_m": list(-X[:, 1]),
+            "speed_mps": list(X[:, 2]), "path_angle_deg": list(X[:, 3] / DEG),
+            "pitch_deg": list(X[:, 4] / DEG), "omega_degps": list(X[:, 5] / DEG)}
+    past["t_s"][-1] = 0.0
+    spec = spec_from_dict({
+        "start": {"depth": 10.0 + (s.config.y0 - xe[1]), "past": past,
+                  "state": {"delta_N_deg": xe[6] / DEG, "delta_F_deg": xe[7] / DEG,
+                            "thrust_N": s.trim.thrust}},
+        # the S's end: level, its (85 m/s) trim deflections as numbers
+        "phase": [{"end": {"depth": -10.0, "path_angle_deg": 0.0, "pitch_deg": 0.0,
+                           "omega_degps": 0.0, "delta_N_deg": s.trim.delta_N / DEG,
+                           "delta_F_deg": s.trim.delta_F / DEG}}]})
+    assert spec.start.omega == pytest.approx(float(xe[5]), abs=1e-12)
+    assert spec.base.speed == pytest.approx(float(xe[2]), abs=1e-12)
+    tail = plan(spec)
+    assert tail.solver_status == "converged", tail.status
+    assert float(tail.solution.tf) == pytest.approx(float(p2.tf - p2.t0), rel=1e-5)
+    end = np.asarray(tail.solution.final_state)[:6]
+    ref = np.asarray(p2.final_state)[:6] - np.array([float(xe[0]), 0, 0, 0, 0, 0])
+    assert np.max(np.abs(end - ref)) < 1e-3
+    ver = verify_dive(tail)
+    assert assess_manoeuvre(tail, ver).status == "optimal"
 
 
 # ---------------------------------------------------------------- the dive as a spec

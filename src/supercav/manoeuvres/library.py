@@ -160,6 +160,73 @@ def check_start(spec: ManoeuvreSpec, tr) -> None:
                              f"{th.max_N:g}] N")
 
 
+_PAST_SMOOTH = 1.0e-6  # s, smoothing of the kinks of a sampled past inside the NLP
+
+
+def start_trim(spec: ManoeuvreSpec, tr):
+    """The trim result the problem uses: ``tr``, with its thrust replaced by a given
+    ``start.state.thrust_N`` at constant thrust (no thrust control): the given motor thrust,
+    e.g. the one of the manoeuvre whose end state starts this one."""
+    st = spec.start
+    if st is None or st.thrust is None or spec.thrust is not None:
+        return tr
+    from dataclasses import replace
+
+    return replace(tr, thrust=float(st.thrust))
+
+
+def start_values(spec: ManoeuvreSpec, tr) -> list[float]:
+    """The start state [x, y, V, Theta, theta, omega, delta_N, delta_F] (+ [T] with thrust
+    control): level trim at base.y0 / base.speed, or the spec's given start state (its missing
+    deflections / thrust at their trim values)."""
+    cfg, st = spec.base, spec.start
+    if st is None:
+        x = [0.0, cfg.y0, cfg.speed, 0.0, 0.0, 0.0, float(tr.delta_N), float(tr.delta_F)]
+    else:
+        x = [0.0, cfg.y0, cfg.speed, st.path_angle, st.pitch, st.omega,
+             float(tr.delta_N) if st.delta_N is None else st.delta_N,
+             float(tr.delta_F) if st.delta_F is None else st.delta_F]
+    if spec.thrust is not None:
+        x.append(float(tr.thrust) if st is None or st.thrust is None else st.thrust)
+    return x
+
+
+def start_past(spec: ManoeuvreSpec):
+    """s -> the vehicle state [x, y, V, Theta, theta, omega] at s <= 0 of a given start's past
+    (float, numpy array or CasADi s; an array gives a (6, len) array), or None for the level
+    trim start (the dive's trim flight). A steady past is the straight track through the start
+    point at the start speed, path angle and pitch; sampled values are linear between the
+    samples (exact for numbers, each kink smoothed over _PAST_SMOOTH s for CasADi)."""
+    st = spec.start
+    if st is None:
+        return None
+    y0, v0 = spec.base.y0, spec.base.speed
+    if st.past is None:
+        c, sn = math.cos(st.path_angle), math.sin(st.path_angle)
+
+        def steady(s):
+            return [v0 * c * s, y0 + v0 * sn * s, v0 + 0.0 * s, st.path_angle + 0.0 * s,
+                    st.pitch + 0.0 * s, 0.0 * s]
+
+        def steady_any(s):
+            out = steady(s)
+            return np.array(out) if isinstance(s, np.ndarray) else out
+
+        return steady_any
+    t = np.asarray(st.past[0])
+    cols = [np.asarray(st.past[1]), y0 - np.asarray(st.past[2])] + \
+        [np.asarray(c) for c in st.past[3:]]
+    sym = [_pwl(list(zip(t, c, strict=True)), _PAST_SMOOTH) for c in cols]
+
+    def sampled(s):
+        if isinstance(s, (ca.SX, ca.MX)):
+            return [f(s) for f in sym]
+        out = [np.interp(s, t, c) for c in cols]
+        return np.array(out) if isinstance(s, np.ndarray) else [float(v) for v in out]
+
+    return sampled
+
+
 def _functions(spec: ManoeuvreSpec, k: int):
     """(dynamics, history, n_states) of phase k: the dive's (8 states); with thrust as a control
     the thrust T as a 9th state (T' = u[2]) that replaces the constant trim thrust in the loads;
@@ -169,6 +236,15 @@ def _functions(spec: ManoeuvreSpec, k: int):
     dyn, hist = _dive_functions(cfg)
     thr = spec.thrust is not None
     contact = _has_contact(spec)
+    past0 = start_past(spec)
+    if past0 is not None:  # a given start: its past, its deflections (and thrust)
+        st = spec.start
+
+        def hist(s, p):
+            dn = p["delta_N_trim"] if st.delta_N is None else st.delta_N
+            df = p["delta_F_trim"] if st.delta_F is None else st.delta_F
+            return list(past0(s)) + [dn + 0.0 * s, df + 0.0 * s]
+
     if not thr and not contact:
         return dyn, hist, 8
     lim = spec.phases[k].path.h0_max
@@ -177,7 +253,9 @@ def _functions(spec: ManoeuvreSpec, k: int):
     def history(s, p):
         h = list(hist(s, p))
         if thr:
-            h.append(p["thrust"] + 0.0 * s)
+            f0 = p["thrust"] if spec.start is None or spec.start.thrust is None else \
+                spec.start.thrust
+            h.append(f0 + 0.0 * s)
         return h + [0.0 * s] if contact else h
 
     def dynamics(t, x, u, past, p):
@@ -222,8 +300,7 @@ def _phase_problem(spec: ManoeuvreSpec, k: int, tr, depths, stage: int,
         lo_v, hi_v = (y0 - c.hi, y0 - c.lo) if idx == 1 else (c.lo, c.hi)
         final[idx] = lo_v if lo_v == hi_v else (lo_v, hi_v)
     if k == 0:
-        initial: list[Any] = [0.0, y0, cfg.speed, 0.0, 0.0, 0.0, float(tr.delta_N),
-                              float(tr.delta_F)]
+        initial: list[Any] = start_values(spec, tr)[:8]
     else:
         initial = [None] * n
     extra_scale = []
@@ -233,7 +310,7 @@ def _phase_problem(spec: ManoeuvreSpec, k: int, tr, depths, stage: int,
         lo.append(th.min_N)
         hi.append(th.max_N)
         if k == 0:
-            initial.append(float(tr.thrust))
+            initial.append(start_values(spec, tr)[THRUST])
         extra_scale.append(max(float(tr.thrust), 1.0))
         u_lo.append(-th.rate_max_N_s)
         u_hi.append(th.rate_max_N_s)
@@ -298,6 +375,7 @@ def build_problem(spec: ManoeuvreSpec, trim_result=None, stage: int = -1):
     """The spec as a TDGPM problem: an OptimalControlProblem (one phase) or a MultiPhaseProblem;
     runtime parameters as the dive's (``dive.PARAMETERS``; the contact width of ``stage``)."""
     tr = trim(spec.base.params, speed=spec.base.speed) if trim_result is None else trim_result
+    tr = start_trim(spec, tr)
     depths = _end_depths(spec)
     te = end_trims(spec)
     probs = [_phase_problem(spec, k, tr, depths, stage, te) for k in range(len(spec.phases))]
@@ -317,7 +395,8 @@ def plain_guess(spec: ManoeuvreSpec, tr) -> dict:
     n = n_states(spec)
     thr = spec.thrust is not None
     te = end_trims(spec) if thr else {}
-    v_a, f_a = cfg.speed, float(tr.thrust)
+    v_a = cfg.speed
+    f_a = start_values(spec, tr)[THRUST] if thr else float(tr.thrust)
     ts, xs = [], []
     for k, tau in enumerate(taus):
         t = np.linspace(0.0, tau, 11)
@@ -410,6 +489,11 @@ class ManoeuvreResult(StagedStatus):
     def controls(self, t):
         t = np.atleast_1d(np.asarray(t, dtype=float))
         return np.asarray(self.stages[-1].state(t))[:, 6:8]
+
+    def past_history(self):
+        """The past before t = 0 as a vectorised s -> (6, len(s)) array (verify_dive and the
+        snapshots read it), or None for the level trim start (their trim flight)."""
+        return start_past(self.spec)
 
     @property
     def thrust_controlled(self) -> bool:
@@ -523,7 +607,7 @@ class ManoeuvreResult(StagedStatus):
         t0), as in verify.verify_dive."""
         cfg = self.config
         cv = compiled_vehicle(cfg.params, cfg.samples, EXACT)
-        level = level_flight_history(cfg.speed, cfg.y0)
+        level = self.past_history() or level_flight_history(cfg.speed, cfg.y0)
         sol = self.stages[-1]
         t0 = float(sol.t0)
         ages = cv.ages(x[:, 2])
@@ -609,6 +693,7 @@ def plan(spec: ManoeuvreSpec, trim_result=None) -> ManoeuvreResult:
     if not getattr(tr, "success", True):
         raise ValueError(f"start.speed: trim at {cfg.speed:g} m/s did not converge")
     check_start(spec, tr)
+    tr = start_trim(spec, tr)
     te = end_trims(spec)
     problem = build_problem(spec, tr)
     multi = len(spec.phases) > 1

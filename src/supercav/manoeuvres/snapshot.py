@@ -40,6 +40,9 @@ def _past_function(result):
     t0 = float(sol.t0)
     x_start = float(np.asarray(sol.initial_state, dtype=float)[0])
     level = level_flight_history(cfg.speed, cfg.y0, x0=x_start, t0=t0)
+    given = getattr(result, "past_history", None)  # a manoeuvre's given start and its past
+    if callable(given) and given() is not None:
+        level = given()
 
     def past(s: float) -> list[float]:
         if s < t0:
@@ -128,6 +131,9 @@ def transom_immersion(result, t, raw: bool = False) -> np.ndarray:
     t0 = float(sol.t0)
     level = level_flight_history(cfg.speed, cfg.y0,
                                  x0=float(np.asarray(sol.initial_state, dtype=float)[0]), t0=t0)
+    given = getattr(result, "past_history", None)  # a manoeuvre's given start and its past
+    if callable(given) and given() is not None:
+        level = given()
     cv = compiled_vehicle(p, m, EXACT)  # the loads of all times in one mapped call
 
     def states(s: np.ndarray) -> np.ndarray:

@@ -21,6 +21,7 @@ from .. import _validate as V
 from .config import DiveBounds, DiveConfig, _read_table, config_from_dict
 
 __all__ = ["EndCondition", "PathLimits", "PhaseSpec", "ManoeuvreSpec", "ThrustControl",
+           "StartState",
            "spec_from_dict", "load_spec", "END_KEYS", "OBJECTIVES", "dive_spec", "THRUST"]
 
 _DEG = math.pi / 180.0
@@ -140,6 +141,126 @@ def _thrust_from_dict(data: Any) -> ThrustControl:
 
 
 @dataclass(frozen=True)
+class StartState:
+    """A given start state (``[start] state``, SI / rad; None = the level trim value; without
+    thrust control a given ``thrust`` is the constant thrust of the whole manoeuvre) and its
+    past (``[start] past``): ``past`` None is the steady straight track through the start point
+    at the start speed, path angle and pitch (omega 0: for a level trim start the trim flight,
+    the default); else samples (t_s, x, depth, V, Theta, theta, omega) with t_s increasing to 0,
+    x / depth relative to the start point (the last sample is the start point), linear between
+    the samples and constant before the first."""
+
+    path_angle: float = 0.0
+    pitch: float = 0.0
+    omega: float = 0.0
+    delta_N: float | None = None
+    delta_F: float | None = None
+    thrust: float | None = None
+    past: tuple[tuple[float, ...], ...] | None = None  # 7 columns, each a tuple over the samples
+
+
+_STATE_KEYS = {"path_angle_deg": ("path_angle", _DEG, "deg", 45.0),
+               "pitch_deg": ("pitch", _DEG, "deg", 45.0),
+               "omega_degps": ("omega", _DEG, "deg/s", 180.0),
+               "delta_N_deg": ("delta_N", _DEG, "deg", 10.0),
+               "delta_F_deg": ("delta_F", _DEG, "deg", 10.0),
+               "thrust_N": ("thrust", 1.0, "N", 1.0e6)}
+_PAST_COLUMNS = ("t_s", "x_m", "depth_m", "speed_mps", "path_angle_deg", "pitch_deg",
+                 "omega_degps")
+
+
+def _past_from_dict(data: Any) -> tuple[tuple[float, ...], ...]:
+    if not isinstance(data, dict):
+        raise ValueError('start.past must be "steady" or a table of samples '
+                         f'({", ".join(_PAST_COLUMNS)})')
+    for key in data:
+        if key not in _PAST_COLUMNS:
+            raise ValueError(f"unknown key start.past.{key} (allowed: "
+                             f"{', '.join(_PAST_COLUMNS)})")
+    for key in _PAST_COLUMNS:
+        if key not in data:
+            raise ValueError(f"start.past.{key} must be given (a list, one value per sample)")
+    n = None
+    cols = []
+    limits = {"t_s": (-10.0, 0.0), "x_m": (-1.0e4, 1.0e4), "depth_m": (-1.0e3, 1.0e3),
+              "speed_mps": (1.0, 300.0), "path_angle_deg": (-45.0, 45.0),
+              "pitch_deg": (-45.0, 45.0), "omega_degps": (-180.0, 180.0)}
+    for key in _PAST_COLUMNS:
+        v = data[key]
+        if not isinstance(v, list) or len(v) < 2:
+            raise ValueError(f"start.past.{key} must be a list of at least two numbers")
+        if n is None:
+            n = len(v)
+        elif len(v) != n:
+            raise ValueError(f"start.past.{key} must have {n} values (as start.past.t_s), got "
+                             f"{len(v)}")
+        lo, hi = limits[key]
+        unit = {"t_s": "s", "x_m": "m", "depth_m": "m", "speed_mps": "m/s",
+                "omega_degps": "deg/s"}.get(key, "deg")
+        col = [V.real(x, f"start.past.{key}[{j}]", lo, hi, unit) for j, x in enumerate(v)]
+        factor = _DEG if key.endswith(("_deg", "_degps")) else 1.0
+        cols.append(tuple(c * factor for c in col))
+    t = cols[0]
+    for j in range(1, len(t)):
+        if t[j] <= t[j - 1]:
+            raise ValueError(f"start.past.t_s[{j}] must be > start.past.t_s[{j - 1}] (times "
+                             f"strictly increasing), got {t[j]:g} after {t[j - 1]:g}")
+    if t[-1] != 0.0:
+        raise ValueError(f"start.past.t_s[{len(t) - 1}] (the last sample) must be 0 (the start), "
+                         f"got {t[-1]:g}")
+    # the start point is the last sample: x and depth relative to it
+    cols[1] = tuple(x - cols[1][-1] for x in cols[1])
+    cols[2] = tuple(d - cols[2][-1] for d in cols[2])
+    return tuple(cols)
+
+
+def _start_from_dict(start: dict) -> tuple[dict, StartState | None]:
+    """(DiveConfig keywords, StartState or None) of the [start] table."""
+    for key in start:
+        if key not in ("depth", "speed", "state", "past"):
+            raise ValueError(f"unknown key start.{key} (allowed: depth, speed, state, past)")
+    kw: dict[str, Any] = {}
+    if "depth" in start:
+        kw["y0"] = -V.real(start["depth"], "start.depth", 0.0, 1.0e4, "m", lo_open=True)
+    if "speed" in start:
+        kw["speed"] = V.real(start["speed"], "start.speed", 0.0, 300.0, "m/s", lo_open=True)
+    if "state" not in start and "past" not in start:
+        return kw, None
+    state = start.get("state", {})
+    if not isinstance(state, dict):
+        raise ValueError("start.state must be a table (path_angle_deg, pitch_deg, omega_degps, "
+                         "delta_N_deg, delta_F_deg, thrust_N)")
+    st: dict[str, Any] = {}
+    for key, value in state.items():
+        if key not in _STATE_KEYS:
+            bare = {"path_angle": "path_angle_deg", "pitch": "pitch_deg", "omega": "omega_degps",
+                    "delta_N": "delta_N_deg", "delta_F": "delta_F_deg"}.get(key)
+            hint = f" (angles in degrees: use start.state.{bare})" if bare else ""
+            extra = (" (the start speed is start.speed, the depth start.depth)"
+                     if key in ("speed", "depth", "x") else "")
+            raise ValueError(f"unknown key start.state.{key} (allowed: "
+                             f"{', '.join(_STATE_KEYS)}){hint}{extra}")
+        name, factor, unit, lim = _STATE_KEYS[key]
+        lo = 0.0 if key == "thrust_N" else -lim
+        st[name] = V.real(value, f"start.state.{key}", lo, lim, unit) * factor
+    past = start.get("past", "steady")
+    if past == "steady":
+        return kw, StartState(**st)
+    cols = _past_from_dict(past)
+    for key in ("path_angle_deg", "pitch_deg", "omega_degps"):
+        if key in state:
+            raise ValueError(f"start.state.{key} is given by the last sample of start.past "
+                             f"(remove one of them)")
+    v_end = cols[3][-1]
+    if "speed" in kw and abs(kw["speed"] - v_end) > 1e-9 * v_end:
+        raise ValueError(f"start.speed must equal the last sample of start.past.speed_mps "
+                         f"({v_end:g} m/s), got {kw['speed']:g}")
+    kw["speed"] = v_end
+    st.update(path_angle=cols[4][-1], pitch=cols[5][-1], omega=cols[6][-1])
+    return kw, StartState(past=cols, **st)
+
+
+@dataclass(frozen=True)
 class PhaseSpec:
     """One phase: end conditions (state index -> EndCondition), bounds, path constraints."""
 
@@ -173,6 +294,7 @@ class ManoeuvreSpec:
     mesh: str = "segments"
     fine_segments: int = 8
     thrust: ThrustControl | None = None  # None: the paper's constant trim thrust
+    start: StartState | None = None  # None: level trim flight at base.y0, base.speed
 
     def __post_init__(self):
         V.integer(self.fine_segments, "fine_segments", 1, 24)
@@ -214,6 +336,29 @@ class ManoeuvreSpec:
                 if c is None or c.lo != c.hi:
                     raise ValueError(f"phase[{k}].end: 'end_trim' needs a fixed end speed "
                                      f"(phase[{k}].end.speed = a number)")
+        st = self.start
+        if st is not None and st.thrust is not None and self.thrust is not None:
+            if not self.thrust.min_N <= st.thrust <= self.thrust.max_N:
+                raise ValueError(f"start.state.thrust_N must lie in [controls.thrust.min_N, "
+                                 f"max_N] = [{self.thrust.min_N:g}, {self.thrust.max_N:g}] N")
+        if st is not None:
+            b = self.phases[0].bounds
+            for name, v, lim in (("path_angle_deg", st.path_angle, b.pitch_max),
+                                 ("pitch_deg", st.pitch, b.pitch_max),
+                                 ("omega_degps", st.omega, b.omega_max),
+                                 ("delta_N_deg", st.delta_N, b.delta_N_max),
+                                 ("delta_F_deg", st.delta_F, b.delta_F_max)):
+                if v is not None and abs(v) > lim * (1 + 1e-12):
+                    raise ValueError(f"start.state.{name} must lie within phase[0].bounds "
+                                     f"(|value| <= {lim / _DEG:g}), got {v / _DEG:g}")
+            if not b.speed_min <= self.base.speed <= b.speed_max:
+                raise ValueError(f"start.speed must lie in phase[0].bounds [speed_min, "
+                                 f"speed_max] = [{b.speed_min:g}, {b.speed_max:g}] m/s")
+            if st.past is not None:
+                need = 2.0 * self.base.params.L / b.speed_min
+                if st.past[0][0] > -need:
+                    raise ValueError(f"start.past.t_s[0] must be <= {-need:.4g} s (the cavity "
+                                     f"memory 2 L / speed_min), got {st.past[0][0]:g}")
         if self.phases[-1].end_of(1) is None:
             raise ValueError(f"phase[{len(self.phases) - 1}].end.depth must be given in the "
                              f"last phase")
@@ -272,9 +417,7 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
     start = data.get("start", {})
     if not isinstance(start, dict):
         raise ValueError("start must be a table")
-    for key in start:
-        if key not in ("depth", "speed"):
-            raise ValueError(f"unknown key start.{key} (allowed: depth, speed)")
+    start_kw, start_state = _start_from_dict(start)
     solver = data.get("solver", {})
     if not isinstance(solver, dict):
         raise ValueError("solver must be a table")
@@ -293,12 +436,7 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
         except ValueError as exc:
             raise ValueError(f"vehicle: {exc}") from None
         base = replace(base, params=params)
-    kw: dict[str, Any] = {}
-    if "depth" in start:
-        kw["y0"] = -V.real(start["depth"], "start.depth", 0.0, 1.0e4, "m", lo_open=True)
-    if "speed" in start:
-        kw["speed"] = V.real(start["speed"], "start.speed", 0.0, 300.0, "m/s", lo_open=True)
-    base = replace(base, **kw)
+    base = replace(base, **start_kw)
     phases = data.get("phase")
     if not isinstance(phases, list) or not phases:
         raise ValueError("phase: at least one [[phase]] table is needed")
@@ -324,7 +462,8 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
                          time_weight=data.get("time_weight", 1.0),
                          effort_weight=data.get("effort_weight", 0.0),
                          mesh=data.get("mesh", "segments"),
-                         fine_segments=data.get("fine_segments", 8), thrust=thrust)
+                         fine_segments=data.get("fine_segments", 8), thrust=thrust,
+                         start=start_state)
 
 
 def load_spec(path: str | Path) -> ManoeuvreSpec:

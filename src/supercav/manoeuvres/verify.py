@@ -138,6 +138,9 @@ def verify_dive(result, samples: int | None = None, local: bool = True,
     m = cfg.samples if samples is None else samples
     t0, tf = float(sol.t0), float(sol.tf)
     level = level_flight_history(cfg.speed, cfg.y0)
+    given = getattr(result, "past_history", None)  # a manoeuvre's given start and its past
+    if callable(given) and given() is not None:
+        level = given()
     controls = _controls_of(result, t0, tf)
 
     x_col = np.asarray(sol.final_state, dtype=float)[:6]

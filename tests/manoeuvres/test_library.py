@@ -400,6 +400,30 @@ def test_cli_plan_json(tmp_path, capsys):
     assert (out / "trajectory.csv").exists()
 
 
+@pytest.mark.slow
+def test_cli_plan_speed_change_writes_the_thrust(tmp_path, capsys):
+    import csv
+    import json
+
+    from supercav.cli import main
+
+    out = tmp_path / "sc"
+    rc = main(["plan", str(EXAMPLES / "speed_change.toml"), "--out", str(out), "--json"])
+    rec = json.loads(capsys.readouterr().out)
+    assert rc == 0 and rec["status"] == "optimal"
+    assert rec["phases"][0]["end_state"]["thrust_N"] == pytest.approx(2741.38, abs=0.01)
+    assert rec["thrust"]["max_N"] > 6000.0 and rec["thrust"]["trim_N"] == pytest.approx(
+        3520.2, abs=0.1)
+    assert (out / "thrust.png").stat().st_size > 0
+    with open(out / "trajectory.csv") as fh:
+        rows = list(csv.reader(fh))
+    head = rows[0]
+    assert head[-2:] == ["thrust_N", "thrust_rate_N_s"] and all(len(r) == len(head) for r in rows)
+    i = head.index("thrust_N")
+    assert float(rows[1][i]) == pytest.approx(3520.2, abs=0.1)
+    assert float(rows[-1][i]) == pytest.approx(2741.38, abs=0.01)
+
+
 # ---------------------------------------------------------------- contact: no_contact vs planing
 
 @pytest.mark.slow

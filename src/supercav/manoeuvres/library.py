@@ -2,7 +2,8 @@
 
 :func:`build_problem` turns a spec into a TDGPM problem with the dive's dynamics and history
 (``dive._dive_functions``, rate formulation: states ``[x, y, V, Theta, theta, omega, delta_N,
-delta_F]``, controls the deflection rates, thrust at its trim value): one
+delta_F]``, controls the deflection rates, thrust at its trim value — or, with ``[controls]
+thrust``, the thrust as a 9th state driven by its rate, a 3rd control): one
 ``OptimalControlProblem`` per phase, a ``MultiPhaseProblem`` when there are several (the state is
 continuous across a boundary, the delayed cavity reads across it). :func:`plan` solves it in
 stages (coarse global mesh, then a fine one), replays it in the forward simulator

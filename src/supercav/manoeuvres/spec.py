@@ -5,7 +5,10 @@ constraints, and one objective over the whole manoeuvre (issue 11). Read from TO
 Conventions (docs/manoeuvres.md): ``depth`` is metres *below the start point* (positive down,
 ``depth = -10`` is a 10 m climb), ``x`` metres ahead of the start. An end condition is a number
 (fixed), a ``[lo, hi]`` pair (range) or absent (free); the deflections may also be ``"trim"``
-(the start's trim value). Angles are given in degrees (``_deg`` keys), rates in deg/s
+(the start's trim value) or ``"end_trim"`` (the trim at the phase's fixed end speed). The
+start is level trim flight, or a given state with its past (:class:`StartState`); thrust is the
+constant trim thrust or a bounded control with a rate limit (:class:`ThrustControl`). Angles
+are given in degrees (``_deg`` keys), rates in deg/s
 (``_degps``), radians inside. Every bad value raises one ValueError naming its field.
 """
 

@@ -5,7 +5,10 @@ constraints, and one objective over the whole manoeuvre (issue 11). Read from TO
 Conventions (docs/manoeuvres.md): ``depth`` is metres *below the start point* (positive down,
 ``depth = -10`` is a 10 m climb), ``x`` metres ahead of the start. An end condition is a number
 (fixed), a ``[lo, hi]`` pair (range) or absent (free); the deflections may also be ``"trim"``
-(the start's trim value). Angles are given in degrees (``_deg`` keys), rates in deg/s
+(the start's trim value) or ``"end_trim"`` (the trim at the phase's fixed end speed). The
+start is level trim flight, or a given state with its past (:class:`StartState`); thrust is the
+constant trim thrust or a bounded control with a rate limit (:class:`ThrustControl`). Angles
+are given in degrees (``_deg`` keys), rates in deg/s
 (``_degps``), radians inside. Every bad value raises one ValueError naming its field.
 """
 
@@ -20,11 +23,14 @@ from typing import Any
 from .. import _validate as V
 from .config import DiveBounds, DiveConfig, _read_table, config_from_dict
 
-__all__ = ["EndCondition", "PathLimits", "PhaseSpec", "ManoeuvreSpec", "spec_from_dict",
-           "load_spec", "END_KEYS", "OBJECTIVES", "dive_spec"]
+__all__ = ["EndCondition", "PathLimits", "PhaseSpec", "ManoeuvreSpec", "ThrustControl",
+           "StartState",
+           "spec_from_dict", "load_spec", "END_KEYS", "OBJECTIVES", "dive_spec", "THRUST"]
 
 _DEG = math.pi / 180.0
-OBJECTIVES = ("min_time", "min_effort", "mix")
+OBJECTIVES = ("min_time", "min_effort", "mix", "max_final_speed")
+#: state index of the thrust when it is a control ([controls] thrust): after the deflections
+THRUST = 8
 # end-condition key in a file -> (state index, factor to SI, unit shown, range allowed in SI)
 END_KEYS = {
     "x": (0, 1.0, "m", (0.0, 1.0e4)),
@@ -35,26 +41,31 @@ END_KEYS = {
     "omega_degps": (5, _DEG, "deg/s", (-180 * _DEG, 180 * _DEG)),
     "delta_N_deg": (6, _DEG, "deg", (-10 * _DEG, 10 * _DEG)),
     "delta_F_deg": (7, _DEG, "deg", (-10 * _DEG, 10 * _DEG)),
+    "thrust_N": (THRUST, 1.0, "N", (0.0, 1.0e6)),  # only with [controls] thrust
 }
+_TRIMMABLE = (6, 7, THRUST)
 
 
 @dataclass(frozen=True)
 class EndCondition:
     """One end condition in SI: ``lo == hi`` fixed, ``lo < hi`` a range, ``trim`` = the start's
-    trim deflection (deflections only)."""
+    trim value, ``end_trim`` = the level trim at the phase's fixed end speed (deflections and
+    thrust only)."""
 
     lo: float
     hi: float
     trim: bool = False
+    end_trim: bool = False
 
 
 def _end_condition(key: str, value: Any, prefix: str) -> EndCondition:
     idx, factor, unit, (lo, hi) = END_KEYS[key]
     name = prefix + key
-    if value == "trim":
-        if idx < 6:
-            raise ValueError(f"{name}: 'trim' is allowed for delta_N_deg / delta_F_deg only")
-        return EndCondition(0.0, 0.0, trim=True)
+    if value in ("trim", "end_trim"):
+        if idx not in _TRIMMABLE:
+            raise ValueError(f"{name}: {value!r} is allowed for delta_N_deg / delta_F_deg / "
+                             f"thrust_N only")
+        return EndCondition(0.0, 0.0, trim=value == "trim", end_trim=value == "end_trim")
     if isinstance(value, list):
         if len(value) != 2:
             raise ValueError(f"{name} must be a number or a [lo, hi] pair, got {value!r}")
@@ -97,6 +108,162 @@ class PathLimits:
 
 
 @dataclass(frozen=True)
+class ThrustControl:
+    """Thrust as a bounded control with a rate limit (``[controls] thrust``): the thrust T [N]
+    becomes a state between ``min_N`` and ``max_N`` driven by its rate dT/dt [N/s], a control
+    bounded by +-``rate_max_N_s``; it starts at the start's trim thrust. Absent: the paper's
+    constant trim thrust."""
+
+    min_N: float = 0.0
+    max_N: float = 0.0
+    rate_max_N_s: float = 0.0
+
+    def __post_init__(self):
+        V.real(self.min_N, "controls.thrust.min_N", 0.0, 1.0e6, "N")
+        V.real(self.max_N, "controls.thrust.max_N", 0.0, 1.0e6, "N", lo_open=True)
+        V.real(self.rate_max_N_s, "controls.thrust.rate_max_N_s", 0.0, 1.0e8, "N/s",
+               lo_open=True)
+        if self.min_N >= self.max_N:
+            raise ValueError(f"controls.thrust.min_N must be < max_N = {self.max_N:g} N, got "
+                             f"{self.min_N:g}")
+
+
+def _thrust_from_dict(data: Any) -> ThrustControl:
+    if not isinstance(data, dict):
+        raise ValueError("controls.thrust must be a table {min_N = ..., max_N = ..., "
+                         "rate_max_N_s = ...}")
+    keys = ("min_N", "max_N", "rate_max_N_s")
+    for key in data:
+        if key not in keys:
+            raise ValueError(f"unknown key controls.thrust.{key} (allowed: {', '.join(keys)})")
+    for key in ("max_N", "rate_max_N_s"):
+        if key not in data:
+            raise ValueError(f"controls.thrust.{key} must be given (N, N/s)")
+    return ThrustControl(min_N=data.get("min_N", 0.0), max_N=data["max_N"],
+                         rate_max_N_s=data["rate_max_N_s"])
+
+
+@dataclass(frozen=True)
+class StartState:
+    """A given start state (``[start] state``, SI / rad; None = the level trim value; without
+    thrust control a given ``thrust`` is the constant thrust of the whole manoeuvre) and its
+    past (``[start] past``): ``past`` None is the steady straight track through the start point
+    at the start speed, path angle and pitch (omega 0: for a level trim start the trim flight,
+    the default); else samples (t_s, x, depth, V, Theta, theta, omega) with t_s increasing to 0,
+    x / depth relative to the start point (the last sample is the start point), linear between
+    the samples and constant before the first."""
+
+    path_angle: float = 0.0
+    pitch: float = 0.0
+    omega: float = 0.0
+    delta_N: float | None = None
+    delta_F: float | None = None
+    thrust: float | None = None
+    past: tuple[tuple[float, ...], ...] | None = None  # 7 columns, each a tuple over the samples
+
+
+_STATE_KEYS = {"path_angle_deg": ("path_angle", _DEG, "deg", 45.0),
+               "pitch_deg": ("pitch", _DEG, "deg", 45.0),
+               "omega_degps": ("omega", _DEG, "deg/s", 180.0),
+               "delta_N_deg": ("delta_N", _DEG, "deg", 10.0),
+               "delta_F_deg": ("delta_F", _DEG, "deg", 10.0),
+               "thrust_N": ("thrust", 1.0, "N", 1.0e6)}
+_PAST_COLUMNS = ("t_s", "x_m", "depth_m", "speed_mps", "path_angle_deg", "pitch_deg",
+                 "omega_degps")
+
+
+def _past_from_dict(data: Any) -> tuple[tuple[float, ...], ...]:
+    if not isinstance(data, dict):
+        raise ValueError('start.past must be "steady" or a table of samples '
+                         f'({", ".join(_PAST_COLUMNS)})')
+    for key in data:
+        if key not in _PAST_COLUMNS:
+            raise ValueError(f"unknown key start.past.{key} (allowed: "
+                             f"{', '.join(_PAST_COLUMNS)})")
+    for key in _PAST_COLUMNS:
+        if key not in data:
+            raise ValueError(f"start.past.{key} must be given (a list, one value per sample)")
+    n = None
+    cols = []
+    limits = {"t_s": (-10.0, 0.0), "x_m": (-1.0e4, 1.0e4), "depth_m": (-1.0e3, 1.0e3),
+              "speed_mps": (1.0, 300.0), "path_angle_deg": (-45.0, 45.0),
+              "pitch_deg": (-45.0, 45.0), "omega_degps": (-180.0, 180.0)}
+    for key in _PAST_COLUMNS:
+        v = data[key]
+        if not isinstance(v, list) or len(v) < 2:
+            raise ValueError(f"start.past.{key} must be a list of at least two numbers")
+        if n is None:
+            n = len(v)
+        elif len(v) != n:
+            raise ValueError(f"start.past.{key} must have {n} values (as start.past.t_s), got "
+                             f"{len(v)}")
+        lo, hi = limits[key]
+        unit = {"t_s": "s", "x_m": "m", "depth_m": "m", "speed_mps": "m/s",
+                "omega_degps": "deg/s"}.get(key, "deg")
+        col = [V.real(x, f"start.past.{key}[{j}]", lo, hi, unit) for j, x in enumerate(v)]
+        factor = _DEG if key.endswith(("_deg", "_degps")) else 1.0
+        cols.append(tuple(c * factor for c in col))
+    t = cols[0]
+    for j in range(1, len(t)):
+        if t[j] <= t[j - 1]:
+            raise ValueError(f"start.past.t_s[{j}] must be > start.past.t_s[{j - 1}] (times "
+                             f"strictly increasing), got {t[j]:g} after {t[j - 1]:g}")
+    if t[-1] != 0.0:
+        raise ValueError(f"start.past.t_s[{len(t) - 1}] (the last sample) must be 0 (the start), "
+                         f"got {t[-1]:g}")
+    # the start point is the last sample: x and depth relative to it
+    cols[1] = tuple(x - cols[1][-1] for x in cols[1])
+    cols[2] = tuple(d - cols[2][-1] for d in cols[2])
+    return tuple(cols)
+
+
+def _start_from_dict(start: dict) -> tuple[dict, StartState | None]:
+    """(DiveConfig keywords, StartState or None) of the [start] table."""
+    for key in start:
+        if key not in ("depth", "speed", "state", "past"):
+            raise ValueError(f"unknown key start.{key} (allowed: depth, speed, state, past)")
+    kw: dict[str, Any] = {}
+    if "depth" in start:
+        kw["y0"] = -V.real(start["depth"], "start.depth", 0.0, 1.0e4, "m", lo_open=True)
+    if "speed" in start:
+        kw["speed"] = V.real(start["speed"], "start.speed", 0.0, 300.0, "m/s", lo_open=True)
+    if "state" not in start and "past" not in start:
+        return kw, None
+    state = start.get("state", {})
+    if not isinstance(state, dict):
+        raise ValueError("start.state must be a table (path_angle_deg, pitch_deg, omega_degps, "
+                         "delta_N_deg, delta_F_deg, thrust_N)")
+    st: dict[str, Any] = {}
+    for key, value in state.items():
+        if key not in _STATE_KEYS:
+            bare = {"path_angle": "path_angle_deg", "pitch": "pitch_deg", "omega": "omega_degps",
+                    "delta_N": "delta_N_deg", "delta_F": "delta_F_deg"}.get(key)
+            hint = f" (angles in degrees: use start.state.{bare})" if bare else ""
+            extra = (" (the start speed is start.speed, the depth start.depth)"
+                     if key in ("speed", "depth", "x") else "")
+            raise ValueError(f"unknown key start.state.{key} (allowed: "
+                             f"{', '.join(_STATE_KEYS)}){hint}{extra}")
+        name, factor, unit, lim = _STATE_KEYS[key]
+        lo = 0.0 if key == "thrust_N" else -lim
+        st[name] = V.real(value, f"start.state.{key}", lo, lim, unit) * factor
+    past = start.get("past", "steady")
+    if past == "steady":
+        return kw, StartState(**st)
+    cols = _past_from_dict(past)
+    for key in ("path_angle_deg", "pitch_deg", "omega_degps"):
+        if key in state:
+            raise ValueError(f"start.state.{key} is given by the last sample of start.past "
+                             f"(remove one of them)")
+    v_end = cols[3][-1]
+    if "speed" in kw and abs(kw["speed"] - v_end) > 1e-9 * v_end:
+        raise ValueError(f"start.speed must equal the last sample of start.past.speed_mps "
+                         f"({v_end:g} m/s), got {kw['speed']:g}")
+    kw["speed"] = v_end
+    st.update(path_angle=cols[4][-1], pitch=cols[5][-1], omega=cols[6][-1])
+    return kw, StartState(past=cols, **st)
+
+
+@dataclass(frozen=True)
 class PhaseSpec:
     """One phase: end conditions (state index -> EndCondition), bounds, path constraints."""
 
@@ -129,6 +296,8 @@ class ManoeuvreSpec:
     effort_weight: float = 0.0
     mesh: str = "segments"
     fine_segments: int = 8
+    thrust: ThrustControl | None = None  # None: the paper's constant trim thrust
+    start: StartState | None = None  # None: level trim flight at base.y0, base.speed
 
     def __post_init__(self):
         V.integer(self.fine_segments, "fine_segments", 1, 24)
@@ -142,12 +311,57 @@ class ManoeuvreSpec:
             tw, ew = 1.0, 0.0
         elif self.objective == "min_effort":
             tw, ew = 0.0, 1.0
+        elif self.objective == "max_final_speed":
+            tw, ew = 0.0, 0.0
+            c = self.phases[-1].end_of(2)
+            if c is not None and c.lo == c.hi:
+                raise ValueError(f"objective = 'max_final_speed' needs a free or bounded final "
+                                 f"speed, but phase[{len(self.phases) - 1}].end.speed is fixed")
         elif tw + ew <= 0.0:
             raise ValueError("time_weight + effort_weight must be > 0 for objective = 'mix'")
         object.__setattr__(self, "time_weight", tw)
         object.__setattr__(self, "effort_weight", ew)
         if self.base.formulation != "rate":
             raise ValueError("formulation must be 'rate' in a manoeuvre spec")
+        for k, ph in enumerate(self.phases):
+            if self.thrust is None and ph.end_of(THRUST) is not None:
+                raise ValueError(f"phase[{k}].end.thrust_N needs thrust as a control "
+                                 f"([controls] thrust = {{min_N, max_N, rate_max_N_s}})")
+            if self.thrust is not None:
+                c = ph.end_of(THRUST)
+                if c is not None and not (c.trim or c.end_trim) and not (
+                        self.thrust.min_N <= c.lo and c.hi <= self.thrust.max_N):
+                    raise ValueError(f"phase[{k}].end.thrust_N must lie in [controls.thrust."
+                                     f"min_N, max_N] = [{self.thrust.min_N:g}, "
+                                     f"{self.thrust.max_N:g}] N")
+            if any(c.end_trim for _, c in ph.end):
+                c = ph.end_of(2)
+                if c is None or c.lo != c.hi:
+                    raise ValueError(f"phase[{k}].end: 'end_trim' needs a fixed end speed "
+                                     f"(phase[{k}].end.speed = a number)")
+        st = self.start
+        if st is not None and st.thrust is not None and self.thrust is not None:
+            if not self.thrust.min_N <= st.thrust <= self.thrust.max_N:
+                raise ValueError(f"start.state.thrust_N must lie in [controls.thrust.min_N, "
+                                 f"max_N] = [{self.thrust.min_N:g}, {self.thrust.max_N:g}] N")
+        if st is not None:
+            b = self.phases[0].bounds
+            for name, v, lim in (("path_angle_deg", st.path_angle, b.pitch_max),
+                                 ("pitch_deg", st.pitch, b.pitch_max),
+                                 ("omega_degps", st.omega, b.omega_max),
+                                 ("delta_N_deg", st.delta_N, b.delta_N_max),
+                                 ("delta_F_deg", st.delta_F, b.delta_F_max)):
+                if v is not None and abs(v) > lim * (1 + 1e-12):
+                    raise ValueError(f"start.state.{name} must lie within phase[0].bounds "
+                                     f"(|value| <= {lim / _DEG:g}), got {v / _DEG:g}")
+            if not b.speed_min <= self.base.speed <= b.speed_max:
+                raise ValueError(f"start.speed must lie in phase[0].bounds [speed_min, "
+                                 f"speed_max] = [{b.speed_min:g}, {b.speed_max:g}] m/s")
+            if st.past is not None:
+                need = 2.0 * self.base.params.L / b.speed_min
+                if st.past[0][0] > -need:
+                    raise ValueError(f"start.past.t_s[0] must be <= {-need:.4g} s (the cavity "
+                                     f"memory 2 L / speed_min), got {st.past[0][0]:g}")
         if self.phases[-1].end_of(1) is None:
             raise ValueError(f"phase[{len(self.phases) - 1}].end.depth must be given in the "
                              f"last phase")
@@ -156,7 +370,7 @@ class ManoeuvreSpec:
 _PHASE_KEYS = ("end", "bounds", "path")
 _PATH_KEYS = ("floor", "ceiling", "h0_max")
 _TOP_KEYS = ("name", "objective", "time_weight", "effort_weight", "mesh", "fine_segments",
-             "vehicle", "start", "solver", "phase")
+             "vehicle", "start", "solver", "phase", "controls")
 
 
 def _phase_from_dict(data: Any, k: int, base_bounds: DiveBounds) -> PhaseSpec:
@@ -206,9 +420,7 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
     start = data.get("start", {})
     if not isinstance(start, dict):
         raise ValueError("start must be a table")
-    for key in start:
-        if key not in ("depth", "speed"):
-            raise ValueError(f"unknown key start.{key} (allowed: depth, speed)")
+    start_kw, start_state = _start_from_dict(start)
     solver = data.get("solver", {})
     if not isinstance(solver, dict):
         raise ValueError("solver must be a table")
@@ -227,12 +439,7 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
         except ValueError as exc:
             raise ValueError(f"vehicle: {exc}") from None
         base = replace(base, params=params)
-    kw: dict[str, Any] = {}
-    if "depth" in start:
-        kw["y0"] = -V.real(start["depth"], "start.depth", 0.0, 1.0e4, "m", lo_open=True)
-    if "speed" in start:
-        kw["speed"] = V.real(start["speed"], "start.speed", 0.0, 300.0, "m/s", lo_open=True)
-    base = replace(base, **kw)
+    base = replace(base, **start_kw)
     phases = data.get("phase")
     if not isinstance(phases, list) or not phases:
         raise ValueError("phase: at least one [[phase]] table is needed")
@@ -246,12 +453,20 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
     nm = data.get("name", name)
     if not isinstance(nm, str):
         raise ValueError("name must be a string")
+    controls = data.get("controls", {})
+    if not isinstance(controls, dict):
+        raise ValueError("controls must be a table")
+    for key in controls:
+        if key != "thrust":
+            raise ValueError(f"unknown key controls.{key} (allowed: thrust)")
+    thrust = _thrust_from_dict(controls["thrust"]) if "thrust" in controls else None
     return ManoeuvreSpec(name=nm, phases=ph, base=base,
                          objective=data.get("objective", "min_time"),
                          time_weight=data.get("time_weight", 1.0),
                          effort_weight=data.get("effort_weight", 0.0),
                          mesh=data.get("mesh", "segments"),
-                         fine_segments=data.get("fine_segments", 8))
+                         fine_segments=data.get("fine_segments", 8), thrust=thrust,
+                         start=start_state)
 
 
 def load_spec(path: str | Path) -> ManoeuvreSpec:

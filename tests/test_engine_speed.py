@@ -197,11 +197,10 @@ def test_dive_same_optimum_with_compiled_kernels(cache, monkeypatch):
     asserted to 1e-12), and a re-solve for another depth the same as the SX planner's."""
     from supercav.manoeuvres.dive import DiveConfig, DivePlanner
 
-    cfg = DiveConfig(depth=10.0, nodes=(5,))
     out = {}
-    for jit in ("0", "1"):
-        monkeypatch.setenv("SUPERCAV_JIT", jit)
-        planner = DivePlanner(cfg)
+    for jit in ("0", "1"):  # "1": by the config key jit = true (the environment says off)
+        monkeypatch.setenv("SUPERCAV_JIT", "0")
+        planner = DivePlanner(DiveConfig(depth=10.0, nodes=(5,), jit=jit == "1"))
         out[jit] = (planner.solvers[0].transcription.nlp.n_compiled,
                     planner.solve(), planner.solve(depth=15.0))
     assert out["0"][0] == 0 and out["1"][0] > 0
@@ -210,3 +209,12 @@ def test_dive_same_optimum_with_compiled_kernels(cache, monkeypatch):
         assert a.success and b.success
         assert b.solution.tf == pytest.approx(a.solution.tf, rel=1e-12)
         assert b.solution.iterations == a.solution.iterations
+
+
+def test_jit_config_key_is_validated():
+    from supercav.manoeuvres.config import DiveConfig, config_from_dict
+
+    assert DiveConfig().jit is False and config_from_dict({"jit": True}).jit is True
+    for bad in (1, "yes", None):
+        with pytest.raises(ValueError, match="jit must be true or false"):
+            config_from_dict({"jit": bad})

@@ -266,7 +266,8 @@ def _dive_config(args: argparse.Namespace) -> Any:
             cfg = dataclasses.replace(cfg, params=_load_vehicle(args.vehicle))
         except ValueError as exc:
             raise CliError(f"--vehicle: {exc}") from None
-    for key in ("depth", "nodes", "samples", "formulation", "cavity", "mesh", "tolerance"):
+    for key in ("depth", "nodes", "samples", "formulation", "cavity", "mesh", "tolerance",
+                "jit"):
         value = getattr(args, key)
         if value is not None:
             try:
@@ -866,6 +867,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tolerance", metavar="TOL", default=None,
                    type=_number(0.0, 0.1, "", lo_open=True),
                    help=f"--mesh auto: relative error per segment (default {d.tolerance:g})")
+    p.add_argument("--jit", action="store_true", default=None,
+                   help="compiled kernels: C by the system compiler, cached under "
+                        "~/.cache/supercav/kernels (the first use compiles for ~20 s; later "
+                        "solves are about 2x faster; same optimum; default off, or the "
+                        "environment variable SUPERCAV_JIT=1)")
     p.add_argument("--config", metavar="FILE.toml",
                    help="dive configuration TOML (DiveConfig keys, [bounds] with NAME_deg for "
                         "angles, [ipopt] options); explicit options above override it "

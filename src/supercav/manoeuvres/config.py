@@ -190,6 +190,11 @@ class DiveConfig:
     tolerance: float = _spec(5.0e-3, "-", 0.0, 0.1, lo_open=True,
                              doc="mesh = 'auto': relative error per segment and relative "
                                  "between-node bound violation to reach")
+    jit: bool = _spec(False, "", choices=(False, True),
+                      doc="true: compiled kernels (C by the system compiler, cached under "
+                          "~/.cache/supercav/kernels; the first use compiles for ~20 s; "
+                          "docs/tdgpm.md); false: the environment variable SUPERCAV_JIT decides "
+                          "(default off)")
     ipopt_options: tuple[tuple[str, Any], ...] = ()
     acceptance: ReplayThresholds = field(default_factory=ReplayThresholds)
 
@@ -225,6 +230,8 @@ class DiveConfig:
         V.choice(self.cavity, "cavity", _CAVITIES)
         V.choice(self.guess, "guess", _GUESSES)
         V.choice(self.mesh, "mesh", _MESHES)
+        if not isinstance(self.jit, bool):
+            raise ValueError(f"jit must be true or false, got {self.jit!r}")
         for name, cls in (("bounds", DiveBounds), ("params", VehicleParams),
                           ("acceptance", ReplayThresholds)):
             if not isinstance(getattr(self, name), cls):
@@ -389,6 +396,8 @@ def _default_text(f, factor: float) -> str:
         return ""
     if d is None:
         return "unset"
+    if isinstance(d, bool):
+        return "true" if d else "false"
     if isinstance(d, tuple):
         return "[" + ", ".join(f"{x / factor:g}" if isinstance(x, float) else str(x)
                                for x in d) + "]"
@@ -399,6 +408,8 @@ def _default_text(f, factor: float) -> str:
 
 def _range_text(f, factor: float) -> str:
     m = f.metadata
+    if m.get("choices") == (False, True):
+        return "true or false"
     if m.get("choices"):
         return "one of " + ", ".join(f"'{c}'" for c in m["choices"])
     if m.get("lo") is None and m.get("hi") is None:

@@ -342,18 +342,19 @@ class DivePlanner:
         self.problem = dive_problem(cfg, tr)
         options = dict(cfg.ipopt_options) or None
         guess = initial_guess(cfg, tr)
+        jit = True if cfg.jit else None  # None: the environment variable SUPERCAV_JIT decides
         self.solvers = []
         # mesh = "auto": only the first stage is a fixed mesh; the adaptive loop follows it
         for k, n in enumerate(cfg.nodes if cfg.mesh == "paper" else cfg.nodes[:1]):
             pk = dive_parameters(cfg, tr, k)
             self.solvers.append(Solver(self.problem, n, guess=guess, options=options,
-                                       parameters=pk))
+                                       parameters=pk, jit=jit))
         self._warmup = None
         if cfg.guess == "straight" and cfg.cavity == "delayed":
             q = replace(cfg, cavity="quasi-steady")
             self._warmup = Solver(dive_problem(q, tr, 0), cfg.nodes[0],
                                   guess=initial_guess(q, tr), options=options,
-                                  parameters=dive_parameters(q, tr, 0))
+                                  parameters=dive_parameters(q, tr, 0), jit=jit)
         self.build_time = time.perf_counter() - tic
 
     def trim(self, speed: float):
@@ -438,7 +439,7 @@ class DivePlanner:
                      parameters=dive_parameters(cfg, tr, len(cfg.contact_width)),
                      initial_mesh=Mesh(breaks=np.linspace(0.0, 1.0, 9), nodes=5),
                      bound_points=AUTO_BOUND_POINTS, check_controls=cfg.formulation == "box",
-                     max_iterations=AUTO_MAX_ITERATIONS)
+                     max_iterations=AUTO_MAX_ITERATIONS, jit=True if cfg.jit else None)
 
 
 def solve_dive(config: DiveConfig | None = None, trim_result=None) -> DiveResult:

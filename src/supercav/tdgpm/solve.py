@@ -444,22 +444,20 @@ def solve(ocp, mesh=20, guess=None, options: dict | None = None,
         (x_phys = scale * x_nlp); defaults from the problem's bounds and boundary values.
     parameters : values of the problem's runtime parameters (defaults from the problem).
     bound_points : state bounds also at this many equally spaced points inside every segment.
-    jit : compiled kernels (see :class:`Solver`; None: SUPERCAV_JIT, default off). With
-        ``mesh="auto"`` only the environment variable decides (``jit`` is a ValueError).
+    jit : compiled kernels (see :class:`Solver`; None: SUPERCAV_JIT, default off); with
+        ``mesh="auto"`` every mesh iteration's solver.
 
     Never raises for non-convergence: check ``Solution.success`` / ``status``.
     """
     if isinstance(mesh, str):
         if mesh != "auto":
             raise ValueError(f"mesh must be a Mesh, an int N >= 1 or 'auto', got {mesh!r}")
-        if jit is not None:
-            raise ValueError("jit: with mesh='auto' set the environment variable SUPERCAV_JIT "
-                             "instead (the adaptive loop builds its own solvers)")
         from .adaptive import adaptive_solve
 
         res = adaptive_solve(ocp, tolerance=1e-6 if tolerance is None else tolerance,
                              guess=guess, options=options, scaling=scaling,
-                             parameters=parameters, bound_points=bound_points, **adaptive)
+                             parameters=parameters, bound_points=bound_points, jit=jit,
+                             **adaptive)
         sol = res.solution
         status = sol.status if res.success or not sol.success else "Mesh_Tolerance_Not_Met"
         return replace(sol, success=bool(res.success), status=status,

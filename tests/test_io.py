@@ -86,3 +86,26 @@ def test_rows_generator_failing_midway_leaves_nothing(tmp_path):
 def test_missing_directory_is_value_error(tmp_path):
     with pytest.raises(ValueError, match="does not exist"):
         write_text_atomic(tmp_path / "nope" / "f.txt", "x")
+
+
+def test_a_zombie_writer_counts_as_dead():
+    """A killed writer whose parent died too is a zombie until reaped: kill(pid, 0) succeeds on
+    it, but its temporary files are stale (tests/test_kill.py saw one left behind)."""
+    import os
+    import subprocess
+    import time
+    from pathlib import Path
+
+    from supercav.io import pid_alive
+
+    assert pid_alive(os.getpid())
+    child = subprocess.Popen(["true"])
+    stat = Path(f"/proc/{child.pid}/stat")
+    for _ in range(200):  # until it has exited (not reaped: a zombie)
+        if stat.read_text().rsplit(")", 1)[-1].split()[0] == "Z":
+            break
+        time.sleep(0.01)
+    os.kill(child.pid, 0)  # still "exists" for kill
+    assert not pid_alive(child.pid)
+    child.wait()
+    assert not pid_alive(child.pid)

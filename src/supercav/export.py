@@ -31,6 +31,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from .io import pid_alive as _pid_alive
 from .io import write_csv_atomic, write_json_atomic, write_text_atomic
 
 __all__ = ["check_target", "write_set", "read_set", "verify_set", "clean_stale", "sha256_file",
@@ -52,16 +53,6 @@ def sha256_file(path: str | os.PathLike[str]) -> str:
         for block in iter(lambda: fh.read(1 << 16), b""):
             h.update(block)
     return h.hexdigest()
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _tmp_prefix(target: Path) -> str:

@@ -27,6 +27,26 @@ from typing import Any
 __all__ = ["write_text_atomic", "write_json_atomic", "write_csv_atomic"]
 
 
+def pid_alive(pid: int) -> bool:
+    """The process exists and is not a zombie (a killed writer whose parent died too stays a
+    zombie until its new parent reaps it, and kill(pid, 0) still succeeds on it)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    if not Path("/proc/self/stat").exists():
+        return True  # no /proc (not Linux): trust kill(pid, 0)
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False  # gone in between
+    except OSError:
+        return True
+    return stat.rsplit(")", 1)[-1].split()[:1] != ["Z"]
+
+
 def _clean_stale(directory: Path, name: str) -> None:
     """Remove ``.<name>.<pid>.*.tmp`` files left by a killed writer (its process is dead)."""
     prefix = f".{name}."
@@ -34,13 +54,8 @@ def _clean_stale(directory: Path, name: str) -> None:
         pid = entry.name[len(prefix):].split(".", 1)[0]
         if not pid.isdigit() or int(pid) == os.getpid():
             continue
-        try:
-            os.kill(int(pid), 0)
+        if pid_alive(int(pid)):
             continue  # alive: another writer
-        except ProcessLookupError:
-            pass
-        except PermissionError:
-            continue
         try:
             entry.unlink()
         except OSError:

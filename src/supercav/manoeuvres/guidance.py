@@ -172,8 +172,12 @@ class GuidanceConfig:
     time_tol: float = 0.03  # relative to the nominal optimum
     max_time_factor: float = 1.5  # the loop gives up after this x the nominal time
     ipopt_tol: float = 1e-4  # measured: median 5 IPOPT iterations per step against 8 at 1e-6
-    bias_gain: float = 0.0  # gain of the acceleration-bias estimator (0: off, the default)
-    bias_time_s: float = 0.25  # s, the bias acts on the horizon with weight exp(-t / this)
+    # model correction estimated from the loop's own prediction errors (docs/guidance.md):
+    # "affine" (V', Theta', omega' += b + a alpha), "bias" (+= b) or "none"
+    correction: str = "affine"
+    correction_forgetting: float = 0.9  # per control period, of the recursive least squares
+    # s, the correction acts on the horizon with weight exp(-t / this) (None: constant)
+    bias_time_s: float | None = None
     # s, IPOPT CPU cap of one in-flight solve attempt (None: none; a cap of 0.25 s made the
     # acceptance case fail 44 of 65 steps on the shared machine: failures cascade)
     max_solve_cpu_s: float | None = None
@@ -231,8 +235,12 @@ class GuidanceConfig:
         if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or \
                 not 1 <= self.max_iter <= 10000:
             raise ValueError(f"max_iter: must be an integer in [1, 10000], got {self.max_iter!r}")
-        _finite(self.bias_gain, "bias_gain", 0.0, 1.0)
-        _finite(self.bias_time_s, "bias_time_s", 0.0, 100.0, lo_open=True)
+        if self.correction not in ("affine", "bias", "none"):
+            raise ValueError(f"correction: must be 'affine', 'bias' or 'none', "
+                             f"got {self.correction!r}")
+        _finite(self.correction_forgetting, "correction_forgetting", 0.5, 1.0)
+        if self.bias_time_s is not None:
+            _finite(self.bias_time_s, "bias_time_s", 0.0, 100.0, lo_open=True)
         if self.max_solve_cpu_s is not None:
             _finite(self.max_solve_cpu_s, "max_solve_cpu_s", 0.0, 60.0, lo_open=True)
 
@@ -350,7 +358,7 @@ class RecedingHorizon:
     def __init__(self, config: DiveConfig, trim_result, nominal: DiveResult, nodes=12,
                  history_degree: int = 6, cavity: str | None = None, tol: float = 1e-6,
                  breaks=(0.0, 1.0), bound_points: int = 0, max_cpu_s: float | None = None,
-                 bias_time: float = 0.25, max_iter: int = 60):
+                 bias_time: float | None = None, max_iter: int = 60):
         if config.formulation != "rate":
             raise ValueError("formulation: guidance needs the rate formulation (continuous "
                              "deflections)")
@@ -364,13 +372,16 @@ class RecedingHorizon:
         dive_dynamics, _ = _dive_functions(cfg)
 
         def dynamics(t, x, u, past, p):
-            # the dive's dynamics plus the estimated acceleration biases of the plant (offset-free
-            # receding horizon: what the model misses, measured as the prediction error)
+            # the dive's dynamics plus the estimated model correction (offset-free receding
+            # horizon, docs/guidance.md): z' += b_z + a_z alpha for z = V, Theta, omega,
+            # alpha = theta - Theta; the coefficients are estimated by the loop from its own
+            # prediction errors (_ModelCorrection)
             f = list(dive_dynamics(t, x, u, past, p))
-            w = ca.exp(-t / bias_time)  # the estimate is trusted near "now" only
-            f[2] = f[2] + w * p["bias_V"]
-            f[3] = f[3] + w * p["bias_Theta"]
-            f[5] = f[5] + w * p["bias_omega"]
+            w = 1.0 if bias_time is None else ca.exp(-t / bias_time)
+            alpha = x[4] - x[3] + x[7]  # the fins' geometric incidence alpha + delta_F
+            f[2] = f[2] + w * (p["bias_V"] + p["slope_V"] * alpha)
+            f[3] = f[3] + w * (p["bias_Theta"] + p["slope_Theta"] * alpha)
+            f[5] = f[5] + w * (p["bias_omega"] + p["slope_omega"] * alpha)
             return f
         H = self.H
         y0, depth = cfg.y0, cfg.depth
@@ -389,7 +400,8 @@ class RecedingHorizon:
                          "delta_N_max": b.delta_N_max, "delta_F_max": b.delta_F_max,
                          "rate_N_max": b.rate_N_max, "rate_F_max": b.rate_F_max,
                          "speed": cfg.speed, "alpha_excess": 0.0,
-                         "bias_V": 0.0, "bias_Theta": 0.0, "bias_omega": 0.0})
+                         "bias_V": 0.0, "bias_Theta": 0.0, "bias_omega": 0.0,
+                         "slope_V": 0.0, "slope_Theta": 0.0, "slope_omega": 0.0})
 
         def history(s, p):
             tau = ca.fmax(ca.fmin(2.0 * s / H + 1.0, 1.0), -1.0)
@@ -456,11 +468,13 @@ class RecedingHorizon:
         vals = np.array([[float(v) for v in np.broadcast_to(h(si), (6,))] for si in s])
         return self.fit_past(vals)
 
-    def parameters(self, state8, coefs, bias=(0.0, 0.0, 0.0)) -> dict:
+    def parameters(self, state8, coefs, bias=(0.0, 0.0, 0.0), slope=(0.0, 0.0, 0.0)) -> dict:
         """The parameter mapping for the state now (8 values, x relative), the past and the
-        acceleration biases (V' [m/s^2], Theta' [rad/s], omega' [rad/s^2])."""
+        model correction: biases (V' [m/s^2], Theta' [rad/s], omega' [rad/s^2]) and slopes in
+        the angle of attack (Theta' [1/s], omega' [1/s^2] per rad)."""
         p = dict(getattr(self, "defaults", {}))
         p["bias_V"], p["bias_Theta"], p["bias_omega"] = (float(v) for v in bias)
+        p["slope_V"], p["slope_Theta"], p["slope_omega"] = (float(v) for v in slope)
         for i in range(8):
             p[f"x0_{i}"] = float(state8[i])
         for i in range(6):
@@ -537,6 +551,50 @@ class RecedingHorizon:
 # --------------------------------------------------------------------------------------------
 # The loop
 # --------------------------------------------------------------------------------------------
+class _ModelCorrection:
+    """Recursive least squares (forgetting factor ``lam`` per sample) of the model correction
+    z' += b_z + a_z alpha, z = (V, Theta, omega), from one sample per converged period:
+    regressor (1, alpha / alpha_max) at the plan's mean angle of attack over the period, target
+    the correction the plan used plus its prediction error / period. ``mode`` "bias" fits b
+    only, "none" nothing. The covariance is capped (no wind-up while alpha sits still)."""
+
+    P0 = 10.0  # initial covariance (normalised regressor): the first samples dominate the prior
+
+    def __init__(self, mode: str, lam: float, alpha_scale: float):
+        self.mode, self.lam, self.scale = mode, float(lam), float(alpha_scale)
+        k = 2 if mode == "affine" else 1
+        self.theta = np.zeros((k, 3))
+        self.P = np.eye(k) * self.P0
+        self.samples = 0
+
+    def _phi(self, alpha: float) -> np.ndarray:
+        return np.array([1.0, alpha / self.scale]) if self.mode == "affine" else np.ones(1)
+
+    def value(self, alpha: float) -> np.ndarray:
+        """The correction (V' [m/s^2], Theta' [rad/s], omega' [rad/s^2]) at ``alpha``."""
+        return self._phi(alpha) @ self.theta
+
+    def update(self, alpha: float, error_rate) -> None:
+        """One sample: the plan's prediction error / period (3 values) at mean alpha."""
+        if self.mode == "none":
+            return
+        phi = self._phi(alpha)
+        Pphi = self.P @ phi
+        k = Pphi / (self.lam + phi @ Pphi)
+        self.theta = self.theta + np.outer(k, np.asarray(error_rate, dtype=float))
+        self.P = (self.P - np.outer(k, Pphi)) / self.lam
+        tr = np.trace(self.P)
+        if tr > self.P0 * self.P.shape[0]:
+            self.P *= self.P0 * self.P.shape[0] / tr
+        self.samples += 1
+
+    def coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        """(biases b (3), slopes a per rad of alpha (3)) for :meth:`RecedingHorizon.parameters`."""
+        b = self.theta[0]
+        a = self.theta[1] / self.scale if self.mode == "affine" else np.zeros(3)
+        return b, a
+
+
 @dataclass(frozen=True)
 class StepRecord:
     """One control period: start time [s], solve time [s], IPOPT iterations and status, whether
@@ -737,7 +795,7 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
     plan_t0 = 0.0
     last_ok = None  # the last converged solution (warm start)
     last_ok_t0 = 0.0
-    bias = np.zeros(3)
+    corr = _ModelCorrection(g.correction, g.correction_forgetting, dive.bounds.alpha_max)
     t, hist, x_now = 0.0, history0, x0.copy()
     ts, xs, us, hs = [], [], [], []
     steps: list[StepRecord] = []
@@ -757,12 +815,15 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                                     for v in history0.fn(s_fit)])
         past[:, 0] -= x_now[0]
         state8 = horizon.clip_state(np.concatenate([x_meas, u_cmd]))
-        # bias estimate: the last plan's prediction error over the last period, integrated
+        # model correction: the last plan's prediction error over the last period
         if plan is not None and steps and steps[-1].success and t > plan_t0:
-            pred = np.asarray(plan.state(t - plan_t0), dtype=float).reshape(-1)
-            err = (x_meas[[2, 3, 5]] - pred[[2, 3, 5]]) / (t - plan_t0)
-            bias = bias + g.bias_gain * err
-        p = horizon.parameters(state8, horizon.fit_past(past), bias)
+            dt = t - plan_t0
+            pred = np.asarray(plan.state(np.array([0.25, 0.5, 0.75, 1.0]) * dt),
+                              dtype=float).reshape(-1, 8)
+            alpha_mean = float(np.mean(pred[:3, 4] - pred[:3, 3] + pred[:3, 7]))
+            err = (x_meas[[2, 3, 5]] - pred[-1, [2, 3, 5]]) / dt
+            corr.update(alpha_mean, err)
+        p = horizon.parameters(state8, horizon.fit_past(past), *corr.coefficients())
         guess = None
         if last_ok is not None:
             guess = horizon.shifted(last_ok, t - last_ok_t0, p) or last_ok

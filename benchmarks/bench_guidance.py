@@ -1,14 +1,21 @@
 """Benchmark: per-step solve time of the receding-horizon guidance (supercav.manoeuvres.guidance).
 
 Runs the closed loop of the 20 m dive in a perturbed plant (default: mass +5 %, sigma +10 %,
-0.3 m off depth, the issue's acceptance case) at the default horizon mesh, and, as the baseline
-in the same run, at a one-segment horizon with N = 20 nodes (the dive's own final mesh). Reports
-per step (in-flight steps; the pre-launch plan made while the vehicle still flies level is
-reported apart): median, 95th percentile and max wall-clock solve time [ms], median IPOPT
-iterations, failed steps; and the loop's end errors and time.
+0.3 m off depth, the issue's acceptance case) at the default horizon mesh and reports per
+in-flight step (the pre-launch plan, made while the vehicle still flies level, is reported
+apart): median, 95th percentile and max solve time [ms], wall clock AND CPU (process) time --
+the machine is shared, so the CPU time is the number to compare with the target --, median IPOPT
+iterations, failed steps, and the loop's end errors and time.
+
+Baseline in the same run: the same case flown by the code of another git revision
+(``--baseline-rev``; default ``git merge-base HEAD main``, the code this branch started from),
+extracted with ``git archive`` into a temporary directory and run in a subprocess (wall clock
+only when that code predates the CPU-time field). ``--mesh-baseline`` also flies a one-segment horizon
+with N = 20 nodes (the dive's own final mesh) with the current code.
 
 Run with one core: ``OMP_NUM_THREADS=1 python benchmarks/bench_guidance.py [--case offset]
-[--no-baseline] [--json]``. Target (issue 9): median <= 50 ms, max <= 200 ms.
+[--baseline-rev REV | --no-baseline] [--mesh-baseline] [--json]``.
+Target (issue 9): median <= 50 ms, max <= 200 ms per step.
 """
 
 from __future__ import annotations
@@ -16,12 +23,18 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
+import tarfile
+import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+ROOT = Path(__file__).resolve().parents[1]
+if not os.environ.get("SUPERCAV_BENCH_CHILD"):  # a baseline child runs the code of PYTHONPATH
+    sys.path.insert(0, str(ROOT / "src"))
 
 from supercav.manoeuvres.dive import DiveConfig, DivePlanner  # noqa: E402
 from supercav.manoeuvres.guidance import GuidanceConfig, run_guidance  # noqa: E402
@@ -32,50 +45,81 @@ CASES = {
 }
 
 
+def _q(a) -> dict:
+    a = np.asarray(a, dtype=float) * 1e3
+    if not a.size or np.all(np.isnan(a)):
+        return {"median": None, "p95": None, "max": None}
+    return {"median": round(float(np.median(a))), "p95": round(float(np.percentile(a, 95))),
+            "max": round(float(np.max(a)))}
+
+
 def _row(name: str, r) -> dict:
-    st = r.solve_times[1:] * 1e3
+    wall = r.solve_times[1:]
+    cpu = np.array([getattr(s, "solve_cpu_s", float("nan")) for s in r.steps[1:]])
     its = [s.iterations for s in r.steps[1:]]
     s = r.summary()
-    return {"mesh": name, "steps": len(st), "failed": s["failed_steps"],
+    return {"mesh": name, "steps": len(wall), "failed": s["failed_steps"],
             "prelaunch_ms": round(float(r.solve_times[0] * 1e3)),
-            "median_ms": round(float(np.median(st))), "p95_ms": round(float(np.percentile(st, 95))),
-            "max_ms": round(float(np.max(st))), "median_iterations": float(np.median(its)),
-            "status": s["status"], "time_ratio": round(s["time_ratio"], 4),
+            "wall_ms": _q(wall), "cpu_ms": _q(cpu),
+            "median_iterations": float(np.median(its)), "max_iterations": int(np.max(its)),
+            "status": s["status"], "final_time_s": round(s["final_time_s"], 4),
+            "time_ratio": round(s["time_ratio"], 4),
             "depth_error_m": round(s["depth_error_m"], 4),
             "pitch_error_deg": round(s["pitch_error_deg"], 3),
+            "deflection_error_deg": round(s["deflection_error_deg"], 3),
             "open_loop_depth_error_m": round(s["open_loop"]["depth_error_m"], 3)}
+
+
+def _baseline(rev: str, case: str) -> dict:
+    """The same case with the code of git revision ``rev`` (subprocess, temp dir)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        arc = Path(tmp) / "src.tar"
+        subprocess.run(["git", "-C", str(ROOT), "archive", "-o", str(arc), rev, "src"],
+                       check=True)
+        with tarfile.open(arc) as tf:
+            tf.extractall(tmp, filter="data")
+        env = dict(os.environ, PYTHONPATH=str(Path(tmp) / "src"), SUPERCAV_BENCH_CHILD="1")
+        out = subprocess.run([sys.executable, __file__, "--case", case, "--no-baseline",
+                              "--json", "--label", f"baseline: revision {rev}"],
+                             env=env, capture_output=True, text=True, check=True,
+                             cwd=tmp)
+        return json.loads(out.stdout)["rows"][0]
 
 
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--case", choices=sorted(CASES), default="acceptance")
+    ap.add_argument("--baseline-rev", default=None)
     ap.add_argument("--no-baseline", action="store_true")
+    ap.add_argument("--mesh-baseline", action="store_true")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--label", default="current code, default horizon mesh")
     args = ap.parse_args()
     if os.environ.get("OMP_NUM_THREADS") != "1":
         print("note: run with OMP_NUM_THREADS=1 for one-core numbers", file=sys.stderr)
     dive = DiveConfig(depth=20.0)
     nominal = DivePlanner(dive).solve()
     base = GuidanceConfig(**CASES[args.case])
-    rows = [_row("4 segments (0, .05, .15, .4, 1) x (4, 4, 5, 6) nodes [default]",
-                 run_guidance(dive, base, nominal=nominal))]
-    if not args.no_baseline:
-        from dataclasses import replace
-
+    rows = [_row(args.label, run_guidance(dive, base, nominal=nominal))]
+    if args.mesh_baseline:
         one = replace(base, nodes=20, breaks=(0.0, 1.0))
-        rows.append(_row("1 segment x 20 nodes [baseline]", run_guidance(dive, one,
-                                                                          nominal=nominal)))
+        rows.append(_row("current code, 1 segment x 20 nodes", run_guidance(dive, one,
+                                                                             nominal=nominal)))
+    if not args.no_baseline:
+        rev = args.baseline_rev or subprocess.run(
+            ["git", "-C", str(ROOT), "merge-base", "HEAD", "main"], check=True,
+            capture_output=True, text=True).stdout.strip()
+        rows.append(_baseline(rev, args.case))
     if args.json:
         print(json.dumps({"case": args.case, "ipopt_tol": base.ipopt_tol, "rows": rows}))
         return 0
     print(f"case {args.case}: {CASES[args.case]}; IPOPT tol {base.ipopt_tol:g}; "
           f"period {base.period:g} s")
-    keys = list(rows[0])
-    print(" | ".join(keys))
     for r in rows:
-        print(" | ".join(str(r[k]) for k in keys))
-    if len(rows) == 2:
-        print(f"median ratio baseline / default: {rows[1]['median_ms'] / rows[0]['median_ms']:.1f}")
+        print(json.dumps(r))
+    if not args.no_baseline:
+        a, b = rows[0]["wall_ms"]["median"], rows[-1]["wall_ms"]["median"]
+        print(f"median wall ratio baseline / current: {b / a:.1f}")
     return 0
 
 

@@ -529,23 +529,19 @@ class RecedingHorizon:
         return x
 
     def solve(self, params: dict, guess=None, warm: bool = True):
-        """Re-solve (IPOPT stops after ``max_cpu_s`` CPU seconds: a status, not an error)."""
-        return self.solver.solve(parameters=params, guess=guess, warm=warm)
+        """Re-solve with the limits of :meth:`set_limits` (IPOPT stops at its iteration or CPU
+        cap: a status, not an error)."""
+        return self.solver.solve(parameters=params, guess=guess, warm=warm,
+                                 options=getattr(self, "_limits", None))
 
     def set_limits(self, cpu_s: float | None, max_iter: int) -> None:
-        """Set IPOPT's CPU-time cap (None: none) and iteration cap of the following solves.
-        The engine takes IPOPT options only at build (tdgpm.Solver(options=...)); here they are
-        changed on the built Solver and its lazily made IPOPT instances are dropped, so the next
-        solve makes new ones from the same NLP Functions (no symbolic work)."""
-        opts = self.solver.options
-        if opts.get("ipopt.max_cpu_time") == cpu_s and opts.get("ipopt.max_iter") == max_iter:
-            return
-        if cpu_s is None:
-            opts.pop("ipopt.max_cpu_time", None)
-        else:
-            opts["ipopt.max_cpu_time"] = float(cpu_s)
-        opts["ipopt.max_iter"] = int(max_iter)
-        self.solver._solvers.clear()
+        """IPOPT's CPU-time cap (None: none) and iteration cap of the following solves, passed
+        per call (``Solver.solve(options=...)``: one IPOPT instance per distinct set, made once
+        from the same NLP Functions, no symbolic work)."""
+        lim = {"ipopt.max_iter": int(max_iter)}
+        if cpu_s is not None:
+            lim["ipopt.max_cpu_time"] = float(cpu_s)
+        self._limits = lim
 
 
 # --------------------------------------------------------------------------------------------
@@ -608,6 +604,10 @@ class StepRecord:
     success: bool
     action: str
     remaining_s: float
+    # the model correction this step's plan used: biases (V', Theta', omega') and slopes per rad
+    # of the fins' incidence
+    correction: tuple = ()
+    solve_cpu_s: float = float("nan")  # CPU time of the step's solve(s) [s] (process time)
 
 
 class _Command:
@@ -676,6 +676,10 @@ class GuidanceResult:
     def solve_times(self) -> np.ndarray:
         return np.array([s.solve_s for s in self.steps], dtype=float)
 
+    @property
+    def solve_cpu_times(self) -> np.ndarray:
+        return np.array([s.solve_cpu_s for s in self.steps], dtype=float)
+
     def summary(self) -> dict:
         st = self.solve_times
         b = self.dive.bounds
@@ -708,6 +712,7 @@ class GuidanceResult:
             "failures": [{"t_s": s.t, "status": s.status, "action": s.action} for s in failed],
             "step_solve_s": {"median": q(np.median), "p95": q(lambda a: np.percentile(a, 95)),
                              "max": q(np.max)},
+            "step_solve_cpu_s": _quantiles(self.solve_cpu_times),
             "step_iterations_median": float(np.median([s.iterations for s in self.steps]))
             if self.steps else float("nan"),
             "horizon": {"nodes": self.config.nodes, "breaks": list(self.config.breaks),
@@ -723,6 +728,14 @@ class GuidanceResult:
                   "delta_N_rad", "delta_F_rad", "h0_m"]
         rows = np.column_stack([self.t, self.x, self.u, self.h0]).tolist()
         return header, rows
+
+
+def _quantiles(a) -> dict:
+    a = np.asarray(a, dtype=float)
+    if not a.size:
+        return {"median": float("nan"), "p95": float("nan"), "max": float("nan")}
+    return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)),
+            "max": float(np.max(a))}
 
 
 def _end_errors(x_end, u_end, target, rate_max: float = float("nan")) -> dict:
@@ -814,6 +827,11 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
             past = np.column_stack([np.broadcast_to(np.asarray(v, dtype=float), s_fit.shape)
                                     for v in history0.fn(s_fit)])
         past[:, 0] -= x_now[0]
+        # the measured past is consistent with the measured now: the window carries this
+        # period's measurement error (an error constant over the 60 ms window). Without it a
+        # 1 mm depth error is a fake 1 mm offset between the hull and its own cavity, as large
+        # as the tail's clearance (docs/guidance.md)
+        past += (x_meas - x_now)[None, :]
         state8 = horizon.clip_state(np.concatenate([x_meas, u_cmd]))
         # model correction: the last plan's prediction error over the last period
         if plan is not None and steps and steps[-1].success and t > plan_t0:
@@ -829,7 +847,7 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
             guess = horizon.shifted(last_ok, t - last_ok_t0, p) or last_ok
         elif plan is None:
             guess = nominal.solution
-        tic = time.perf_counter()
+        tic, cpu0 = time.perf_counter(), time.process_time()
         try:
             # the first plan is made before the manoeuvre starts (the vehicle is still in its
             # level flight): no CPU cap; in flight every attempt is capped
@@ -849,8 +867,10 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
         except Exception as exc:  # noqa: BLE001 - a failed step must not stop the loop
             sol, ok, st, its = None, False, f"exception: {exc}", -1
         solve_s = time.perf_counter() - tic
+        solve_cpu_s = time.process_time() - cpu0
         if record is not None:  # for diagnosis: what each step solved
-            record.append({"t": t, "parameters": p, "guess": guess, "solution": sol})
+            record.append({"t": t, "parameters": p, "guess": guess, "solution": sol,
+                           "x_true": x_now.copy(), "x_meas": x_meas.copy()})
         if ok:
             plan, plan_t0 = sol, t
             last_ok, last_ok_t0 = sol, t
@@ -860,7 +880,10 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
             action = "held previous plan" if plan is not None else "held trim"
         remaining = (plan_t0 + float(plan.tf) - t) if plan is not None else float("nan")
         steps.append(StepRecord(t=float(t), solve_s=solve_s, iterations=its, status=st,
-                                success=ok, action=action, remaining_s=float(remaining)))
+                                success=ok, action=action, remaining_s=float(remaining),
+                                correction=tuple(float(v) for v in
+                                                 np.concatenate(corr.coefficients())),
+                                solve_cpu_s=solve_cpu_s))
         if plan is not None and remaining <= g.final_hold * g.period:
             t_next, done = plan_t0 + float(plan.tf), True
         else:

@@ -10,8 +10,8 @@ iterations, failed steps, and the loop's end errors and time.
 Baseline in the same run: the same case flown by the code of another git revision
 (``--baseline-rev``; default ``git merge-base HEAD main``, the code this branch started from),
 extracted with ``git archive`` into a temporary directory and run in a subprocess (wall clock
-only when that code predates the CPU-time field). ``--mesh-baseline`` also flies a one-segment horizon
-with N = 20 nodes (the dive's own final mesh) with the current code.
+only when that code predates the CPU-time field). ``--mesh-baseline`` also flies a one-segment
+horizon with N = 20 nodes (the dive's own final mesh) with the current code.
 
 Run with one core: ``OMP_NUM_THREADS=1 python benchmarks/bench_guidance.py [--case offset]
 [--baseline-rev REV | --no-baseline] [--mesh-baseline] [--json]``.

@@ -150,21 +150,61 @@ def test_offset_start_reaches_the_end_state(nominal20):
     assert s["status"] == "reached"
 
 
+def _plant_minimum_time(dive, nom, g):
+    """The plant's own minimum time from the loop's start (its true parameters, the planner's
+    thrust and end deflections, the level past): the best any guidance can do."""
+    from dataclasses import replace
+
+    from supercav.manoeuvres.guidance import _initial_state
+
+    h = RecedingHorizon(replace(dive, params=plant_params(dive, g)), nom.trim, nom, g.nodes,
+                        g.history_degree, None, 1e-8, g.breaks, max_iter=500)
+    x0 = _initial_state(dive, nom.trim, g)
+    state = np.concatenate([x0, [nom.trim.delta_N, nom.trim.delta_F]])
+    sol = h.solve(h.parameters(h.clip_state(state), h._level_past(x0)), nom.solution)
+    assert sol.success
+    return float(sol.tf)
+
+
 @pytest.mark.slow
-def test_mismatch_case_reports_open_loop_miss_and_end_state(nominal20):
-    """mass +5 %, sigma +10 %, 0.3 m off: the open-loop plan misses by metres; the closed loop
-    is reported with every field of the summary (its outcome: docs/guidance.md)."""
+def test_mismatch_case_reaches_the_end_state_near_the_plants_own_optimum(nominal20):
+    """Issue 9's acceptance case: mass +5 %, sigma +10 %, 0.3 m off depth. The open-loop plan
+    misses by metres; the closed loop (with the online model correction) ends within 0.1 m,
+    0.2 deg and 0.05 deg. The issue's 3 % of the NOMINAL time is out of reach for this plant:
+    its own minimum time (solved with its true parameters) is more than 3 % over the nominal;
+    the loop's time is within 3 % of that plant optimum."""
     dive, nom = nominal20
-    r = run_guidance(dive, GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3),
-                     nominal=nom)
-    s = r.summary()
+    g = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3)
+    s = run_guidance(dive, g, nominal=nom).summary()
     assert abs(s["open_loop"]["depth_error_m"]) > 1.0
-    assert abs(s["depth_error_m"]) < abs(s["open_loop"]["depth_error_m"])
-    assert s["status"] in ("reached", "missed", "failed")
-    for key in ("final_time_s", "pitch_error_deg", "deflection_error_deg", "max_immersion_m",
-                "steps", "failed_steps"):
-        assert key in s
-    assert set(s["step_solve_s"]) == {"median", "p95", "max"}
+    assert abs(s["depth_error_m"]) < 0.1
+    assert abs(s["pitch_error_deg"]) < 0.2
+    assert s["deflection_error_deg"] < 0.05
+    t_plant = _plant_minimum_time(dive, nom, g)
+    t_nom = float(nom.solution.tf)
+    assert t_plant / t_nom > 1.03  # no guidance can meet 3 % of the nominal with this plant
+    assert 0.99 * t_plant < s["final_time_s"] < 1.03 * t_plant
+    assert s["status"] == "missed" and s["message"].startswith("time error")
+
+
+def test_model_correction_recovers_an_affine_error():
+    """The recursive least squares of the loop's model correction, fed the prediction errors
+    of an exactly affine model error z' = b + a alpha_F, recovers b and a."""
+    from supercav.manoeuvres.guidance import _ModelCorrection
+
+    b_true, a_true = np.array([-0.8, 0.03, 0.9]), np.array([0.2, 1.5, -300.0])
+    c = _ModelCorrection("affine", 0.9, 1.0 * _DEG)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        alpha = float(rng.uniform(-1.0, 1.0)) * _DEG
+        used = c.value(alpha)
+        c.update(alpha, b_true + a_true * alpha - used, used)
+    b, a = c.coefficients()
+    assert np.allclose(b, b_true, rtol=1e-6, atol=1e-9)
+    assert np.allclose(a, a_true, rtol=1e-6)
+    c0 = _ModelCorrection("none", 0.9, _DEG)
+    c0.update(0.01, [1.0, 1.0, 1.0], [0.0, 0.0, 0.0])
+    assert np.all(np.concatenate(c0.coefficients()) == 0.0)
 
 
 # ---------------------------------------------------------------------------- CLI

@@ -183,6 +183,16 @@ class GuidanceConfig:
     max_solve_cpu_s: float | None = None
     # IPOPT iteration cap of an in-flight attempt (unbounded cold retries ran up to 40 s)
     max_iter: int = 60
+    # an in-flight attempt also stops at IPOPT's "acceptable" level: acceptable_tol on the
+    # scaled optimality error, reached acceptable_iter times in a row, with the constraint
+    # violation at most ipopt_tol (None: off)
+    acceptable_tol: float | None = None
+    acceptable_iter: int = 1
+    # a failed in-flight attempt is retried once: "uncorrected" warm from the shift with the
+    # model correction off, "cold" a cold start from the shift, "none" no retry
+    retry: str = "uncorrected"
+    # J = t_f + rate_weight x integral of the squared normalised deflection rates (0: none)
+    rate_weight: float = 0.0
 
     def __post_init__(self):
         _finite(self.period, "period", 0.005, 1.0)
@@ -243,6 +253,16 @@ class GuidanceConfig:
             _finite(self.bias_time_s, "bias_time_s", 0.0, 100.0, lo_open=True)
         if self.max_solve_cpu_s is not None:
             _finite(self.max_solve_cpu_s, "max_solve_cpu_s", 0.0, 60.0, lo_open=True)
+        if self.acceptable_tol is not None:
+            _finite(self.acceptable_tol, "acceptable_tol", 0.0, 1.0, lo_open=True)
+        if isinstance(self.acceptable_iter, bool) or not isinstance(self.acceptable_iter, int) \
+                or not 1 <= self.acceptable_iter <= 100:
+            raise ValueError(f"acceptable_iter: must be an integer in [1, 100], "
+                             f"got {self.acceptable_iter!r}")
+        _finite(self.rate_weight, "rate_weight", 0.0, 1.0)
+        if self.retry not in ("uncorrected", "cold", "none"):
+            raise ValueError(f"retry: must be 'uncorrected', 'cold' or 'none', "
+                             f"got {self.retry!r}")
 
 
 def parse_assignments(text: str, keys, name: str, relative: bool) -> dict:
@@ -358,7 +378,8 @@ class RecedingHorizon:
     def __init__(self, config: DiveConfig, trim_result, nominal: DiveResult, nodes=12,
                  history_degree: int = 6, cavity: str | None = None, tol: float = 1e-6,
                  breaks=(0.0, 1.0), bound_points: int = 0, max_cpu_s: float | None = None,
-                 bias_time: float | None = None, max_iter: int = 60):
+                 bias_time: float | None = None, max_iter: int = 60,
+                 rate_weight: float = 0.0):
         if config.formulation != "rate":
             raise ValueError("formulation: guidance needs the rate formulation (continuous "
                              "deflections)")
@@ -420,6 +441,11 @@ class RecedingHorizon:
         self.problem = OptimalControlProblem(
             n_states=n, n_controls=2, dynamics=dynamics, history=history,
             terminal_cost=lambda t0, xa, tf, xb, p: tf,
+            # optional regularisation: rate_weight x the integral of the squared normalised
+            # deflection rates (0: pure minimum time)
+            running_cost=(lambda t, x, u, p: rate_weight * ((u[0] / b.rate_N_max) ** 2
+                                                            + (u[1] / b.rate_F_max) ** 2))
+            if rate_weight else None,
             t0=0.0, tf=(1e-3, b.tf_max),
             initial_state=lambda p: [p[f"x0_{i}"] for i in range(n)],
             final_state=lambda p: [None, p["y_target"], cfg.final_speed, 0.0, 0.0, 0.0,
@@ -534,13 +560,15 @@ class RecedingHorizon:
         return self.solver.solve(parameters=params, guess=guess, warm=warm,
                                  options=getattr(self, "_limits", None))
 
-    def set_limits(self, cpu_s: float | None, max_iter: int) -> None:
+    def set_limits(self, cpu_s: float | None, max_iter: int, acceptable: dict | None = None
+                   ) -> None:
         """IPOPT's CPU-time cap (None: none) and iteration cap of the following solves, passed
         per call (``Solver.solve(options=...)``: one IPOPT instance per distinct set, made once
         from the same NLP Functions, no symbolic work)."""
         lim = {"ipopt.max_iter": int(max_iter)}
         if cpu_s is not None:
             lim["ipopt.max_cpu_time"] = float(cpu_s)
+        lim.update(acceptable or {})
         self._limits = lim
 
 
@@ -570,14 +598,17 @@ class _ModelCorrection:
         """The correction (V' [m/s^2], Theta' [rad/s], omega' [rad/s^2]) at ``alpha``."""
         return self._phi(alpha) @ self.theta
 
-    def update(self, alpha: float, error_rate) -> None:
-        """One sample: the plan's prediction error / period (3 values) at mean alpha."""
+    def update(self, alpha: float, error_rate, used) -> None:
+        """One sample at mean incidence ``alpha``: the plan's prediction error / period (3
+        values) on top of the correction ``used`` by that plan (3 values)."""
         if self.mode == "none":
             return
         phi = self._phi(alpha)
         Pphi = self.P @ phi
         k = Pphi / (self.lam + phi @ Pphi)
-        self.theta = self.theta + np.outer(k, np.asarray(error_rate, dtype=float))
+        innovation = np.asarray(used, dtype=float) + np.asarray(error_rate, dtype=float) \
+            - phi @ self.theta
+        self.theta = self.theta + np.outer(k, innovation)
         self.P = (self.P - np.outer(k, Pphi)) / self.lam
         tr = np.trace(self.P)
         if tr > self.P0 * self.P.shape[0]:
@@ -770,7 +801,7 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
     if horizon is None:
         horizon = RecedingHorizon(dive, tr, nominal, g.nodes, g.history_degree, g.cavity,
                                   g.ipopt_tol, g.breaks, g.bound_points, g.max_solve_cpu_s,
-                                  g.bias_time_s, g.max_iter)
+                                  g.bias_time_s, g.max_iter, g.rate_weight)
     build_time = time.perf_counter() - tic
     u_trim = np.array([tr.delta_N, tr.delta_F], dtype=float)
     target = {"y": dive.y0 - dive.depth, "u": u_trim}
@@ -806,8 +837,13 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
     cmd = _Command(u_trim)
     plan = None  # the plan being applied (a Solution in local time) and its start time
     plan_t0 = 0.0
+    plan_params: dict = {}
     last_ok = None  # the last converged solution (warm start)
     last_ok_t0 = 0.0
+    acceptable = None if g.acceptable_tol is None else {
+        "ipopt.acceptable_tol": g.acceptable_tol, "ipopt.acceptable_iter": g.acceptable_iter,
+        "ipopt.acceptable_constr_viol_tol": g.ipopt_tol, "ipopt.acceptable_dual_inf_tol": 1e10,
+        "ipopt.acceptable_compl_inf_tol": g.ipopt_tol, "ipopt.acceptable_obj_change_tol": 1e20}
     corr = _ModelCorrection(g.correction, g.correction_forgetting, dive.bounds.alpha_max)
     t, hist, x_now = 0.0, history0, x0.copy()
     ts, xs, us, hs = [], [], [], []
@@ -840,8 +876,11 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                               dtype=float).reshape(-1, 8)
             alpha_mean = float(np.mean(pred[:3, 4] - pred[:3, 3] + pred[:3, 7]))
             err = (x_meas[[2, 3, 5]] - pred[-1, [2, 3, 5]]) / dt
-            corr.update(alpha_mean, err)
+            used = np.array([plan_params[k] + plan_params[k.replace("bias", "slope")]
+                             * alpha_mean for k in ("bias_V", "bias_Theta", "bias_omega")])
+            corr.update(alpha_mean, err, used)
         p = horizon.parameters(state8, horizon.fit_past(past), *corr.coefficients())
+        p_used = p
         guess = None
         if last_ok is not None:
             guess = horizon.shifted(last_ok, t - last_ok_t0, p) or last_ok
@@ -852,18 +891,24 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
             # the first plan is made before the manoeuvre starts (the vehicle is still in its
             # level flight): no CPU cap; in flight every attempt is capped
             if steps:
-                horizon.set_limits(g.max_solve_cpu_s, g.max_iter)
+                horizon.set_limits(g.max_solve_cpu_s, g.max_iter, acceptable)
             else:
                 horizon.set_limits(None, 1000)
             sol = horizon.solve(p, guess)
             ok, st, its = bool(sol.success), str(sol.status), int(sol.iterations)
-            if not ok and last_ok is not None:  # second try: a cold start from the shift
+            if not ok and last_ok is not None and g.retry == "cold":
                 cold = horizon.shifted(last_ok, t - last_ok_t0, p, as_dict=True)
                 if cold is not None:
                     sol = horizon.solve(p, cold, warm=False)
                     ok = bool(sol.success)
                     st = f"{st}; cold retry: {sol.status}"
                     its += int(sol.iterations)
+            elif not ok and g.retry == "uncorrected" and g.correction != "none":
+                p_used = horizon.parameters(state8, horizon.fit_past(past))
+                sol = horizon.solve(p_used, guess)
+                ok = bool(sol.success)
+                st = f"{st}; uncorrected retry: {sol.status}"
+                its += int(sol.iterations)
         except Exception as exc:  # noqa: BLE001 - a failed step must not stop the loop
             sol, ok, st, its = None, False, f"exception: {exc}", -1
         solve_s = time.perf_counter() - tic
@@ -872,7 +917,7 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
             record.append({"t": t, "parameters": p, "guess": guess, "solution": sol,
                            "x_true": x_now.copy(), "x_meas": x_meas.copy()})
         if ok:
-            plan, plan_t0 = sol, t
+            plan, plan_t0, plan_params = sol, t, p_used
             last_ok, last_ok_t0 = sol, t
             action = "new plan"
             cmd.add(t, t + float(sol.tf), sol)

@@ -187,6 +187,37 @@ def test_mismatch_case_reaches_the_end_state_near_the_plants_own_optimum(nominal
     assert s["status"] == "missed" and s["message"].startswith("time error")
 
 
+@pytest.mark.slow
+def test_disturbance_and_noise_case_keeps_flying_and_reports(nominal20):
+    """The acceptance case plus a 200 N upward pulse for 0.2 s at 1.5 s and seeded measurement
+    noise (docs/guidance.md: the loop MISSES this case, many steps fail). What is asserted is
+    what holds: no exception, the loop flies to an end, every failed step is recorded with the
+    action taken (the previous plan held, or a plan from the uncorrected retry), the same seed
+    gives the same noise (first measured state), and the status is not "reached" unless the
+    end errors are within the tolerances."""
+    dive, nom = nominal20
+    g = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3,
+                       disturbances=(ForcePulse(1.5, 0.2, 200.0),), noise_depth_m=0.001,
+                       noise_speed_mps=0.01, noise_angle_deg=0.01, noise_rate_degps=0.05, seed=1)
+    rec: list = []
+    r = run_guidance(dive, g, nominal=nom, record=rec)
+    s = r.summary()
+    assert s["status"] in ("reached", "missed")
+    assert r.t[-1] == pytest.approx(s["final_time_s"])
+    assert abs(s["open_loop"]["depth_error_m"]) > 0.5
+    assert len(s["failures"]) == s["failed_steps"]
+    assert all(f["action"] in ("held previous plan", "held trim") for f in s["failures"])
+    ok = (abs(s["depth_error_m"]) <= g.depth_tol_m and abs(s["pitch_error_deg"]) <= g.pitch_tol_deg
+          and s["deflection_error_deg"] <= g.deflection_tol_deg
+          and abs(s["time_ratio"] - 1.0) <= g.time_tol)
+    assert (s["status"] == "reached") == ok
+    rng = np.random.default_rng(1)
+    e = rng.standard_normal(6)
+    x0 = rec[0]["x_true"]
+    assert rec[0]["x_meas"][1] == pytest.approx(x0[1] + 0.001 * e[1], abs=1e-12)
+    assert rec[0]["x_meas"][2] == pytest.approx(x0[2] + 0.01 * e[2], abs=1e-12)
+
+
 def test_model_correction_recovers_an_affine_error():
     """The recursive least squares of the loop's model correction, fed the prediction errors
     of an exactly affine model error z' = b + a alpha_F, recovers b and a."""

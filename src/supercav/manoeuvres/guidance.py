@@ -24,9 +24,14 @@ manoeuvre from there and applies the new plan's deflections until the next perio
   (states of the rate formulation, so the command is continuous) until the next period. When the
   plan's remaining time is at most ``final_hold`` x period, the loop applies it to its end and
   stops: the end of that plan is the end of the manoeuvre.
+- **Model correction.** The planner's dynamics carry z' += b_z + a_z (alpha + delta_F) for
+  z = V, Theta, omega (the fins' incidence: the measured plant-model difference of a cavitation
+  number or fin error is affine in it), with b, a estimated every period by recursive least
+  squares from the applied plan's prediction error (:class:`_ModelCorrection`).
 - **A failed solve** (IPOPT not converged, or an exception) does not stop the loop: the step is
-  counted as failed, the previous plan keeps being applied (shifted; after its end, the trim
-  deflections are held) and the next step re-solves from the last converged solution.
+  retried once with the model correction off; if that fails too it is counted as failed, the
+  previous plan keeps being applied (shifted; after its end, the trim deflections are held) and
+  the next step re-solves from the last converged solution.
 
 The plant is ``flight.simulate`` with the EXACT contact model and a vehicle whose parameters
 differ from the planner's (:class:`GuidanceConfig`: mass, inertia, cavitation number, cavitator

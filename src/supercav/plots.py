@@ -406,7 +406,7 @@ def guidance_comparison_figure(results, labels: Sequence[str]) -> Figure:
     for a in (a1, a2):
         a.grid(True, alpha=0.3)
         a.legend(fontsize=8)
-
+    return fig
 
 
 def manoeuvre_figure(results, points: int = 401) -> Figure:

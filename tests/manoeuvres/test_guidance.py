@@ -150,20 +150,15 @@ def test_offset_start_reaches_the_end_state(nominal20):
     assert s["status"] == "reached"
 
 
-def _plant_minimum_time(dive, nom, g):
-    """The plant's own minimum time from the loop's start (its true parameters, the planner's
-    thrust and end deflections, the level past): the best any guidance can do."""
+def _plant_minimum_time(dive, g):
+    """The plant's own minimum time: the dive over the remaining depth planned with the
+    plant's TRUE parameters (its own trim) -- what a perfectly informed guidance could do."""
     from dataclasses import replace
 
-    from supercav.manoeuvres.guidance import _initial_state
-
-    h = RecedingHorizon(replace(dive, params=plant_params(dive, g)), nom.trim, nom, g.nodes,
-                        g.history_degree, None, 1e-8, g.breaks, max_iter=500)
-    x0 = _initial_state(dive, nom.trim, g)
-    state = np.concatenate([x0, [nom.trim.delta_N, nom.trim.delta_F]])
-    sol = h.solve(h.parameters(h.clip_state(state), h._level_past(x0)), nom.solution)
-    assert sol.success
-    return float(sol.tf)
+    own = DivePlanner(replace(dive, params=plant_params(dive, g))).solve(
+        depth=dive.depth - g.offset_depth_m)
+    assert own.success
+    return float(own.solution.tf)
 
 
 @pytest.mark.slow
@@ -180,7 +175,7 @@ def test_mismatch_case_reaches_the_end_state_near_the_plants_own_optimum(nominal
     assert abs(s["depth_error_m"]) < 0.1
     assert abs(s["pitch_error_deg"]) < 0.2
     assert s["deflection_error_deg"] < 0.05
-    t_plant = _plant_minimum_time(dive, nom, g)
+    t_plant = _plant_minimum_time(dive, g)
     t_nom = float(nom.solution.tf)
     assert t_plant / t_nom > 1.03  # no guidance can meet 3 % of the nominal with this plant
     assert 0.99 * t_plant < s["final_time_s"] < 1.03 * t_plant

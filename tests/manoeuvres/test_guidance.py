@@ -150,21 +150,87 @@ def test_offset_start_reaches_the_end_state(nominal20):
     assert s["status"] == "reached"
 
 
+def _plant_minimum_time(dive, g):
+    """The plant's own minimum time: the dive over the remaining depth planned with the
+    plant's TRUE parameters (its own trim) -- what a perfectly informed guidance could do."""
+    from dataclasses import replace
+
+    own = DivePlanner(replace(dive, params=plant_params(dive, g))).solve(
+        depth=dive.depth - g.offset_depth_m)
+    assert own.success
+    return float(own.solution.tf)
+
+
 @pytest.mark.slow
-def test_mismatch_case_reports_open_loop_miss_and_end_state(nominal20):
-    """mass +5 %, sigma +10 %, 0.3 m off: the open-loop plan misses by metres; the closed loop
-    is reported with every field of the summary (its outcome: docs/guidance.md)."""
+def test_mismatch_case_reaches_the_end_state_near_the_plants_own_optimum(nominal20):
+    """Issue 9's acceptance case: mass +5 %, sigma +10 %, 0.3 m off depth. The open-loop plan
+    misses by metres; the closed loop (with the online model correction) ends within 0.1 m,
+    0.2 deg and 0.05 deg. The issue's 3 % of the NOMINAL time is out of reach for this plant:
+    its own minimum time (solved with its true parameters) is more than 3 % over the nominal;
+    the loop's time is within 3 % of that plant optimum."""
     dive, nom = nominal20
-    r = run_guidance(dive, GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3),
-                     nominal=nom)
-    s = r.summary()
+    g = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3)
+    s = run_guidance(dive, g, nominal=nom).summary()
     assert abs(s["open_loop"]["depth_error_m"]) > 1.0
-    assert abs(s["depth_error_m"]) < abs(s["open_loop"]["depth_error_m"])
-    assert s["status"] in ("reached", "missed", "failed")
-    for key in ("final_time_s", "pitch_error_deg", "deflection_error_deg", "max_immersion_m",
-                "steps", "failed_steps"):
-        assert key in s
-    assert set(s["step_solve_s"]) == {"median", "p95", "max"}
+    assert abs(s["depth_error_m"]) < 0.1
+    assert abs(s["pitch_error_deg"]) < 0.2
+    assert s["deflection_error_deg"] < 0.05
+    t_plant = _plant_minimum_time(dive, g)
+    t_nom = float(nom.solution.tf)
+    assert t_plant / t_nom > 1.03  # no guidance can meet 3 % of the nominal with this plant
+    assert 0.99 * t_plant < s["final_time_s"] < 1.03 * t_plant
+    assert s["status"] == "missed" and s["message"].startswith("time error")
+
+
+@pytest.mark.slow
+def test_disturbance_and_noise_case_keeps_flying_and_reports(nominal20):
+    """The acceptance case plus a 200 N upward pulse for 0.2 s at 1.5 s and seeded measurement
+    noise (docs/guidance.md: the loop MISSES this case, many steps fail). What is asserted is
+    what holds: no exception, the loop flies to an end, every failed step is recorded with the
+    action taken (the previous plan held, or a plan from the uncorrected retry), the same seed
+    gives the same noise (first measured state), and the status is not "reached" unless the
+    end errors are within the tolerances."""
+    dive, nom = nominal20
+    g = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3,
+                       disturbances=(ForcePulse(1.5, 0.2, 200.0),), noise_depth_m=0.001,
+                       noise_speed_mps=0.01, noise_angle_deg=0.01, noise_rate_degps=0.05, seed=1)
+    rec: list = []
+    r = run_guidance(dive, g, nominal=nom, record=rec)
+    s = r.summary()
+    assert s["status"] in ("reached", "missed")
+    assert r.t[-1] == pytest.approx(s["final_time_s"])
+    assert abs(s["open_loop"]["depth_error_m"]) > 0.5
+    assert len(s["failures"]) == s["failed_steps"]
+    assert all(f["action"] in ("held previous plan", "held trim") for f in s["failures"])
+    ok = (abs(s["depth_error_m"]) <= g.depth_tol_m and abs(s["pitch_error_deg"]) <= g.pitch_tol_deg
+          and s["deflection_error_deg"] <= g.deflection_tol_deg
+          and abs(s["time_ratio"] - 1.0) <= g.time_tol)
+    assert (s["status"] == "reached") == ok
+    rng = np.random.default_rng(1)
+    e = rng.standard_normal(6)
+    x0 = rec[0]["x_true"]
+    assert rec[0]["x_meas"][1] == pytest.approx(x0[1] + 0.001 * e[1], abs=1e-12)
+    assert rec[0]["x_meas"][2] == pytest.approx(x0[2] + 0.01 * e[2], abs=1e-12)
+
+
+def test_model_correction_recovers_an_affine_error():
+    """The recursive least squares of the loop's model correction, fed the prediction errors
+    of an exactly affine model error z' = b + a alpha_F, recovers b and a."""
+    from supercav.manoeuvres.guidance import _ModelCorrection
+
+    b_true, a_true = np.array([-0.8, 0.03, 0.9]), np.array([0.2, 1.5, -300.0])
+    c = _ModelCorrection("affine", 0.9, 1.0 * _DEG)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        alpha = float(rng.uniform(-1.0, 1.0)) * _DEG
+        used = c.value(alpha)
+        c.update(alpha, b_true + a_true * alpha - used, used)
+    b, a = c.coefficients()
+    assert np.allclose(b, b_true, rtol=1e-6, atol=1e-9)
+    assert np.allclose(a, a_true, rtol=1e-6)
+    c0 = _ModelCorrection("none", 0.9, _DEG)
+    c0.update(0.01, [1.0, 1.0, 1.0], [0.0, 0.0, 0.0])
+    assert np.all(np.concatenate(c0.coefficients()) == 0.0)
 
 
 # ---------------------------------------------------------------------------- CLI

@@ -24,9 +24,14 @@ manoeuvre from there and applies the new plan's deflections until the next perio
   (states of the rate formulation, so the command is continuous) until the next period. When the
   plan's remaining time is at most ``final_hold`` x period, the loop applies it to its end and
   stops: the end of that plan is the end of the manoeuvre.
+- **Model correction.** The planner's dynamics carry z' += b_z + a_z (alpha + delta_F) for
+  z = V, Theta, omega (the fins' incidence: the measured plant-model difference of a cavitation
+  number or fin error is affine in it), with b, a estimated every period by recursive least
+  squares from the applied plan's prediction error (:class:`_ModelCorrection`).
 - **A failed solve** (IPOPT not converged, or an exception) does not stop the loop: the step is
-  counted as failed, the previous plan keeps being applied (shifted; after its end, the trim
-  deflections are held) and the next step re-solves from the last converged solution.
+  retried once with the model correction off; if that fails too it is counted as failed, the
+  previous plan keeps being applied (shifted; after its end, the trim deflections are held) and
+  the next step re-solves from the last converged solution.
 
 The plant is ``flight.simulate`` with the EXACT contact model and a vehicle whose parameters
 differ from the planner's (:class:`GuidanceConfig`: mass, inertia, cavitation number, cavitator
@@ -172,13 +177,27 @@ class GuidanceConfig:
     time_tol: float = 0.03  # relative to the nominal optimum
     max_time_factor: float = 1.5  # the loop gives up after this x the nominal time
     ipopt_tol: float = 1e-4  # measured: median 5 IPOPT iterations per step against 8 at 1e-6
-    bias_gain: float = 0.0  # gain of the acceleration-bias estimator (0: off, the default)
-    bias_time_s: float = 0.25  # s, the bias acts on the horizon with weight exp(-t / this)
+    # model correction estimated from the loop's own prediction errors (docs/guidance.md):
+    # "affine" (V', Theta', omega' += b + a alpha), "bias" (+= b) or "none"
+    correction: str = "affine"
+    correction_forgetting: float = 0.9  # per control period, of the recursive least squares
+    # s, the correction acts on the horizon with weight exp(-t / this) (None: constant)
+    bias_time_s: float | None = None
     # s, IPOPT CPU cap of one in-flight solve attempt (None: none; a cap of 0.25 s made the
     # acceptance case fail 44 of 65 steps on the shared machine: failures cascade)
     max_solve_cpu_s: float | None = None
     # IPOPT iteration cap of an in-flight attempt (unbounded cold retries ran up to 40 s)
     max_iter: int = 60
+    # an in-flight attempt also stops at IPOPT's "acceptable" level: acceptable_tol on the
+    # scaled optimality error, reached acceptable_iter times in a row, with the constraint
+    # violation at most ipopt_tol (None: off)
+    acceptable_tol: float | None = None
+    acceptable_iter: int = 1
+    # a failed in-flight attempt is retried once: "uncorrected" warm from the shift with the
+    # model correction off, "cold" a cold start from the shift, "none" no retry
+    retry: str = "uncorrected"
+    # J = t_f + rate_weight x integral of the squared normalised deflection rates (0: none)
+    rate_weight: float = 0.0
 
     def __post_init__(self):
         _finite(self.period, "period", 0.005, 1.0)
@@ -231,10 +250,24 @@ class GuidanceConfig:
         if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or \
                 not 1 <= self.max_iter <= 10000:
             raise ValueError(f"max_iter: must be an integer in [1, 10000], got {self.max_iter!r}")
-        _finite(self.bias_gain, "bias_gain", 0.0, 1.0)
-        _finite(self.bias_time_s, "bias_time_s", 0.0, 100.0, lo_open=True)
+        if self.correction not in ("affine", "bias", "none"):
+            raise ValueError(f"correction: must be 'affine', 'bias' or 'none', "
+                             f"got {self.correction!r}")
+        _finite(self.correction_forgetting, "correction_forgetting", 0.5, 1.0)
+        if self.bias_time_s is not None:
+            _finite(self.bias_time_s, "bias_time_s", 0.0, 100.0, lo_open=True)
         if self.max_solve_cpu_s is not None:
             _finite(self.max_solve_cpu_s, "max_solve_cpu_s", 0.0, 60.0, lo_open=True)
+        if self.acceptable_tol is not None:
+            _finite(self.acceptable_tol, "acceptable_tol", 0.0, 1.0, lo_open=True)
+        if isinstance(self.acceptable_iter, bool) or not isinstance(self.acceptable_iter, int) \
+                or not 1 <= self.acceptable_iter <= 100:
+            raise ValueError(f"acceptable_iter: must be an integer in [1, 100], "
+                             f"got {self.acceptable_iter!r}")
+        _finite(self.rate_weight, "rate_weight", 0.0, 1.0)
+        if self.retry not in ("uncorrected", "cold", "none"):
+            raise ValueError(f"retry: must be 'uncorrected', 'cold' or 'none', "
+                             f"got {self.retry!r}")
 
 
 def parse_assignments(text: str, keys, name: str, relative: bool) -> dict:
@@ -350,7 +383,8 @@ class RecedingHorizon:
     def __init__(self, config: DiveConfig, trim_result, nominal: DiveResult, nodes=12,
                  history_degree: int = 6, cavity: str | None = None, tol: float = 1e-6,
                  breaks=(0.0, 1.0), bound_points: int = 0, max_cpu_s: float | None = None,
-                 bias_time: float = 0.25, max_iter: int = 60):
+                 bias_time: float | None = None, max_iter: int = 60,
+                 rate_weight: float = 0.0):
         if config.formulation != "rate":
             raise ValueError("formulation: guidance needs the rate formulation (continuous "
                              "deflections)")
@@ -364,13 +398,16 @@ class RecedingHorizon:
         dive_dynamics, _ = _dive_functions(cfg)
 
         def dynamics(t, x, u, past, p):
-            # the dive's dynamics plus the estimated acceleration biases of the plant (offset-free
-            # receding horizon: what the model misses, measured as the prediction error)
+            # the dive's dynamics plus the estimated model correction (offset-free receding
+            # horizon, docs/guidance.md): z' += b_z + a_z alpha for z = V, Theta, omega,
+            # alpha = theta - Theta; the coefficients are estimated by the loop from its own
+            # prediction errors (_ModelCorrection)
             f = list(dive_dynamics(t, x, u, past, p))
-            w = ca.exp(-t / bias_time)  # the estimate is trusted near "now" only
-            f[2] = f[2] + w * p["bias_V"]
-            f[3] = f[3] + w * p["bias_Theta"]
-            f[5] = f[5] + w * p["bias_omega"]
+            w = 1.0 if bias_time is None else ca.exp(-t / bias_time)
+            alpha = x[4] - x[3] + x[7]  # the fins' geometric incidence alpha + delta_F
+            f[2] = f[2] + w * (p["bias_V"] + p["slope_V"] * alpha)
+            f[3] = f[3] + w * (p["bias_Theta"] + p["slope_Theta"] * alpha)
+            f[5] = f[5] + w * (p["bias_omega"] + p["slope_omega"] * alpha)
             return f
         H = self.H
         y0, depth = cfg.y0, cfg.depth
@@ -389,7 +426,8 @@ class RecedingHorizon:
                          "delta_N_max": b.delta_N_max, "delta_F_max": b.delta_F_max,
                          "rate_N_max": b.rate_N_max, "rate_F_max": b.rate_F_max,
                          "speed": cfg.speed, "alpha_excess": 0.0,
-                         "bias_V": 0.0, "bias_Theta": 0.0, "bias_omega": 0.0})
+                         "bias_V": 0.0, "bias_Theta": 0.0, "bias_omega": 0.0,
+                         "slope_V": 0.0, "slope_Theta": 0.0, "slope_omega": 0.0})
 
         def history(s, p):
             tau = ca.fmax(ca.fmin(2.0 * s / H + 1.0, 1.0), -1.0)
@@ -408,6 +446,11 @@ class RecedingHorizon:
         self.problem = OptimalControlProblem(
             n_states=n, n_controls=2, dynamics=dynamics, history=history,
             terminal_cost=lambda t0, xa, tf, xb, p: tf,
+            # optional regularisation: rate_weight x the integral of the squared normalised
+            # deflection rates (0: pure minimum time)
+            running_cost=(lambda t, x, u, p: rate_weight * ((u[0] / b.rate_N_max) ** 2
+                                                            + (u[1] / b.rate_F_max) ** 2))
+            if rate_weight else None,
             t0=0.0, tf=(1e-3, b.tf_max),
             initial_state=lambda p: [p[f"x0_{i}"] for i in range(n)],
             final_state=lambda p: [None, p["y_target"], cfg.final_speed, 0.0, 0.0, 0.0,
@@ -456,11 +499,13 @@ class RecedingHorizon:
         vals = np.array([[float(v) for v in np.broadcast_to(h(si), (6,))] for si in s])
         return self.fit_past(vals)
 
-    def parameters(self, state8, coefs, bias=(0.0, 0.0, 0.0)) -> dict:
+    def parameters(self, state8, coefs, bias=(0.0, 0.0, 0.0), slope=(0.0, 0.0, 0.0)) -> dict:
         """The parameter mapping for the state now (8 values, x relative), the past and the
-        acceleration biases (V' [m/s^2], Theta' [rad/s], omega' [rad/s^2])."""
+        model correction: biases (V' [m/s^2], Theta' [rad/s], omega' [rad/s^2]) and slopes in
+        the angle of attack (Theta' [1/s], omega' [1/s^2] per rad)."""
         p = dict(getattr(self, "defaults", {}))
         p["bias_V"], p["bias_Theta"], p["bias_omega"] = (float(v) for v in bias)
+        p["slope_V"], p["slope_Theta"], p["slope_omega"] = (float(v) for v in slope)
         for i in range(8):
             p[f"x0_{i}"] = float(state8[i])
         for i in range(6):
@@ -515,28 +560,73 @@ class RecedingHorizon:
         return x
 
     def solve(self, params: dict, guess=None, warm: bool = True):
-        """Re-solve (IPOPT stops after ``max_cpu_s`` CPU seconds: a status, not an error)."""
-        return self.solver.solve(parameters=params, guess=guess, warm=warm)
+        """Re-solve with the limits of :meth:`set_limits` (IPOPT stops at its iteration or CPU
+        cap: a status, not an error)."""
+        return self.solver.solve(parameters=params, guess=guess, warm=warm,
+                                 options=getattr(self, "_limits", None))
 
-    def set_limits(self, cpu_s: float | None, max_iter: int) -> None:
-        """Set IPOPT's CPU-time cap (None: none) and iteration cap of the following solves.
-        The engine takes IPOPT options only at build (tdgpm.Solver(options=...)); here they are
-        changed on the built Solver and its lazily made IPOPT instances are dropped, so the next
-        solve makes new ones from the same NLP Functions (no symbolic work)."""
-        opts = self.solver.options
-        if opts.get("ipopt.max_cpu_time") == cpu_s and opts.get("ipopt.max_iter") == max_iter:
-            return
-        if cpu_s is None:
-            opts.pop("ipopt.max_cpu_time", None)
-        else:
-            opts["ipopt.max_cpu_time"] = float(cpu_s)
-        opts["ipopt.max_iter"] = int(max_iter)
-        self.solver._solvers.clear()
+    def set_limits(self, cpu_s: float | None, max_iter: int, acceptable: dict | None = None
+                   ) -> None:
+        """IPOPT's CPU-time cap (None: none) and iteration cap of the following solves, passed
+        per call (``Solver.solve(options=...)``: one IPOPT instance per distinct set, made once
+        from the same NLP Functions, no symbolic work)."""
+        lim = {"ipopt.max_iter": int(max_iter)}
+        if cpu_s is not None:
+            lim["ipopt.max_cpu_time"] = float(cpu_s)
+        lim.update(acceptable or {})
+        self._limits = lim
 
 
 # --------------------------------------------------------------------------------------------
 # The loop
 # --------------------------------------------------------------------------------------------
+class _ModelCorrection:
+    """Recursive least squares (forgetting factor ``lam`` per sample) of the model correction
+    z' += b_z + a_z alpha, z = (V, Theta, omega), from one sample per converged period:
+    regressor (1, alpha / alpha_max) at the plan's mean angle of attack over the period, target
+    the correction the plan used plus its prediction error / period. ``mode`` "bias" fits b
+    only, "none" nothing. The covariance is capped (no wind-up while alpha sits still)."""
+
+    P0 = 10.0  # initial covariance (normalised regressor): the first samples dominate the prior
+
+    def __init__(self, mode: str, lam: float, alpha_scale: float):
+        self.mode, self.lam, self.scale = mode, float(lam), float(alpha_scale)
+        k = 2 if mode == "affine" else 1
+        self.theta = np.zeros((k, 3))
+        self.P = np.eye(k) * self.P0
+        self.samples = 0
+
+    def _phi(self, alpha: float) -> np.ndarray:
+        return np.array([1.0, alpha / self.scale]) if self.mode == "affine" else np.ones(1)
+
+    def value(self, alpha: float) -> np.ndarray:
+        """The correction (V' [m/s^2], Theta' [rad/s], omega' [rad/s^2]) at ``alpha``."""
+        return self._phi(alpha) @ self.theta
+
+    def update(self, alpha: float, error_rate, used) -> None:
+        """One sample at mean incidence ``alpha``: the plan's prediction error / period (3
+        values) on top of the correction ``used`` by that plan (3 values)."""
+        if self.mode == "none":
+            return
+        phi = self._phi(alpha)
+        Pphi = self.P @ phi
+        k = Pphi / (self.lam + phi @ Pphi)
+        innovation = np.asarray(used, dtype=float) + np.asarray(error_rate, dtype=float) \
+            - phi @ self.theta
+        self.theta = self.theta + np.outer(k, innovation)
+        self.P = (self.P - np.outer(k, Pphi)) / self.lam
+        tr = np.trace(self.P)
+        if tr > self.P0 * self.P.shape[0]:
+            self.P *= self.P0 * self.P.shape[0] / tr
+        self.samples += 1
+
+    def coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        """(biases b (3), slopes a per rad of alpha (3)) for :meth:`RecedingHorizon.parameters`."""
+        b = self.theta[0]
+        a = self.theta[1] / self.scale if self.mode == "affine" else np.zeros(3)
+        return b, a
+
+
 @dataclass(frozen=True)
 class StepRecord:
     """One control period: start time [s], solve time [s], IPOPT iterations and status, whether
@@ -550,6 +640,10 @@ class StepRecord:
     success: bool
     action: str
     remaining_s: float
+    # the model correction this step's plan used: biases (V', Theta', omega') and slopes per rad
+    # of the fins' incidence
+    correction: tuple = ()
+    solve_cpu_s: float = float("nan")  # CPU time of the step's solve(s) [s] (process time)
 
 
 class _Command:
@@ -618,6 +712,10 @@ class GuidanceResult:
     def solve_times(self) -> np.ndarray:
         return np.array([s.solve_s for s in self.steps], dtype=float)
 
+    @property
+    def solve_cpu_times(self) -> np.ndarray:
+        return np.array([s.solve_cpu_s for s in self.steps], dtype=float)
+
     def summary(self) -> dict:
         st = self.solve_times
         b = self.dive.bounds
@@ -650,6 +748,7 @@ class GuidanceResult:
             "failures": [{"t_s": s.t, "status": s.status, "action": s.action} for s in failed],
             "step_solve_s": {"median": q(np.median), "p95": q(lambda a: np.percentile(a, 95)),
                              "max": q(np.max)},
+            "step_solve_cpu_s": _quantiles(self.solve_cpu_times),
             "step_iterations_median": float(np.median([s.iterations for s in self.steps]))
             if self.steps else float("nan"),
             "horizon": {"nodes": self.config.nodes, "breaks": list(self.config.breaks),
@@ -665,6 +764,14 @@ class GuidanceResult:
                   "delta_N_rad", "delta_F_rad", "h0_m"]
         rows = np.column_stack([self.t, self.x, self.u, self.h0]).tolist()
         return header, rows
+
+
+def _quantiles(a) -> dict:
+    a = np.asarray(a, dtype=float)
+    if not a.size:
+        return {"median": float("nan"), "p95": float("nan"), "max": float("nan")}
+    return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)),
+            "max": float(np.max(a))}
 
 
 def _end_errors(x_end, u_end, target, rate_max: float = float("nan")) -> dict:
@@ -699,7 +806,7 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
     if horizon is None:
         horizon = RecedingHorizon(dive, tr, nominal, g.nodes, g.history_degree, g.cavity,
                                   g.ipopt_tol, g.breaks, g.bound_points, g.max_solve_cpu_s,
-                                  g.bias_time_s, g.max_iter)
+                                  g.bias_time_s, g.max_iter, g.rate_weight)
     build_time = time.perf_counter() - tic
     u_trim = np.array([tr.delta_N, tr.delta_F], dtype=float)
     target = {"y": dive.y0 - dive.depth, "u": u_trim}
@@ -735,9 +842,14 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
     cmd = _Command(u_trim)
     plan = None  # the plan being applied (a Solution in local time) and its start time
     plan_t0 = 0.0
+    plan_params: dict = {}
     last_ok = None  # the last converged solution (warm start)
     last_ok_t0 = 0.0
-    bias = np.zeros(3)
+    acceptable = None if g.acceptable_tol is None else {
+        "ipopt.acceptable_tol": g.acceptable_tol, "ipopt.acceptable_iter": g.acceptable_iter,
+        "ipopt.acceptable_constr_viol_tol": g.ipopt_tol, "ipopt.acceptable_dual_inf_tol": 1e10,
+        "ipopt.acceptable_compl_inf_tol": g.ipopt_tol, "ipopt.acceptable_obj_change_tol": 1e20}
+    corr = _ModelCorrection(g.correction, g.correction_forgetting, dive.bounds.alpha_max)
     t, hist, x_now = 0.0, history0, x0.copy()
     ts, xs, us, hs = [], [], [], []
     steps: list[StepRecord] = []
@@ -756,42 +868,61 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
             past = np.column_stack([np.broadcast_to(np.asarray(v, dtype=float), s_fit.shape)
                                     for v in history0.fn(s_fit)])
         past[:, 0] -= x_now[0]
+        # the measured past is consistent with the measured now: the window carries this
+        # period's measurement error (an error constant over the 60 ms window). Without it a
+        # 1 mm depth error is a fake 1 mm offset between the hull and its own cavity, as large
+        # as the tail's clearance (docs/guidance.md)
+        past += (x_meas - x_now)[None, :]
         state8 = horizon.clip_state(np.concatenate([x_meas, u_cmd]))
-        # bias estimate: the last plan's prediction error over the last period, integrated
+        # model correction: the last plan's prediction error over the last period
         if plan is not None and steps and steps[-1].success and t > plan_t0:
-            pred = np.asarray(plan.state(t - plan_t0), dtype=float).reshape(-1)
-            err = (x_meas[[2, 3, 5]] - pred[[2, 3, 5]]) / (t - plan_t0)
-            bias = bias + g.bias_gain * err
-        p = horizon.parameters(state8, horizon.fit_past(past), bias)
+            dt = t - plan_t0
+            pred = np.asarray(plan.state(np.array([0.25, 0.5, 0.75, 1.0]) * dt),
+                              dtype=float).reshape(-1, 8)
+            alpha_mean = float(np.mean(pred[:3, 4] - pred[:3, 3] + pred[:3, 7]))
+            err = (x_meas[[2, 3, 5]] - pred[-1, [2, 3, 5]]) / dt
+            used = np.array([plan_params[k] + plan_params[k.replace("bias", "slope")]
+                             * alpha_mean for k in ("bias_V", "bias_Theta", "bias_omega")])
+            corr.update(alpha_mean, err, used)
+        p = horizon.parameters(state8, horizon.fit_past(past), *corr.coefficients())
+        p_used = p
         guess = None
         if last_ok is not None:
             guess = horizon.shifted(last_ok, t - last_ok_t0, p) or last_ok
         elif plan is None:
             guess = nominal.solution
-        tic = time.perf_counter()
+        tic, cpu0 = time.perf_counter(), time.process_time()
         try:
             # the first plan is made before the manoeuvre starts (the vehicle is still in its
             # level flight): no CPU cap; in flight every attempt is capped
             if steps:
-                horizon.set_limits(g.max_solve_cpu_s, g.max_iter)
+                horizon.set_limits(g.max_solve_cpu_s, g.max_iter, acceptable)
             else:
                 horizon.set_limits(None, 1000)
             sol = horizon.solve(p, guess)
             ok, st, its = bool(sol.success), str(sol.status), int(sol.iterations)
-            if not ok and last_ok is not None:  # second try: a cold start from the shift
+            if not ok and last_ok is not None and g.retry == "cold":
                 cold = horizon.shifted(last_ok, t - last_ok_t0, p, as_dict=True)
                 if cold is not None:
                     sol = horizon.solve(p, cold, warm=False)
                     ok = bool(sol.success)
                     st = f"{st}; cold retry: {sol.status}"
                     its += int(sol.iterations)
+            elif not ok and g.retry == "uncorrected" and g.correction != "none":
+                p_used = horizon.parameters(state8, horizon.fit_past(past))
+                sol = horizon.solve(p_used, guess)
+                ok = bool(sol.success)
+                st = f"{st}; uncorrected retry: {sol.status}"
+                its += int(sol.iterations)
         except Exception as exc:  # noqa: BLE001 - a failed step must not stop the loop
             sol, ok, st, its = None, False, f"exception: {exc}", -1
         solve_s = time.perf_counter() - tic
+        solve_cpu_s = time.process_time() - cpu0
         if record is not None:  # for diagnosis: what each step solved
-            record.append({"t": t, "parameters": p, "guess": guess, "solution": sol})
+            record.append({"t": t, "parameters": p, "guess": guess, "solution": sol,
+                           "x_true": x_now.copy(), "x_meas": x_meas.copy()})
         if ok:
-            plan, plan_t0 = sol, t
+            plan, plan_t0, plan_params = sol, t, p_used
             last_ok, last_ok_t0 = sol, t
             action = "new plan"
             cmd.add(t, t + float(sol.tf), sol)
@@ -799,7 +930,10 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
             action = "held previous plan" if plan is not None else "held trim"
         remaining = (plan_t0 + float(plan.tf) - t) if plan is not None else float("nan")
         steps.append(StepRecord(t=float(t), solve_s=solve_s, iterations=its, status=st,
-                                success=ok, action=action, remaining_s=float(remaining)))
+                                success=ok, action=action, remaining_s=float(remaining),
+                                correction=tuple(float(v) for v in
+                                                 np.concatenate(corr.coefficients())),
+                                solve_cpu_s=solve_cpu_s))
         if plan is not None and remaining <= g.final_hold * g.period:
             t_next, done = plan_t0 + float(plan.tf), True
         else:

@@ -22,9 +22,14 @@ from supercav.manoeuvres.dive import DiveConfig
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 NODES = (4, 8)
 
+# IPOPT tol 1e-10 on both sides: at the default 1e-8 a worker's planner, built (scaled) for its
+# first case, takes another IPOPT path than a fresh build and may land up to ~1.4e-8 away in t_f
+# (benchmarks/README.md, "Sweep", run 4), which a 1e-8 comparison cannot tell from a wrong row
 GRID = """
 [base]
 nodes = [4, 8]
+[base.ipopt]
+tol = 1e-10
 [axes]
 depth = [5.0, 10.0, 15.0]
 speed = [80.0, 85.0, 90.0, 95.0]
@@ -150,7 +155,8 @@ def _single_runs(cases):
     code = ("import json, sys\n"
             "from supercav.manoeuvres.dive import DiveConfig, solve_dive\n"
             "cases = json.loads(sys.argv[1])\n"
-            f"print(json.dumps([solve_dive(DiveConfig(depth=d, speed=v, nodes={NODES!r}))"
+            f"print(json.dumps([solve_dive(DiveConfig(depth=d, speed=v, nodes={NODES!r}, "
+            "ipopt_options=(('ipopt.tol', 1e-10),)))"
             ".summary() for d, v in cases]))\n")
     env = dict(os.environ, PYTHONPATH=SRC, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
                MKL_NUM_THREADS="1")

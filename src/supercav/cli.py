@@ -10,6 +10,7 @@ Adding a subcommand: write one ``_cmd_<name>(args) -> int`` function and one par
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import sys
@@ -416,6 +417,11 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         assessment = assess_manoeuvre(result, verification, replay_error=replay_error)
         record = dive_record(result, verification, assessment)
         record["constraint_violations"] = result.constraint_violations()
+        # the spec as given (its [controls], [start] and phases are not all in record["config"],
+        # which is the DiveConfig underneath): the file's text and its SHA-256
+        spec_text = Path(args.spec).read_bytes()
+        record["spec"] = {"path": str(args.spec), "sha256": hashlib.sha256(spec_text).hexdigest(),
+                          "toml": spec_text.decode("utf-8")}
         dest = out
         if not assessment.optimal and is_good_set(out):
             dest = out.with_name(f"{out.name}.{assessment.status}")  # keep a good result

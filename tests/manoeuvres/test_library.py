@@ -415,6 +415,13 @@ def test_cli_plan_speed_change_writes_the_thrust(tmp_path, capsys):
     assert rec["thrust"]["max_N"] > 6000.0 and rec["thrust"]["trim_N"] == pytest.approx(
         3520.2, abs=0.1)
     assert (out / "thrust.png").stat().st_size > 0
+    # the inputs that DiveConfig does not carry ([controls] thrust) are in the record: the spec
+    import hashlib
+
+    text = (EXAMPLES / "speed_change.toml").read_bytes()
+    assert rec["spec"]["toml"] == text.decode() and "[controls]" in rec["spec"]["toml"]
+    assert rec["spec"]["sha256"] == hashlib.sha256(text).hexdigest()
+    assert json.loads((out / "result.json").read_text())["spec"] == rec["spec"]
     with open(out / "trajectory.csv") as fh:
         rows = list(csv.reader(fh))
     head = rows[0]

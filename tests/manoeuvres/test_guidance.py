@@ -39,7 +39,8 @@ def test_parse_assignments_percent_and_fraction():
 @pytest.mark.parametrize("kw, field", [({"period": 0.0}, "period"), ({"mass": 0.9}, "mass"),
                                        ({"nodes": (4, 4)}, "nodes"), ({"seed": -1}, "seed"),
                                        ({"breaks": (0.0, 0.5)}, "breaks"),
-                                       ({"cavity": "none"}, "cavity")])
+                                       ({"cavity": "none"}, "cavity"),
+                                       ({"max_step_cpu_s": 0.0}, "max_step_cpu_s")])
 def test_config_errors_name_the_field(kw, field):
     with pytest.raises(ValueError, match=rf"^{field}"):
         GuidanceConfig(**kw)
@@ -110,16 +111,20 @@ def test_horizon_reproduces_the_nominal_from_its_start(nominal20):
 
 
 @pytest.mark.slow
-def test_failed_solves_hold_the_plan(nominal20):
-    """With every in-flight solve starved (IPOPT CPU cap 1 us) each step fails and the loop
+@pytest.mark.parametrize("cap", ["max_solve_cpu_s", "max_step_cpu_s"])
+def test_failed_solves_hold_the_plan(nominal20, cap):
+    """With every in-flight solve starved (IPOPT CPU cap 1 us, per attempt or per step) each
+    step fails and the loop
     keeps applying the pre-launch plan: the closed loop is then the open-loop replay of that
     plan, checked against an independent simulation; no exception. (Without model error the
     pre-launch plan, made from the measured 0.3 m offset, is good enough to reach the end.)"""
     dive, nom = nominal20
-    g = GuidanceConfig(max_solve_cpu_s=1e-6, offset_depth_m=0.3)
+    g = GuidanceConfig(**{cap: 1e-6}, offset_depth_m=0.3)
     rec: list = []
     r = run_guidance(dive, g, nominal=nom, record=rec)
     assert r.status in ("reached", "missed")
+    if cap == "max_step_cpu_s":  # the budget is spent by the first attempt: no retry
+        assert all("no retry (step CPU budget" in s.status for s in r.steps[1:])
     assert r.summary()["failed_steps"] == len(r.steps) - 1
     assert r.steps[0].success and all(not s.success for s in r.steps[1:])
     assert all(s.action == "held previous plan" for s in r.steps[1:])

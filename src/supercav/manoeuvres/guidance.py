@@ -186,6 +186,10 @@ class GuidanceConfig:
     # s, IPOPT CPU cap of one in-flight solve attempt (None: none; a cap of 0.25 s made the
     # acceptance case fail 44 of 65 steps on the shared machine: failures cascade)
     max_solve_cpu_s: float | None = None
+    # s, CPU budget of a whole in-flight step, attempt and retry together (None: none): the first
+    # attempt gets min(this, max_solve_cpu_s), the retry what is left (in whole 10 ms, so that a
+    # bounded number of IPOPT instances is made) and none when under 20 ms is left
+    max_step_cpu_s: float | None = None
     # IPOPT iteration cap of an in-flight attempt (unbounded cold retries ran up to 40 s)
     max_iter: int = 60
     # an in-flight attempt also stops at IPOPT's "acceptable" level: acceptable_tol on the
@@ -258,6 +262,8 @@ class GuidanceConfig:
             _finite(self.bias_time_s, "bias_time_s", 0.0, 100.0, lo_open=True)
         if self.max_solve_cpu_s is not None:
             _finite(self.max_solve_cpu_s, "max_solve_cpu_s", 0.0, 60.0, lo_open=True)
+        if self.max_step_cpu_s is not None:
+            _finite(self.max_step_cpu_s, "max_step_cpu_s", 0.0, 60.0, lo_open=True)
         if self.acceptable_tol is not None:
             _finite(self.acceptable_tol, "acceptable_tol", 0.0, 1.0, lo_open=True)
         if isinstance(self.acceptable_iter, bool) or not isinstance(self.acceptable_iter, int) \
@@ -895,13 +901,24 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
         try:
             # the first plan is made before the manoeuvre starts (the vehicle is still in its
             # level flight): no CPU cap; in flight every attempt is capped
+            caps = [c for c in (g.max_solve_cpu_s, g.max_step_cpu_s) if c is not None]
             if steps:
-                horizon.set_limits(g.max_solve_cpu_s, g.max_iter, acceptable)
+                horizon.set_limits(min(caps) if caps else None, g.max_iter, acceptable)
             else:
                 horizon.set_limits(None, 1000)
             sol = horizon.solve(p, guess)
             ok, st, its = bool(sol.success), str(sol.status), int(sol.iterations)
-            if not ok and last_ok is not None and g.retry == "cold":
+            may_retry = True
+            if not ok and steps and g.max_step_cpu_s is not None:
+                left = math.floor((g.max_step_cpu_s - (time.process_time() - cpu0)) * 100) / 100
+                may_retry = left >= 0.02
+                if may_retry:
+                    horizon.set_limits(min([left, *caps]), g.max_iter, acceptable)
+                else:
+                    st = f"{st}; no retry (step CPU budget {g.max_step_cpu_s:g} s spent)"
+            if not may_retry:
+                pass  # the step failed: the previous plan is held below
+            elif not ok and last_ok is not None and g.retry == "cold":
                 cold = horizon.shifted(last_ok, t - last_ok_t0, p, as_dict=True)
                 if cold is not None:
                     sol = horizon.solve(p, cold, warm=False)

@@ -320,25 +320,33 @@ def _cmd_dive(args: argparse.Namespace) -> int:
     return _supervised(lambda: _dive_work(args, cfg, tr, out))
 
 
-def _dive_work(args: argparse.Namespace, cfg: Any, tr: Any, out: Any) -> int:
-    """Solve, verify, assess and write one dive (runs in the supervised child)."""
-    from supercav.export import is_good_set, write_set
-    from supercav.manoeuvres.dive import solve_dive
-    from supercav.manoeuvres.report import assess, dive_record, summary_lines
+def _verify_and_assess(result, assess, verify: bool = True):
+    """The forward replay of a converged result (unless ``verify`` is False) and its earned
+    status by ``assess`` (report.assess or library.assess_manoeuvre): (verification or None,
+    assessment). A replay that raises is a reason in the assessment, never a crash."""
     from supercav.manoeuvres.verify import verify_dive
 
-    _set_phase("solving")
-    result = solve_dive(cfg, tr)
     _check_signal()
     _set_phase("verifying")
     verification, replay_error = None, None
-    if result.success and not args.no_verify:
+    if result.success and verify:
         try:
             verification = verify_dive(result)
         except (ValueError, ArithmeticError) as exc:
             replay_error = " ".join(str(exc).split())
     _check_signal()
-    assessment = assess(result, verification, replay_error=replay_error)
+    return verification, assess(result, verification, replay_error=replay_error)
+
+
+def _dive_work(args: argparse.Namespace, cfg: Any, tr: Any, out: Any) -> int:
+    """Solve, verify, assess and write one dive (runs in the supervised child)."""
+    from supercav.export import is_good_set, write_set
+    from supercav.manoeuvres.dive import solve_dive
+    from supercav.manoeuvres.report import assess, dive_record, summary_lines
+
+    _set_phase("solving")
+    result = solve_dive(cfg, tr)
+    verification, assessment = _verify_and_assess(result, assess, not args.no_verify)
     record = dive_record(result, verification, assessment)
     dest = out
     if not assessment.optimal and is_good_set(out) and not args.overwrite_failed:
@@ -381,7 +389,6 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     )
     from supercav.manoeuvres.report import dive_record, summary_lines
     from supercav.manoeuvres.spec import load_spec
-    from supercav.manoeuvres.verify import verify_dive
     from supercav.vehicle.trim import trim
 
     spec = load_spec(args.spec)  # every input check before any solve or write
@@ -405,16 +412,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     def work() -> int:
         _set_phase("solving")
         result = plan(spec, tr)
-        _check_signal()
-        _set_phase("verifying")
-        verification, replay_error = None, None
-        if result.success:
-            try:
-                verification = verify_dive(result)
-            except (ValueError, ArithmeticError) as exc:
-                replay_error = " ".join(str(exc).split())
-        _check_signal()
-        assessment = assess_manoeuvre(result, verification, replay_error=replay_error)
+        verification, assessment = _verify_and_assess(result, assess_manoeuvre)
         record = dive_record(result, verification, assessment)
         record["constraint_violations"] = result.constraint_violations()
         # the spec as given (its [controls], [start] and phases are not all in record["config"],

@@ -202,7 +202,8 @@ def initial_guess(config: DiveConfig, trim_result) -> dict:
 
 class StagedStatus:
     """The solver side of a result solved in ``stages`` (DiveResult, the manoeuvre
-    library's result): success, IPOPT status, solver status, first failed stage."""
+    library's result): success, IPOPT status, solver status, first failed stage, and the
+    summary keys they share."""
 
     @property
     def success(self) -> bool:
@@ -229,6 +230,21 @@ class StagedStatus:
         """Index of the first stage whose solver failed (None if none did)."""
         return next((k for k, s in enumerate(self.stages) if not s.success), None)
 
+    def flight_summary(self, points: int = 401) -> dict:
+        """The summary keys every staged result reports: final time, horizontal distance, peak
+        |pitch| (on ``points`` times of the final stage), final speed, solver and IPOPT status."""
+        sol = self.solution
+        x = np.asarray(sol.x)
+        xs = np.asarray(sol.state(np.linspace(sol.t0, sol.tf, points)))
+        return {
+            "final_time_s": float(sol.tf),
+            "horizontal_distance_m": float(x[-1, 0] - x[0, 0]),
+            "max_pitch_deg": float(np.max(np.abs(xs[:, 4])) / _DEG),
+            "final_speed_mps": float(x[-1, 2]),
+            "status": self.solver_status,
+            "return_status": self.status,
+        }
+
 
 @dataclass(frozen=True)
 class DiveResult(StagedStatus):
@@ -254,17 +270,7 @@ class DiveResult(StagedStatus):
         return np.asarray(sol.control(t))
 
     def summary(self) -> dict:
-        sol = self.solution
-        x = np.asarray(sol.x)
-        tt = np.linspace(sol.t0, sol.tf, 401)
-        xs = np.asarray(sol.state(tt))
-        return {
-            "final_time_s": float(sol.tf),
-            "horizontal_distance_m": float(x[-1, 0] - x[0, 0]),
-            "max_pitch_deg": float(np.max(np.abs(xs[:, 4])) / _DEG),
-            "final_speed_mps": float(x[-1, 2]),
-            "status": self.solver_status,
-            "return_status": self.status,
+        return self.flight_summary() | {
             "bound_violation_rel": self.bound_violation(),
             "stages": [{"nodes": int(sum(s.mesh.nodes)), "segments": int(s.mesh.n_segments),
                         "iterations": int(s.iterations),

@@ -644,22 +644,12 @@ class ManoeuvreResult(StagedStatus):
 
     def summary(self) -> dict:
         sol = self.solution
-        x = np.asarray(sol.x)
-        tt = np.linspace(sol.t0, sol.tf, 401)
-        xs = np.asarray(sol.state(tt))
         extra = {}
         if self.thrust_controlled:
-            f = self.thrust(tt)
+            f = self.thrust(np.linspace(sol.t0, sol.tf, 401))
             extra["thrust"] = {"min_N": float(np.min(f)), "max_N": float(np.max(f)),
                                "final_N": float(f[-1]), "trim_N": float(self.trim.thrust)}
-        return extra | {
-            "name": self.spec.name,
-            "final_time_s": float(sol.tf),
-            "horizontal_distance_m": float(x[-1, 0] - x[0, 0]),
-            "max_pitch_deg": float(np.max(np.abs(xs[:, 4])) / _DEG),
-            "final_speed_mps": float(x[-1, 2]),
-            "status": self.solver_status,
-            "return_status": self.status,
+        return extra | {"name": self.spec.name} | self.flight_summary() | {
             "objective": float(self.stages[-1].objective),
             "constraint_violation_max": self.constraint_violation_max(),
             "phases": self.phases_summary(),

@@ -908,24 +908,22 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                 horizon.set_limits(None, 1000)
             sol = horizon.solve(p, guess)
             ok, st, its = bool(sol.success), str(sol.status), int(sol.iterations)
-            may_retry = True
+            retry = g.retry
             if not ok and steps and g.max_step_cpu_s is not None:
                 left = math.floor((g.max_step_cpu_s - (time.process_time() - cpu0)) * 100) / 100
-                may_retry = left >= 0.02
-                if may_retry:
+                if left >= 0.02:
                     horizon.set_limits(min([left, *caps]), g.max_iter, acceptable)
-                else:
+                else:  # the step fails: the previous plan is held below
+                    retry = "none"
                     st = f"{st}; no retry (step CPU budget {g.max_step_cpu_s:g} s spent)"
-            if not may_retry:
-                pass  # the step failed: the previous plan is held below
-            elif not ok and last_ok is not None and g.retry == "cold":
+            if not ok and last_ok is not None and retry == "cold":
                 cold = horizon.shifted(last_ok, t - last_ok_t0, p, as_dict=True)
                 if cold is not None:
                     sol = horizon.solve(p, cold, warm=False)
                     ok = bool(sol.success)
                     st = f"{st}; cold retry: {sol.status}"
                     its += int(sol.iterations)
-            elif not ok and g.retry == "uncorrected" and g.correction != "none":
+            elif not ok and retry == "uncorrected" and g.correction != "none":
                 p_used = horizon.parameters(state8, horizon.fit_past(past))
                 sol = horizon.solve(p_used, guess)
                 ok = bool(sol.success)

@@ -22,14 +22,9 @@ from supercav.manoeuvres.dive import DiveConfig
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 NODES = (4, 8)
 
-# IPOPT tol 1e-10 on both sides: at the default 1e-8 a worker's planner, built (scaled) for its
-# first case, takes another IPOPT path than a fresh build and may land up to ~1.4e-8 away in t_f
-# (benchmarks/README.md, "Sweep", run 4), which a 1e-8 comparison cannot tell from a wrong row
 GRID = """
 [base]
 nodes = [4, 8]
-[base.ipopt]
-tol = 1e-10
 [axes]
 depth = [5.0, 10.0, 15.0]
 speed = [80.0, 85.0, 90.0, 95.0]
@@ -139,7 +134,12 @@ def client():
 @pytest.fixture(scope="module")
 def grid_run(client, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("grid")
-    path = _write(tmp, GRID)
+    # IPOPT tol 1e-10 here and in _single_runs: at the default 1e-8 a worker's planner, built
+    # (scaled) for its first case, takes another IPOPT path than a fresh build and may land up
+    # to ~1.4e-8 away in t_f (benchmarks/README.md, "Sweep", run 4), which a 1e-8 comparison
+    # cannot tell from a wrong row (only this run: at 1e-10 a case may stop at the acceptable
+    # level, which the kill/retry tests, asserting converged rows, must not meet)
+    path = _write(tmp, GRID.replace("[axes]", "[base.ipopt]\ntol = 1e-10\n[axes]"))
     out = tmp / "out"
     seen = []
     table = sweep.run(path, client=client, out=out,

@@ -134,12 +134,7 @@ def client():
 @pytest.fixture(scope="module")
 def grid_run(client, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("grid")
-    # IPOPT tol 1e-10 here and in _single_runs: at the default 1e-8 a worker's planner, built
-    # (scaled) for its first case, takes another IPOPT path than a fresh build and may land up
-    # to ~1.4e-8 away in t_f (benchmarks/README.md, "Sweep", run 4), which a 1e-8 comparison
-    # cannot tell from a wrong row (only this run: at 1e-10 a case may stop at the acceptable
-    # level, which the kill/retry tests, asserting converged rows, must not meet)
-    path = _write(tmp, GRID.replace("[axes]", "[base.ipopt]\ntol = 1e-10\n[axes]"))
+    path = _write(tmp, GRID)
     out = tmp / "out"
     seen = []
     table = sweep.run(path, client=client, out=out,
@@ -155,8 +150,7 @@ def _single_runs(cases):
     code = ("import json, sys\n"
             "from supercav.manoeuvres.dive import DiveConfig, solve_dive\n"
             "cases = json.loads(sys.argv[1])\n"
-            f"print(json.dumps([solve_dive(DiveConfig(depth=d, speed=v, nodes={NODES!r}, "
-            "ipopt_options=(('ipopt.tol', 1e-10),)))"
+            f"print(json.dumps([solve_dive(DiveConfig(depth=d, speed=v, nodes={NODES!r}))"
             ".summary() for d, v in cases]))\n")
     env = dict(os.environ, PYTHONPATH=SRC, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
                MKL_NUM_THREADS="1")

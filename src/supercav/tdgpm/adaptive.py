@@ -715,7 +715,8 @@ def adaptive_solve(ocp: OptimalControlProblem, tolerance: float = 1e-6, initial_
                    solve_fn: Callable[..., Solution] | None = None,
                    grid_points: int = GRID_POINTS, parameters: dict | None = None,
                    scaling: dict | None = None, check_controls: bool = True,
-                   bound_points: int = 0, jit: bool | None = None) -> AdaptiveResult:
+                   bound_points: int = 0, bound_controls: bool = False,
+                   jit: bool | None = None) -> AdaptiveResult:
     """Solve ``ocp`` on an hp-adaptive mesh refined until every segment meets ``tolerance``.
 
     Parameters
@@ -738,6 +739,8 @@ def adaptive_solve(ocp: OptimalControlProblem, tolerance: float = 1e-6, initial_
     check_controls : False leaves the control interpolant between the nodes out of the bound
         check (states and path constraints are still checked).
     bound_points : passed to the default ``solve_fn`` (state bounds between the nodes).
+    bound_controls : passed to the default ``solve_fn`` (control bounds on the interpolant at
+        the segment ends and the bound points).
     jit : passed to the default ``solve_fn`` (compiled kernels; None: SUPERCAV_JIT).
 
     Never raises for non-convergence: see :class:`AdaptiveResult` ``success`` / ``status``.
@@ -759,7 +762,8 @@ def adaptive_solve(ocp: OptimalControlProblem, tolerance: float = 1e-6, initial_
     if solve_fn is None:
         def solve_fn(ocp, mesh, guess=None, options=None):
             return solve(ocp, mesh, guess=guess, options=options, parameters=parameters,
-                         scaling=scaling, bound_points=bound_points, jit=jit)
+                         scaling=scaling, bound_points=bound_points,
+                         bound_controls=bound_controls, jit=jit)
     ev = ProblemEvaluator(ocp, parameters)
     dl = []
     for d in (ev.constant_delays if delays is None else delays):

@@ -238,13 +238,17 @@ class Solver:
     outside its window, the NLP is rebuilt with wider windows (counted in ``rebuilds`` and in the
     solution's ``timings["build"]``) -- never silently wrong. ``bound_points`` > 0 also imposes
     the state bounds at that many equally spaced points inside every segment (linear rows on the
-    state polynomial), so the bounds hold between the nodes too. ``jit``: compiled kernels (C,
-    cached on disk; docs/tdgpm.md); None: the environment variable SUPERCAV_JIT (default off).
+    state polynomial), so the bounds hold between the nodes too; ``bound_controls`` imposes the
+    control bounds on the control interpolant at both segment ends and at those interior points
+    (for a state driven by its rate, x' = u, this bounds the flown rate between the nodes).
+    ``jit``: compiled kernels (C, cached on disk; docs/tdgpm.md); None: the environment variable
+    SUPERCAV_JIT (default off).
     """
 
     def __init__(self, problem, mesh=20, *, guess=None, options: dict | None = None,
                  scaling: dict | None = None, margin: int = 1, parameters: dict | None = None,
-                 bound_points: int = 0, jit: bool | None = None):
+                 bound_points: int = 0, bound_controls: bool = False,
+                 jit: bool | None = None):
         if not isinstance(problem, (OptimalControlProblem, MultiPhaseProblem)):
             raise ValueError("ocp must be an OptimalControlProblem or a MultiPhaseProblem")
         if isinstance(margin, bool) or not isinstance(margin, int) or margin < 0:
@@ -261,7 +265,8 @@ class Solver:
         self.margin = margin
         self.rebuilds = 0
         tic = time.perf_counter()
-        self.transcription = tr = Transcription(problem, mesh, scaling, bound_points)
+        self.transcription = tr = Transcription(problem, mesh, scaling, bound_points,
+                                                       bound_controls)
         self.jit = tr.jit = jit_enabled(jit)
         self.mesh = tr.mesh
         opts.setdefault("ipopt.mumps_pivot_order", 0 if tr.n_w <= _ORDERING_SWITCH else 5)
@@ -421,8 +426,8 @@ class Solver:
 
 def solve(ocp, mesh=20, guess=None, options: dict | None = None,
           scaling: dict | None = None, parameters: dict | None = None,
-          tolerance: float | None = None, bound_points: int = 0, jit: bool | None = None,
-          **adaptive):
+          tolerance: float | None = None, bound_points: int = 0, bound_controls: bool = False,
+          jit: bool | None = None, **adaptive):
     """Solve ``ocp`` by the (time-delay) Gauss pseudospectral method with IPOPT (one call: builds
     a :class:`Solver` and solves once; ``timings["build"]`` is its build time).
 
@@ -444,6 +449,8 @@ def solve(ocp, mesh=20, guess=None, options: dict | None = None,
         (x_phys = scale * x_nlp); defaults from the problem's bounds and boundary values.
     parameters : values of the problem's runtime parameters (defaults from the problem).
     bound_points : state bounds also at this many equally spaced points inside every segment.
+    bound_controls : control bounds also on the control interpolant at both ends of every
+        segment and at the ``bound_points`` interior points.
     jit : compiled kernels (see :class:`Solver`; None: SUPERCAV_JIT, default off); with
         ``mesh="auto"`` every mesh iteration's solver.
 
@@ -456,8 +463,8 @@ def solve(ocp, mesh=20, guess=None, options: dict | None = None,
 
         res = adaptive_solve(ocp, tolerance=1e-6 if tolerance is None else tolerance,
                              guess=guess, options=options, scaling=scaling,
-                             parameters=parameters, bound_points=bound_points, jit=jit,
-                             **adaptive)
+                             parameters=parameters, bound_points=bound_points,
+                             bound_controls=bound_controls, jit=jit, **adaptive)
         sol = res.solution
         status = sol.status if res.success or not sol.success else "Mesh_Tolerance_Not_Met"
         return replace(sol, success=bool(res.success), status=status,
@@ -466,7 +473,8 @@ def solve(ocp, mesh=20, guess=None, options: dict | None = None,
     if adaptive or tolerance is not None:
         raise ValueError("tolerance and adaptive options need mesh='auto'")
     solver = Solver(ocp, mesh, guess=guess, options=options, scaling=scaling,
-                    parameters=parameters, bound_points=bound_points, jit=jit)
+                    parameters=parameters, bound_points=bound_points,
+                    bound_controls=bound_controls, jit=jit)
     sol = solver.solve(parameters=parameters, guess=guess)
     sol.timings["build"] = solver.build_time + sol.timings["build"]
     return sol

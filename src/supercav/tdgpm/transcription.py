@@ -213,11 +213,15 @@ class Transcription:
     for given windows.
     """
 
-    def __init__(self, problem, mesh, scaling: dict | None = None, bound_points: int = 0):
+    def __init__(self, problem, mesh, scaling: dict | None = None, bound_points: int = 0,
+                 bound_controls: bool = False):
         if isinstance(bound_points, bool) or not isinstance(bound_points, int) or \
                 bound_points < 0:
             raise ValueError(f"bound_points must be an integer >= 0, got {bound_points!r}")
+        if not isinstance(bound_controls, bool):
+            raise ValueError(f"bound_controls must be True or False, got {bound_controls!r}")
         self.bound_points = bound_points
+        self.bound_controls = bound_controls
         if isinstance(problem, MultiPhaseProblem):
             phases = problem.phases
             meshes = tuple(mesh) if isinstance(mesh, (list, tuple)) else None
@@ -476,6 +480,24 @@ class Transcription:
         L = legendre_basis(taus, N + 1) @ s.C  # (K, N+1): Lagrange basis at the points
         return ca.Function(f"k_bound{N}", [ca.vec(Xs), d, p], [ca.vec(ca.mtimes(Xs, ca.DM(L).T))])
 
+    def control_bound_taus(self) -> np.ndarray:
+        """tau of the points where ``bound_controls`` bounds the control interpolant: both
+        segment ends (the LG interpolant extrapolates beyond the outer nodes, where it overshoots
+        most) and the ``bound_points`` interior points of the state bounds."""
+        K = self.bound_points
+        return np.concatenate(([-1.0], -1.0 + 2.0 * (np.arange(K) + 0.5) / K, [1.0]))
+
+    def _control_bound_kernel(self, N: int) -> ca.Function:
+        """v = vec(Us_seg) (m x N, the LG controls) -> the control interpolant at
+        ``control_bound_taus()`` (m per point, scaled): the control bounds hold there too. For a
+        state driven by its rate (x' = u) this bounds the flown rate: the derivative of the
+        degree-N state polynomial is the degree-(N-1) interpolant of u on the LG nodes."""
+        s = next(sg for sg in self.segs if sg.N == N)
+        Us = ca.SX.sym("Us", self.m, N)
+        d, p = ca.SX.sym("d", 0), ca.SX.sym("p", self.ocp.n_parameters)
+        L = legendre_basis(self.control_bound_taus(), N) @ s.Cu  # (K + 2, N)
+        return ca.Function(f"k_ubound{N}", [ca.vec(Us), d, p], [ca.vec(ca.mtimes(Us, ca.DM(L).T))])
+
     def _past_kernel(self, k: int, window: tuple[int, ...], hist: bool) -> ca.Function:
         """z rows of a node of phase k: v = [T, xs, us, zs, per window segment its state points
         (the rows phase k reads) and LG controls], d = [t coef, per segment a coef, b coef]."""
@@ -648,6 +670,20 @@ class Transcription:
                 blocks.append(Block(f"bound{N}",
                                     self._kernel(("bound", N), lambda N=N: self._bound_kernel(N)),
                                     np.array(rows_idx), np.zeros((len(ks), 0))))
+        # control bounds between (and beyond) the LG nodes, grouped by N
+        self.control_bound_rows = {}
+        if self.bound_controls and self.m:
+            kc = len(self.control_bound_taus())
+            for N, ks in groups_n.items():
+                rows_idx = []
+                for k in ks:
+                    rows_idx.append(self.iu[:, idx[k][3]].T.ravel())
+                    self.control_bound_rows[k] = row
+                    row += self.m * kc
+                blocks.append(Block(f"ubound{N}",
+                                    self._kernel(("ubound", N),
+                                                 lambda N=N: self._control_bound_kernel(N)),
+                                    np.array(rows_idx), np.zeros((len(ks), 0))))
         # past rows: nodes grouped by (phase, window shape, history branch)
         self.past_rows = np.full(M, -1, dtype=np.int64)
         if self.has_delays:
@@ -783,6 +819,11 @@ class Transcription:
             K = self.bound_points
             lbg[r:r + n * K] = np.tile(xb[:, 0] / self.sx, K)
             ubg[r:r + n * K] = np.tile(xb[:, 1] / self.sx, K)
+        for k, r in self.control_bound_rows.items():
+            ub = np.array(bds[self.segs[k].phase].u, dtype=float).reshape(m, 2)
+            kc = len(self.control_bound_taus())
+            lbg[r:r + m * kc] = np.tile(ub[:, 0] / self.su, kc)
+            ubg[r:r + m * kc] = np.tile(ub[:, 1] / self.su, kc)
         return lbw, ubw, lbg, ubg, bds
 
     # ---------------------------------------------------------------------------- numerics

@@ -1,0 +1,91 @@
+"""Bounds between the LG nodes: ``bound_points`` (state polynomial) and ``bound_controls`` (the
+control interpolant at both segment ends and the interior points) on a jerk-limited rest-to-rest
+move whose minimum time is known in closed form (bang-bang jerk, acceleration on its bound)."""
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from supercav.tdgpm import Mesh, OptimalControlProblem, solve
+
+A_MAX, J_MAX, DIST = 1.0, 4.0, 1.0
+
+
+def _s_curve_time() -> float:
+    """Minimum time of x''' = j, |j| <= J_MAX, |x''| <= A_MAX, rest to rest over DIST: jerk
+    +J, 0, -J, -J, 0, +J with ramps A_MAX / J_MAX and two holds T1 at +-A_MAX (distance
+    integrated exactly, T1 by root finding)."""
+    tr = A_MAX / J_MAX
+
+    def dist(t1):
+        x = v = a = 0.0
+        for j, d in ((J_MAX, tr), (0.0, t1), (-J_MAX, tr), (-J_MAX, tr), (0.0, t1), (J_MAX, tr)):
+            x += v * d + a * d * d / 2 + j * d ** 3 / 6
+            v += a * d + j * d * d / 2
+            a += j * d
+        return x - DIST
+
+    return 4 * tr + 2 * brentq(dist, 0.0, 10.0)
+
+
+def _problem() -> OptimalControlProblem:
+    return OptimalControlProblem(
+        n_states=3, n_controls=1,
+        dynamics=lambda t, x, u, past: [x[1], x[2], u[0]],
+        terminal_cost=lambda t0, x0, tf, xf: tf, t0=0.0, tf=(0.1, 10.0),
+        initial_state=[0.0, 0.0, 0.0], final_state=[DIST, 0.0, 0.0],
+        state_bounds=([-10.0, -10.0, -A_MAX], [10.0, 10.0, A_MAX]),
+        control_bounds=([-J_MAX], [J_MAX]))
+
+
+MESH = Mesh(breaks=tuple(np.linspace(0.0, 1.0, 7)), nodes=5)
+
+
+def _max_between(sol):
+    t = np.linspace(sol.t0, sol.tf, 6001)
+    acc = np.abs(sol.state(t)[:, 2]).max()
+    jerk = np.abs(sol.control(t)[:, 0]).max()
+    # the flown jerk: the slope of the acceleration polynomial (x' = u, the same polynomial)
+    slope = np.abs(np.gradient(sol.state(t)[:, 2], t)).max()
+    return acc, jerk, slope
+
+
+def test_closed_form_time():
+    assert _s_curve_time() == pytest.approx(2.2655644370746, rel=1e-12)
+
+
+def test_nodes_only_overshoots_between_the_nodes():
+    sol = solve(_problem(), MESH)
+    assert sol.success
+    acc, jerk, _ = _max_between(sol)
+    assert jerk > 1.1 * J_MAX  # what bound_controls is for (acc: 1.0002, small here)
+
+
+def test_state_and_control_bounds_between_the_nodes():
+    t_star = _s_curve_time()
+    states_only = solve(_problem(), MESH, bound_points=8)
+    both = solve(_problem(), MESH, bound_points=8, bound_controls=True)
+    assert states_only.success and both.success
+    acc1, jerk1, _ = _max_between(states_only)
+    acc2, jerk2, slope2 = _max_between(both)
+    assert acc1 < 1.01 * A_MAX and jerk1 > 1.1 * J_MAX
+    assert acc2 < 1.01 * A_MAX and jerk2 < 1.01 * J_MAX
+    assert slope2 == pytest.approx(jerk2, rel=1e-3)  # the flown rate is the interpolant
+    # a smaller feasible set on the same mesh: no faster, and within 1 % of the closed form
+    assert both.tf >= states_only.tf - 1e-9
+    assert t_star - 1e-3 < both.tf < 1.01 * t_star
+
+
+def test_bound_controls_converges_to_the_closed_form():
+    fine = Mesh(breaks=tuple(np.linspace(0.0, 1.0, 25)), nodes=5)
+    sol = solve(_problem(), fine, bound_points=8, bound_controls=True)
+    assert sol.success
+    coarse = solve(_problem(), MESH, bound_points=8, bound_controls=True)
+    t_star = _s_curve_time()
+    assert abs(sol.tf - t_star) < 0.5 * abs(coarse.tf - t_star)
+    assert _max_between(sol)[1] < 1.01 * J_MAX
+
+
+def test_bound_controls_must_be_boolean():
+    with pytest.raises(ValueError, match="bound_controls"):
+        solve(_problem(), MESH, bound_points=2, bound_controls=1)

@@ -297,10 +297,18 @@ def test_speed_change_optimal_with_the_planned_thrust():
     f = res.thrust(tt)
     assert f.min() < 0.9 * res.trim.thrust and f.max() > 1.5 * res.trim.thrust
     assert f.min() >= -1e-6 and f.max() <= 7040.0 * (1 + 1e-6)
-    # the rate bound holds at the LG nodes (the rate is a node-valued control, like the
-    # deflection rates; between them the thrust polynomial's slope is not bounded)
-    rate = np.asarray(sol.control(np.asarray(sol.t_lg)))[:, 2]
-    assert np.max(np.abs(rate)) <= 7040.0 * (1 + 1e-6)
+    # the rate bounds hold everywhere (the fine stage bounds the Bernstein coefficients of the
+    # rate interpolants), also for the flown rate: the slope of the thrust and deflection
+    # polynomials, by finite differences inside every segment
+    br = np.asarray(sol.breaks, dtype=float)
+    lims = (res.spec.phases[0].bounds.rate_N_max, res.spec.phases[0].bounds.rate_F_max, 7040.0)
+    for lo, hi in zip(br[:-1], br[1:], strict=True):
+        tt = np.linspace(lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo), 201)
+        slope = np.gradient(np.asarray(sol.state(tt))[:, [6, 7, 8]], tt, axis=0)
+        rate = np.asarray(sol.control(tt))
+        for j, lim in enumerate(lims):
+            assert np.max(np.abs(rate[:, j])) <= lim * (1 + 1e-6)
+            assert np.max(np.abs(slope[:, j])) <= lim * (1 + 1e-3)
     assert res.constraint_violation_max() <= 0.01
     assert ver.depth_error_m < 0.1 and ver.pitch_error_deg < 0.2 and ver.speed_error_rel < 0.005
     assert a.status == "optimal", a.reason
@@ -311,11 +319,12 @@ def test_speed_change_optimal_with_the_planned_thrust():
     assert abs(const.x[-1, 2] - 75.0) / 75.0 > 0.02
 
 
-def _thrust_dive(objective, tf=None):
+def _thrust_dive(objective, tf=None, regularization=0.0):
     ph = {"end": {"depth": 10.0, "path_angle_deg": 0.0, "pitch_deg": 0.0, "omega_degps": 0.0}}
     if tf is not None:
         ph["bounds"] = {"tf_min": tf[0], "tf_max": tf[1]}
     return spec_from_dict({"name": objective, "objective": objective, "fine_segments": 12,
+                           "regularization": regularization,
                            "start": {"depth": 10.0, "speed": 85.0},
                            "controls": {"thrust": {"max_N": 7040.0, "rate_max_N_s": 1000.0}},
                            "phase": [ph]})
@@ -330,13 +339,17 @@ def test_max_final_speed_beats_min_time():
     fast = plan(_thrust_dive("min_time"))
     assert fast.solver_status == "converged"
     t_star, v_star = float(fast.solution.tf), float(fast.solution.x[-1, 2])
-    res = plan(_thrust_dive("max_final_speed", (t_star, 1.25 * t_star)))
+    # regularised (1e-4 x the normalised rate effort): with the rates bounded between the
+    # nodes the plain problem stalls at Solved_To_Acceptable_Level; 106.92117 against 106.92144
+    # m/s at 1e-5
+    res = plan(_thrust_dive("max_final_speed", (t_star, 1.25 * t_star), 1e-4))
     assert res.solver_status == "converged", res.status
     sol = res.solution
     assert float(sol.tf) == pytest.approx(1.25 * t_star, rel=1e-6)
     assert float(sol.x[-1, 2]) > v_star + 2.0
-    assert float(res.stages[-1].objective) == pytest.approx(-float(sol.x[-1, 2]) / 85.0,
-                                                            rel=1e-9)
+    # J = -V(t_f) / V0 + 1e-4 x effort, the effort at most 3 t_f (three rates at their bounds)
+    j_speed = -float(sol.x[-1, 2]) / 85.0
+    assert j_speed < float(res.stages[-1].objective) <= j_speed + 1e-4 * 3 * float(sol.tf)
     ver = verify_dive(res)
     assert assess_manoeuvre(res, ver).status == "optimal"
 

@@ -342,7 +342,7 @@ def _phase_problem(spec: ManoeuvreSpec, k: int, tr, depths, stage: int,
     n_g = 1 + (floor is not None) + (ceiling is not None)
     path_bounds = ([-b.alpha_max] + [0.0] * (n_g - 1), [b.alpha_max] + [None] * (n_g - 1))
     last = k == len(spec.phases) - 1
-    tw, ew = spec.time_weight, spec.effort_weight
+    tw, ew = spec.time_weight, spec.effort_weight + spec.regularization
     running = None
     if ew > 0.0:
         def running(t, x, u, p):
@@ -552,9 +552,10 @@ class ManoeuvreResult(StagedStatus):
 
     def constraint_violations(self, points: int = 40) -> dict[str, float]:
         """Largest violation of each bound / path constraint on a fine grid (``points`` per
-        segment of every phase), relative to its limit: the state and deflection bounds and
-        the angle of attack relative to the bound, a floor / ceiling relative to max(|limit|,
-        1 m), an end condition relative to max(|limit|, 1) in SI; 0 = none."""
+        segment of every phase), relative to its limit: the state and deflection bounds, the
+        deflection (and thrust) rates and the angle of attack relative to the bound, a floor /
+        ceiling relative to max(|limit|, 1 m), an end condition relative to max(|limit|, 1) in
+        SI; 0 = none."""
         out: dict[str, float] = {}
 
         def put(name, v):
@@ -574,7 +575,19 @@ class ManoeuvreResult(StagedStatus):
                                  ("alpha", np.abs(x[:, 4] - x[:, 3]) - b.alpha_max,
                                   b.alpha_max)):
                 put(f"phase{k}.{name}", max(np.max(v), 0.0) / abs(lim))
+            # the rates (controls): the flown deflection / thrust rates, each segment's
+            # interpolant up to both of its ends (one-sided at the breaks)
+            sol = self.phase_solutions[k]
+            br = np.asarray(sol.breaks, dtype=float)
+            tin = np.concatenate([np.linspace(a + 1e-9 * (c - a), c - 1e-9 * (c - a), points)
+                                  for a, c in zip(br[:-1], br[1:], strict=True)])
+            u = np.asarray(sol.control(tin), dtype=float)
             th = self.spec.thrust
+            rates = [("rate_N", u[:, 0], b.rate_N_max), ("rate_F", u[:, 1], b.rate_F_max)]
+            if th is not None:
+                rates.append(("thrust_rate", u[:, 2], th.rate_max_N_s))
+            for name, v, lim in rates:
+                put(f"phase{k}.{name}", max(np.max(np.abs(v)) - lim, 0.0) / abs(lim))
             if th is not None:
                 scale = max(th.max_N, 1.0)
                 put(f"phase{k}.thrust_min", max(np.max(th.min_N - x[:, THRUST]), 0.0) / scale)
@@ -698,7 +711,8 @@ def plan(spec: ManoeuvreSpec, trim_result=None) -> ManoeuvreResult:
         pk = dive_parameters(cfg, tr, k)
         solver = Solver(problem, m, guess=guess0 if (k == 0 or spec.mesh == "paper") else g,
                         options=options,
-                        parameters=pk, bound_points=bp)
+                        parameters=pk, bound_points=bp, bound_controls=bp > 0,
+                        bound_path=bp > 0)
         sol = solver.solve(pk, guess=g)
         stages.append(sol)
         used.append(n)

@@ -294,6 +294,9 @@ class ManoeuvreSpec:
     objective: str = "min_time"
     time_weight: float = 1.0
     effort_weight: float = 0.0
+    # J += regularization x the normalised rate effort, whatever the objective (0: none; see
+    # docs/manoeuvres.md "Objective": makes singular / bang-bang arcs regular)
+    regularization: float = 0.0
     mesh: str = "segments"
     fine_segments: int = 8
     thrust: ThrustControl | None = None  # None: the paper's constant trim thrust
@@ -321,6 +324,8 @@ class ManoeuvreSpec:
             raise ValueError("time_weight + effort_weight must be > 0 for objective = 'mix'")
         object.__setattr__(self, "time_weight", tw)
         object.__setattr__(self, "effort_weight", ew)
+        object.__setattr__(self, "regularization",
+                           V.real(self.regularization, "regularization", 0.0, 1.0, ""))
         if self.base.formulation != "rate":
             raise ValueError("formulation must be 'rate' in a manoeuvre spec")
         for k, ph in enumerate(self.phases):
@@ -369,8 +374,8 @@ class ManoeuvreSpec:
 
 _PHASE_KEYS = ("end", "bounds", "path")
 _PATH_KEYS = ("floor", "ceiling", "h0_max")
-_TOP_KEYS = ("name", "objective", "time_weight", "effort_weight", "mesh", "fine_segments",
-             "vehicle", "start", "solver", "phase", "controls")
+_TOP_KEYS = ("name", "objective", "time_weight", "effort_weight", "regularization", "mesh",
+             "fine_segments", "vehicle", "start", "solver", "phase", "controls")
 
 
 def _phase_from_dict(data: Any, k: int, base_bounds: DiveBounds) -> PhaseSpec:
@@ -464,6 +469,7 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
                          objective=data.get("objective", "min_time"),
                          time_weight=data.get("time_weight", 1.0),
                          effort_weight=data.get("effort_weight", 0.0),
+                         regularization=data.get("regularization", 0.0),
                          mesh=data.get("mesh", "segments"),
                          fine_segments=data.get("fine_segments", 8), thrust=thrust,
                          start=start_state)

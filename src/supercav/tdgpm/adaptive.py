@@ -715,7 +715,7 @@ def adaptive_solve(ocp: OptimalControlProblem, tolerance: float = 1e-6, initial_
                    solve_fn: Callable[..., Solution] | None = None,
                    grid_points: int = GRID_POINTS, parameters: dict | None = None,
                    scaling: dict | None = None, check_controls: bool = True,
-                   bound_points: int = 0, bound_controls: bool = False,
+                   bound_points: int = 0, bound_controls: bool = False, bound_path: bool = False,
                    jit: bool | None = None) -> AdaptiveResult:
     """Solve ``ocp`` on an hp-adaptive mesh refined until every segment meets ``tolerance``.
 
@@ -739,8 +739,8 @@ def adaptive_solve(ocp: OptimalControlProblem, tolerance: float = 1e-6, initial_
     check_controls : False leaves the control interpolant between the nodes out of the bound
         check (states and path constraints are still checked).
     bound_points : passed to the default ``solve_fn`` (state bounds between the nodes).
-    bound_controls : passed to the default ``solve_fn`` (control bounds on the interpolant at
-        the segment ends and the bound points).
+    bound_controls, bound_path : passed to the default ``solve_fn`` (control bounds on the
+        interpolant's Bernstein coefficients; path constraints at the bound points).
     jit : passed to the default ``solve_fn`` (compiled kernels; None: SUPERCAV_JIT).
 
     Never raises for non-convergence: see :class:`AdaptiveResult` ``success`` / ``status``.
@@ -763,7 +763,7 @@ def adaptive_solve(ocp: OptimalControlProblem, tolerance: float = 1e-6, initial_
         def solve_fn(ocp, mesh, guess=None, options=None):
             return solve(ocp, mesh, guess=guess, options=options, parameters=parameters,
                          scaling=scaling, bound_points=bound_points,
-                         bound_controls=bound_controls, jit=jit)
+                         bound_controls=bound_controls, bound_path=bound_path, jit=jit)
     ev = ProblemEvaluator(ocp, parameters)
     dl = []
     for d in (ev.constant_delays if delays is None else delays):

@@ -11,6 +11,8 @@ References
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
@@ -21,6 +23,8 @@ __all__ = [
     "legendre_coefficient_matrix",
     "legendre_eval",
     "legendre_basis",
+    "bernstein_basis",
+    "bernstein_from_nodes",
 ]
 
 
@@ -139,6 +143,26 @@ def legendre_basis(tau, n: int) -> np.ndarray:
             row.append(((2 * k + 1) * x * row[k] - k * row[k - 1]) / (k + 1))
         return np.array([row])
     return np.polynomial.legendre.legvander(tau, n - 1)
+
+
+def bernstein_basis(tau, n: int) -> np.ndarray:
+    """The n Bernstein polynomials of degree n-1 on [-1, 1] at the points tau, shape
+    (len(tau), n): b_j(tau) = C(n-1, j) s^j (1 - s)^(n-1-j), s = (1 + tau) / 2 (Farouki 2012,
+    "The Bernstein polynomial basis: a centennial retrospective", eq. 1)."""
+    s = (1.0 + np.atleast_1d(np.asarray(tau, dtype=float)).ravel()) / 2.0
+    d = n - 1
+    j = np.arange(n)
+    binom = np.array([math.comb(d, k) for k in j], dtype=float)
+    return binom * s[:, None] ** j * (1.0 - s[:, None]) ** (d - j)
+
+
+def bernstein_from_nodes(points) -> np.ndarray:
+    """Matrix B mapping nodal values to the Bernstein coefficients of their degree n-1
+    interpolant on [-1, 1]: ``beta = B @ values``. The interpolant lies in the convex hull of
+    beta (Bernstein basis: non-negative, sums to 1), so ``lo <= beta <= hi`` bounds it on the
+    whole interval; B is the inverse of the Bernstein-Vandermonde matrix at the points."""
+    x = np.asarray(points, dtype=float).ravel()
+    return np.linalg.solve(bernstein_basis(x, x.size), np.eye(x.size))
 
 
 def legendre_eval(coeffs, tau):

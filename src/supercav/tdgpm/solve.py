@@ -238,16 +238,17 @@ class Solver:
     outside its window, the NLP is rebuilt with wider windows (counted in ``rebuilds`` and in the
     solution's ``timings["build"]``) -- never silently wrong. ``bound_points`` > 0 also imposes
     the state bounds at that many equally spaced points inside every segment (linear rows on the
-    state polynomial), so the bounds hold between the nodes too; ``bound_controls`` imposes the
-    control bounds on the control interpolant at both segment ends and at those interior points
-    (for a state driven by its rate, x' = u, this bounds the flown rate between the nodes).
+    state polynomial), so the bounds hold between the nodes too; ``bound_path`` the path
+    constraints at those points as well; ``bound_controls`` bounds the Bernstein coefficients of
+    each segment's control interpolant, so the control bounds hold everywhere in the segment (for
+    a state driven by its rate, x' = u, this bounds the flown rate between the nodes).
     ``jit``: compiled kernels (C, cached on disk; docs/tdgpm.md); None: the environment variable
     SUPERCAV_JIT (default off).
     """
 
     def __init__(self, problem, mesh=20, *, guess=None, options: dict | None = None,
                  scaling: dict | None = None, margin: int = 1, parameters: dict | None = None,
-                 bound_points: int = 0, bound_controls: bool = False,
+                 bound_points: int = 0, bound_controls: bool = False, bound_path: bool = False,
                  jit: bool | None = None):
         if not isinstance(problem, (OptimalControlProblem, MultiPhaseProblem)):
             raise ValueError("ocp must be an OptimalControlProblem or a MultiPhaseProblem")
@@ -266,7 +267,7 @@ class Solver:
         self.rebuilds = 0
         tic = time.perf_counter()
         self.transcription = tr = Transcription(problem, mesh, scaling, bound_points,
-                                                       bound_controls)
+                                                       bound_controls, bound_path)
         self.jit = tr.jit = jit_enabled(jit)
         self.mesh = tr.mesh
         opts.setdefault("ipopt.mumps_pivot_order", 0 if tr.n_w <= _ORDERING_SWITCH else 5)
@@ -427,7 +428,7 @@ class Solver:
 def solve(ocp, mesh=20, guess=None, options: dict | None = None,
           scaling: dict | None = None, parameters: dict | None = None,
           tolerance: float | None = None, bound_points: int = 0, bound_controls: bool = False,
-          jit: bool | None = None, **adaptive):
+          bound_path: bool = False, jit: bool | None = None, **adaptive):
     """Solve ``ocp`` by the (time-delay) Gauss pseudospectral method with IPOPT (one call: builds
     a :class:`Solver` and solves once; ``timings["build"]`` is its build time).
 
@@ -449,8 +450,9 @@ def solve(ocp, mesh=20, guess=None, options: dict | None = None,
         (x_phys = scale * x_nlp); defaults from the problem's bounds and boundary values.
     parameters : values of the problem's runtime parameters (defaults from the problem).
     bound_points : state bounds also at this many equally spaced points inside every segment.
-    bound_controls : control bounds also on the control interpolant at both ends of every
-        segment and at the ``bound_points`` interior points.
+    bound_controls : the control bounds on the Bernstein coefficients of the control
+        interpolant of every segment (so they hold everywhere in it) instead of at the nodes.
+    bound_path : the path constraints also at the ``bound_points`` interior points.
     jit : compiled kernels (see :class:`Solver`; None: SUPERCAV_JIT, default off); with
         ``mesh="auto"`` every mesh iteration's solver.
 
@@ -464,7 +466,8 @@ def solve(ocp, mesh=20, guess=None, options: dict | None = None,
         res = adaptive_solve(ocp, tolerance=1e-6 if tolerance is None else tolerance,
                              guess=guess, options=options, scaling=scaling,
                              parameters=parameters, bound_points=bound_points,
-                             bound_controls=bound_controls, jit=jit, **adaptive)
+                             bound_controls=bound_controls, bound_path=bound_path, jit=jit,
+                             **adaptive)
         sol = res.solution
         status = sol.status if res.success or not sol.success else "Mesh_Tolerance_Not_Met"
         return replace(sol, success=bool(res.success), status=status,
@@ -474,7 +477,7 @@ def solve(ocp, mesh=20, guess=None, options: dict | None = None,
         raise ValueError("tolerance and adaptive options need mesh='auto'")
     solver = Solver(ocp, mesh, guess=guess, options=options, scaling=scaling,
                     parameters=parameters, bound_points=bound_points,
-                    bound_controls=bound_controls, jit=jit)
+                    bound_controls=bound_controls, bound_path=bound_path, jit=jit)
     sol = solver.solve(parameters=parameters, guess=guess)
     sol.timings["build"] = solver.build_time + sol.timings["build"]
     return sol

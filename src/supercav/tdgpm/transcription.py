@@ -30,6 +30,7 @@ import numpy as np
 
 from .kernels import Assembled, Block, assemble
 from .nodes import (
+    bernstein_from_nodes,
     differentiation_matrix,
     legendre_basis,
     legendre_coefficient_matrix,
@@ -214,14 +215,16 @@ class Transcription:
     """
 
     def __init__(self, problem, mesh, scaling: dict | None = None, bound_points: int = 0,
-                 bound_controls: bool = False):
+                 bound_controls: bool = False, bound_path: bool = False):
         if isinstance(bound_points, bool) or not isinstance(bound_points, int) or \
                 bound_points < 0:
             raise ValueError(f"bound_points must be an integer >= 0, got {bound_points!r}")
-        if not isinstance(bound_controls, bool):
-            raise ValueError(f"bound_controls must be True or False, got {bound_controls!r}")
+        for name, v in (("bound_controls", bound_controls), ("bound_path", bound_path)):
+            if not isinstance(v, bool):
+                raise ValueError(f"{name} must be True or False, got {v!r}")
         self.bound_points = bound_points
         self.bound_controls = bound_controls
+        self.bound_path = bound_path
         if isinstance(problem, MultiPhaseProblem):
             phases = problem.phases
             meshes = tuple(mesh) if isinstance(mesh, (list, tuple)) else None
@@ -480,23 +483,48 @@ class Transcription:
         L = legendre_basis(taus, N + 1) @ s.C  # (K, N+1): Lagrange basis at the points
         return ca.Function(f"k_bound{N}", [ca.vec(Xs), d, p], [ca.vec(ca.mtimes(Xs, ca.DM(L).T))])
 
-    def control_bound_taus(self) -> np.ndarray:
-        """tau of the points where ``bound_controls`` bounds the control interpolant: both
-        segment ends (the LG interpolant extrapolates beyond the outer nodes, where it overshoots
-        most) and the ``bound_points`` interior points of the state bounds."""
-        K = self.bound_points
-        return np.concatenate(([-1.0], -1.0 + 2.0 * (np.arange(K) + 0.5) / K, [1.0]))
-
     def _control_bound_kernel(self, N: int) -> ca.Function:
-        """v = vec(Us_seg) (m x N, the LG controls) -> the control interpolant at
-        ``control_bound_taus()`` (m per point, scaled): the control bounds hold there too. For a
-        state driven by its rate (x' = u) this bounds the flown rate: the derivative of the
-        degree-N state polynomial is the degree-(N-1) interpolant of u on the LG nodes."""
+        """v = vec(Us_seg) (m x N, the LG controls) -> the N Bernstein coefficients of each
+        control's interpolant on the segment (m x N, scaled). A polynomial lies in the convex
+        hull of its Bernstein coefficients, so bounding them bounds the interpolant EVERYWHERE
+        in the segment, ends included (the LG interpolant extrapolates beyond the outer nodes);
+        the map from the N node values to the N coefficients is invertible, so the rows are
+        independent (no degenerate active set, unlike sampled points) and replace the node
+        bounds of the controls. For a state driven by its rate (x' = u) this bounds the flown
+        rate: the derivative of the degree-N state polynomial is the degree-(N-1) interpolant
+        of u on the LG nodes."""
         s = next(sg for sg in self.segs if sg.N == N)
         Us = ca.SX.sym("Us", self.m, N)
         d, p = ca.SX.sym("d", 0), ca.SX.sym("p", self.ocp.n_parameters)
-        L = legendre_basis(self.control_bound_taus(), N) @ s.Cu  # (K + 2, N)
-        return ca.Function(f"k_ubound{N}", [ca.vec(Us), d, p], [ca.vec(ca.mtimes(Us, ca.DM(L).T))])
+        return ca.Function(f"k_ubound{N}", [ca.vec(Us), d, p],
+                           [ca.vec(ca.mtimes(Us, ca.DM(bernstein_from_nodes(s.tau)).T))])
+
+    def _path_bound_kernel(self, N: int, k: int) -> ca.Function:
+        """v = [T, vec(Xs_seg) (n x (N+1)), vec(Us_seg) (m x N)], d = [a coef, b coef] -> the
+        path constraints of phase k at the ``bound_points`` interior points of the segment
+        (the state polynomial, the control interpolant and the time there; q per point). Path
+        constraints read (t, x, u) only, never the past, so no delayed value is needed."""
+        s = next(sg for sg in self.segs if sg.N == N)
+        n, m, c = self.n, self.m, self.nT + 1
+        K = self.bound_points
+        Ts = ca.SX.sym("Ts", self.nT)
+        T = [Ts[j] * self.st for j in range(self.nT)]
+        Xs, Us = ca.SX.sym("Xs", n, N + 1), ca.SX.sym("Us", m, N)
+        d, p = ca.SX.sym("d", 2 * c), ca.SX.sym("p", self.ocp.n_parameters)
+        a = _lin([d[j] for j in range(c)], T)
+        b = _lin([d[c + j] for j in range(c)], T)
+        taus = -1.0 + 2.0 * (np.arange(K) + 0.5) / K
+        Lx = legendre_basis(taus, N + 1) @ s.C
+        Lu = legendre_basis(taus, N) @ s.Cu
+        z0 = ca.DM.zeros(self.traces[k].n_z)
+        g = []
+        for j, tau in enumerate(taus):
+            xj = ca.mtimes(Xs, ca.DM(Lx[j]))
+            uj = ca.mtimes(Us, ca.DM(Lu[j])) if m else ca.SX(0, 1)
+            tj = (b - a) / 2 * float(tau) + (a + b) / 2
+            g.append(self._node_eval(k, tj, xj, uj, z0, p)[2])
+        v = ca.vertcat(Ts, ca.vec(Xs), ca.vec(Us))
+        return ca.Function(f"k_gbound{N}_{k}", [v, d, p], [ca.vertcat(*g)])
 
     def _past_kernel(self, k: int, window: tuple[int, ...], hist: bool) -> ca.Function:
         """z rows of a node of phase k: v = [T, xs, us, zs, per window segment its state points
@@ -670,16 +698,34 @@ class Transcription:
                 blocks.append(Block(f"bound{N}",
                                     self._kernel(("bound", N), lambda N=N: self._bound_kernel(N)),
                                     np.array(rows_idx), np.zeros((len(ks), 0))))
-        # control bounds between (and beyond) the LG nodes, grouped by N
+        # path constraints between the nodes (bound_points per segment), grouped by (N, phase)
+        self.path_bound_rows = {}
+        if self.bound_path and self.bound_points:
+            for (N, ph), ks in groups_c.items():
+                q = self.phases[ph].n_path
+                if not q:
+                    continue
+                rows_idx, data = [], []
+                for k in ks:
+                    start, nodes, _end, lgi = idx[k]
+                    rows_idx.append(np.concatenate([Tidx, self.ix[:, [start, *nodes]].T.ravel(),
+                                                    self.iu[:, lgi].T.ravel()]))
+                    data.append(np.concatenate([self.segs[k].a, self.segs[k].b]))
+                    self.path_bound_rows[k] = row
+                    row += q * self.bound_points
+                blocks.append(Block(f"gbound{N}_{ph}",
+                                    self._kernel(("gbound", N, ph),
+                                                 lambda N=N, ph=ph: self._path_bound_kernel(N, ph)),
+                                    np.array(rows_idx).astype(np.int64), np.array(data)))
+        # control bounds on the interpolant's Bernstein coefficients, grouped by N
         self.control_bound_rows = {}
         if self.bound_controls and self.m:
-            kc = len(self.control_bound_taus())
             for N, ks in groups_n.items():
                 rows_idx = []
                 for k in ks:
                     rows_idx.append(self.iu[:, idx[k][3]].T.ravel())
                     self.control_bound_rows[k] = row
-                    row += self.m * kc
+                    row += self.m * N
                 blocks.append(Block(f"ubound{N}",
                                     self._kernel(("ubound", N),
                                                  lambda N=N: self._control_bound_kernel(N)),
@@ -819,11 +865,23 @@ class Transcription:
             K = self.bound_points
             lbg[r:r + n * K] = np.tile(xb[:, 0] / self.sx, K)
             ubg[r:r + n * K] = np.tile(xb[:, 1] / self.sx, K)
+        for k, r in self.path_bound_rows.items():
+            bd = bds[self.segs[k].phase]
+            q = len(bd.g)
+            gb = np.array(bd.g, dtype=float).reshape(q, 2)
+            K = self.bound_points
+            lbg[r:r + q * K] = np.tile(gb[:, 0], K)
+            ubg[r:r + q * K] = np.tile(gb[:, 1], K)
         for k, r in self.control_bound_rows.items():
             ub = np.array(bds[self.segs[k].phase].u, dtype=float).reshape(m, 2)
-            kc = len(self.control_bound_taus())
-            lbg[r:r + m * kc] = np.tile(ub[:, 0] / self.su, kc)
-            ubg[r:r + m * kc] = np.tile(ub[:, 1] / self.su, kc)
+            N = self.segs[k].N
+            lbg[r:r + m * N] = np.tile(ub[:, 0] / self.su, N)
+            ubg[r:r + m * N] = np.tile(ub[:, 1] / self.su, N)
+            # implied by the coefficient rows (the node values are convex combinations of
+            # them); kept as node bounds they would make every saturated node degenerate
+            lgi = self.point_index()[k][3]
+            lbw[self.iu[:, lgi]] = -np.inf
+            ubw[self.iu[:, lgi]] = np.inf
         return lbw, ubw, lbg, ubg, bds
 
     # ---------------------------------------------------------------------------- numerics

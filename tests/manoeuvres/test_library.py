@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from supercav.manoeuvres.dive import DiveConfig, solve_dive
+from supercav.manoeuvres.dive import DiveBounds, DiveConfig, solve_dive
 from supercav.manoeuvres.library import assess_manoeuvre, build_problem, plan
 from supercav.manoeuvres.report import assess
 from supercav.manoeuvres.spec import dive_spec, load_spec, spec_from_dict
@@ -471,3 +471,36 @@ def test_planing_planes_and_its_status_is_earned():
     assert (a.status == "optimal") == ok
     if not ok:
         assert a.status == "unverified" and "replay misses" in a.reason
+
+
+def _fixed_time_dive(tf, objective="min_effort"):
+    return spec_from_dict({"name": "fixed", "objective": objective,
+                           "start": {"depth": 10.0, "speed": 85.0},
+                           "phase": [{"end": {"depth": 10.0, "path_angle_deg": 0.0,
+                                              "pitch_deg": 0.0, "omega_degps": 0.0,
+                                              "delta_N_deg": "trim", "delta_F_deg": "trim"},
+                                      "bounds": {"tf_min": tf, "tf_max": tf}}]})
+
+
+def test_fixed_final_time_is_refused_where_it_is_minimised():
+    with pytest.raises(ValueError, match="fixes it"):
+        _fixed_time_dive(2.5, "min_time")
+    with pytest.raises(ValueError, match="bounds.tf_min = bounds.tf_max"):
+        DiveConfig(bounds=DiveBounds(tf_min=2.0, tf_max=2.0))
+
+
+@pytest.mark.slow
+def test_fixed_final_time_min_effort():
+    """tf_min = tf_max: a fixed final time (IPOPT removes the time variable). The 10 m dive in
+    exactly 2.5 s with minimum rate effort: t_f exact, the objective equals the effort integral
+    recomputed on a fine grid from the rate interpolants, replay verified."""
+    res = plan(_fixed_time_dive(2.5))
+    assert res.solver_status == "converged", res.status
+    sol = res.solution
+    assert float(sol.tf) == 2.5
+    b = res.spec.phases[0].bounds
+    t = np.linspace(0.0, 2.5, 20001)
+    u = np.asarray(sol.control(t))
+    effort = np.trapezoid((u[:, 0] / b.rate_N_max) ** 2 + (u[:, 1] / b.rate_F_max) ** 2, t)
+    assert float(res.stages[-1].objective) == pytest.approx(effort, rel=1e-3)
+    assert assess_manoeuvre(res, verify_dive(res)).status == "optimal"

@@ -114,8 +114,8 @@ class DiveBounds:
         if self.speed_min >= self.speed_max:
             raise ValueError(f"bounds.speed_min must be < speed_max = {self.speed_max:g} m/s, "
                              f"got {self.speed_min:g}")
-        if self.tf_min >= self.tf_max:
-            raise ValueError(f"bounds.tf_min must be < tf_max = {self.tf_max:g} s, "
+        if self.tf_min > self.tf_max:  # equal: a fixed final time (a manoeuvre spec's phase)
+            raise ValueError(f"bounds.tf_min must be <= tf_max = {self.tf_max:g} s, "
                              f"got {self.tf_min:g}")
 
 
@@ -244,6 +244,10 @@ class DiveConfig:
         if not b.speed_min <= self.speed <= b.speed_max:
             raise ValueError(f"speed must be in [bounds.speed_min, bounds.speed_max] = "
                              f"[{b.speed_min:g}, {b.speed_max:g}] m/s, got {self.speed:g}")
+        if b.tf_min == b.tf_max:
+            raise ValueError(f"bounds.tf_min = bounds.tf_max = {b.tf_min:g} s fixes the final "
+                             f"time, but the dive minimises it (a fixed final time needs a "
+                             f"manoeuvre spec with another objective, docs/manoeuvres.md)")
         if self.tf_guess is not None and not b.tf_min <= self.tf_guess <= b.tf_max:
             raise ValueError(f"tf_guess must be in [bounds.tf_min, bounds.tf_max] = "
                              f"[{b.tf_min:g}, {b.tf_max:g}] s, got {self.tf_guess:g}")

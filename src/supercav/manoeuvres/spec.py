@@ -324,6 +324,11 @@ class ManoeuvreSpec:
             raise ValueError("time_weight + effort_weight must be > 0 for objective = 'mix'")
         object.__setattr__(self, "time_weight", tw)
         object.__setattr__(self, "effort_weight", ew)
+        if tw > 0.0 and ew == 0.0 and \
+                all(q.bounds.tf_min == q.bounds.tf_max for q in self.phases):
+            raise ValueError(f"objective = '{self.objective}' minimises the final time, but "
+                             f"every phase's bounds.tf_min = tf_max fixes it (use min_effort, "
+                             f"mix or max_final_speed with a fixed final time)")
         object.__setattr__(self, "regularization",
                            V.real(self.regularization, "regularization", 0.0, 1.0, ""))
         if self.base.formulation != "rate":

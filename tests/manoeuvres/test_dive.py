@@ -154,10 +154,10 @@ def test_planner_resolves_match_fresh_builds_at_depths():
 
 @pytest.mark.slow
 def test_adaptive_mesh_keeps_the_deflections_within_their_bounds_between_the_nodes():
-    """mesh = 'auto' (issue 7): the deflections stay within their bounds on a fine grid
-    (violation <= 1 % of the bound; the paper-mode N = 20 polynomial overshoots by several %),
-    the forward replay still meets the thresholds, and the optimum is the paper-mode one to
-    within the overshoot's gain."""
+    """mesh = 'auto' (issue 7): the deflections, alpha and the flown deflection rates stay within
+    their bounds on a fine grid (violation <= 1 % of the bound; the paper-mode N = 20 polynomial
+    overshoots: rates by 29 %), the forward replay still meets the thresholds, and the optimum
+    is the paper-mode one to within the overshoot's gain."""
     from supercav.manoeuvres.dive import DiveConfig, solve_dive
     from supercav.manoeuvres.report import assess
     from supercav.manoeuvres.verify import verify_dive
@@ -166,7 +166,7 @@ def test_adaptive_mesh_keeps_the_deflections_within_their_bounds_between_the_nod
     auto = solve_dive(DiveConfig(mesh="auto"))
     assert auto.solver_status == "converged" and auto.solution.mesh_history
     assert auto.bound_violation() <= 0.01
-    assert paper.bound_violation() > 0.03  # the global polynomial overshoots between the nodes
+    assert paper.bound_violation() > 0.1  # the global polynomial overshoots between the nodes
     v = verify_dive(auto)
     assert assess(auto, v).status == "optimal"
     assert v.depth_error_m < 0.1 and v.pitch_error_deg < 0.2

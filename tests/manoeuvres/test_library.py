@@ -242,7 +242,8 @@ def test_dive_spec_equals_solve_dive(depth):
     # the same between-node violation measure as the dive's (same bounds, same grid)
     v = res.constraint_violations()
     assert max(v["phase0.delta_N"], v["phase0.delta_F"], v["phase0.omega"],
-               v["phase0.alpha"]) == pytest.approx(ref.bound_violation(), abs=1e-9)
+               v["phase0.alpha"], v["phase0.rate_N"], v["phase0.rate_F"]) == \
+        pytest.approx(ref.bound_violation(), abs=1e-9)
 
 
 # ---------------------------------------------------------------- built-in manoeuvres

@@ -284,10 +284,13 @@ class DiveResult(StagedStatus):
         }
 
     def bound_violation(self, points: int = 40) -> float:
-        """Largest violation of the state bounds and the angle-of-attack limit between the nodes
-        (``points`` per segment) of the final stage, relative to the bound (0: none). The
-        collocation enforces them at the nodes only (and at AUTO_BOUND_POINTS more per segment
-        with mesh = 'auto'); the paper-mode N = 20 polynomial overshoots (docs/reproduction.md)."""
+        """Largest violation of the state bounds, the angle-of-attack limit and the control
+        bounds (the deflections, or in the rate formulation the flown deflection rates) between
+        the nodes (``points`` per segment; the controls one-sided up to each segment's ends) of
+        the final stage, relative to the bound (0: none). Paper mode enforces them at the nodes
+        only, and its N = 20 polynomial overshoots (docs/reproduction.md); mesh = 'auto' holds
+        the states and alpha also at AUTO_BOUND_POINTS points per segment and the controls
+        everywhere."""
         sol = self.solution
         cfg, b = self.config, self.config.bounds
         t = np.concatenate([np.linspace(a, c, points) for a, c in zip(sol.breaks[:-1],
@@ -300,10 +303,15 @@ class DiveResult(StagedStatus):
             limits += [(6, -b.delta_N_max, b.delta_N_max), (7, -b.delta_F_max, b.delta_F_max)]
         cols = [(x[:, i], lo, hi) for i, lo, hi in limits]
         cols.append((x[:, 4] - x[:, 3], -b.alpha_max, b.alpha_max))
+        tin = np.concatenate([np.linspace(a + 1e-9 * (c - a), c - 1e-9 * (c - a), points)
+                              for a, c in zip(sol.breaks[:-1], sol.breaks[1:], strict=True)])
+        u = np.asarray(sol.control(tin))
         if cfg.formulation == "box":
-            u = np.asarray(sol.control(t))
             cols += [(u[:, 0], -b.delta_N_max, b.delta_N_max),
                      (u[:, 1], -b.delta_F_max, b.delta_F_max)]
+        else:
+            cols += [(u[:, 0], -b.rate_N_max, b.rate_N_max),
+                     (u[:, 1], -b.rate_F_max, b.rate_F_max)]
         worst = 0.0
         for v, lo, hi in cols:
             worst = max(worst, float(np.max(lo - v)) / abs(lo), float(np.max(v - hi)) / abs(hi))
@@ -436,15 +444,15 @@ class DivePlanner:
 
     def _adaptive(self, cfg: DiveConfig, tr, guess: Solution) -> Solution:
         """The final stage on the hp-adaptive mesh (supercav.tdgpm.adaptive) from the coarse
-        stage: 8 segments of 5 nodes to start, the state bounds also at AUTO_BOUND_POINTS points
-        inside every segment; the rate formulation's controls (rates) are node values whose
-        integral is the flown deflection, so only states and path constraints are checked
-        between the nodes there."""
+        stage: 8 segments of 5 nodes to start, the state bounds and the angle of attack also at
+        AUTO_BOUND_POINTS points inside every segment, the control bounds on the Bernstein
+        coefficients of every segment's control interpolant (held everywhere: in the rate
+        formulation the flown deflection rate is that interpolant)."""
         return solve(self.problem, mesh="auto", tolerance=cfg.tolerance, guess=guess,
                      options=dict(cfg.ipopt_options) or None,
                      parameters=dive_parameters(cfg, tr, len(cfg.contact_width)),
                      initial_mesh=Mesh(breaks=np.linspace(0.0, 1.0, 9), nodes=5),
-                     bound_points=AUTO_BOUND_POINTS, check_controls=cfg.formulation == "box",
+                     bound_points=AUTO_BOUND_POINTS, bound_controls=True, bound_path=True,
                      max_iterations=AUTO_MAX_ITERATIONS, jit=True if cfg.jit else None)
 
 

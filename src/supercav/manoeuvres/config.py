@@ -186,7 +186,8 @@ class DiveConfig:
     mesh: str = _spec("paper", "", choices=_MESHES,
                       doc="'paper': the stages of `nodes` (one global segment each, paper sec. "
                           "4); 'auto': the first stage, then the hp-adaptive mesh to "
-                          "`tolerance` with the state bounds also imposed between the nodes")
+                          "`tolerance` with the state bounds, alpha and the deflection rates also "
+                          "held between the nodes")
     tolerance: float = _spec(5.0e-3, "-", 0.0, 0.1, lo_open=True,
                              doc="mesh = 'auto': relative error per segment and relative "
                                  "between-node bound violation to reach")

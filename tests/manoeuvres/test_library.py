@@ -462,16 +462,23 @@ def test_no_contact_never_touches_the_wall():
 
 @pytest.mark.slow
 def test_planing_planes_and_its_status_is_earned():
-    spec, res, ver, a = _run("planing")
+    """planing.toml touches the wall (planned and replayed) and its status is what the replay
+    earns; the replay error is not open-loop growth (docs/manoeuvres.md: measured 9.8 mm
+    planned / 0.79 mm replayed, replay 0.49 m off, growth -0.69 /s, status unverified)."""
+    spec, res, ver, _ = _run("planing")
+    a = assess_manoeuvre(res, ver)
     assert res.solver_status == "converged", res.status
     _check_end(spec, res)
     h0 = max(float(np.max(res.h0_exact(t, x))) for _, t, x in res._grid(40))
     assert h0 > 1e-3  # the planned trajectory immerses the transom (planes)
+    assert ver.max_h0_simulated_m > 1e-4  # and so does the forward replay with exact contact
     assert res.constraint_violation_max() <= 0.01
+    assert ver.growth_rate_per_s < 1.0  # the miss is the contact's discretisation, no blow-up
     ok = ver.depth_error_m < 0.1 and ver.pitch_error_deg < 0.2 and ver.speed_error_rel < 0.005
     assert (a.status == "optimal") == ok
     if not ok:
         assert a.status == "unverified" and "replay misses" in a.reason
+        assert a.exit_code == 1
 
 
 def _fixed_time_dive(tf, objective="min_effort"):

@@ -85,3 +85,32 @@ def test_phase_errors():
         MultiPhaseProblem((a, _phase(lambda t, x, u, past: [u[0]], 1.5, 2.0)))
     with pytest.raises(ValueError, match="one per phase"):
         solve(MultiPhaseProblem((a, _phase(lambda t, x, u, past: [u[0]], 1.0, 2.0))), mesh=5)
+
+
+def test_collapsed_phase_as_a_guess():
+    """A phase the optimiser shrinks to nothing: x' = u from 0 to 1 in minimum time, phase 1
+    with |u| <= 0.1, phase 2 with |u| <= 1, the boundary free: T1* = 0 (to the duration row's
+    minimum), t_f* = 1. Its solution, and a guess whose boundary times are equal, seed a re-solve
+    on another mesh (the zero-length phase is widened to the minimum duration, no ValueError);
+    boundary times that decrease by more than round-off stay a ValueError."""
+    from supercav.tdgpm import MultiPhaseProblem, OptimalControlProblem, solve
+
+    def ph(t0, tf, x0, xf, umax):
+        return OptimalControlProblem(n_states=1, n_controls=1,
+                                     dynamics=lambda t, x, u, past: [u[0]],
+                                     terminal_cost=lambda t0_, x0_, tf_, xf_: tf_,
+                                     t0=t0, tf=tf, initial_state=x0, final_state=xf,
+                                     control_bounds=([-umax], [umax]))
+
+    prob = MultiPhaseProblem((ph(0.0, (0.0, 2.0), [0.0], None, 0.1),
+                              ph((0.0, 2.0), (0.0, 4.0), None, [1.0], 1.0)))
+    first = solve(prob, mesh=[3, 3])
+    assert first.success
+    assert first.boundary_times[1] == pytest.approx(0.0, abs=1e-6)
+    assert first.boundary_times[-1] == pytest.approx(1.0, abs=1e-6)
+    again = solve(prob, mesh=[4, 5], guess=first)
+    assert again.success and again.boundary_times[-1] == pytest.approx(1.0, abs=1e-6)
+    equal = solve(prob, mesh=[3, 3], guess={"T": [0.0, 0.0, 1.0]})
+    assert equal.success and equal.boundary_times[-1] == pytest.approx(1.0, abs=1e-6)
+    with pytest.raises(ValueError, match="boundary times must increase"):
+        solve(prob, mesh=[3, 3], guess={"T": [0.0, 0.5, 0.4]})

@@ -14,7 +14,7 @@ import numpy as np
 from .kernels import jit_enabled
 from .problem import MultiPhaseProblem, OptimalControlProblem
 from .solution import PhasedSolution, Solution
-from .transcription import Transcription
+from .transcription import TIME_GAP, Transcription
 
 __all__ = ["solve", "Solver", "initial_guess"]
 
@@ -98,10 +98,19 @@ def _eval_guess_fn(f, t, k, name):
     return vals
 
 
-def _clip_times(T, tb):
+def _clip_times(T, tb, gap: float = 0.0):
+    """The guess's phase boundary times clipped into their bounds. A phase of zero length (or
+    one that ends up to 1e-6 (relative) before it starts: a converged solution may honour the
+    duration row only to IPOPT's constraint tolerance, and a phase the optimiser shrank to its
+    minimum lands there) is widened to ``gap`` if the bounds allow; anything else that does not
+    increase is a ValueError."""
     T = np.array([float(np.clip(v, lo, hi)) for v, (lo, hi) in zip(T, tb, strict=True)])
     for k in range(1, T.size):
         if T[k] <= T[k - 1]:
+            if T[k - 1] - T[k] <= 1e-6 * max(1.0, abs(T[k - 1])) and \
+                    T[k - 1] + gap <= tb[k][1] and gap > 0.0:
+                T[k] = T[k - 1] + gap
+                continue
             raise ValueError(f"guess: boundary times must increase, got {T.tolist()}")
     return T
 
@@ -116,6 +125,7 @@ def initial_guess(tr: Transcription, guess, bds=None):
     elif not isinstance(bds, (list, tuple)):
         bds = [bds]
     tb = tr._time_bounds(bds)
+    gap = 2 * TIME_GAP * tr.st  # twice the duration row's minimum (transcription.TIME_GAP)
     T, X, U = _default_guess(tr, bds)
     if guess is None:
         return T, X, U
@@ -125,9 +135,9 @@ def initial_guess(tr: Transcription, guess, bds=None):
                              f"controls, problem has {n} / {m}")
         gT = guess.boundary_times
         if gT.size == T.size:
-            T = _clip_times(gT, tb)
+            T = _clip_times(gT, tb, gap)
         else:  # another number of phases: stretch the guess over [t0, tf]
-            T = _clip_times(np.linspace(gT[0], gT[-1], T.size), tb)
+            T = _clip_times(np.linspace(gT[0], gT[-1], T.size), tb, gap)
         t_all, t_lg = tr.point_times(T)
         X = guess.state(np.clip(t_all, gT[0], gT[-1])).T
         X[:, 0] = guess.initial_state
@@ -143,7 +153,7 @@ def initial_guess(tr: Transcription, guess, bds=None):
             gT = np.asarray(guess["T"], dtype=float).ravel()
             if gT.size != T.size:
                 raise ValueError(f"guess['T'] must have {T.size} boundary times, got {gT.size}")
-            T = _clip_times(gT, tb)
+            T = _clip_times(gT, tb, gap)
         if "t0" in guess:
             T[0] = float(np.clip(float(guess["t0"]), *tb[0]))
         if "tf" in guess:

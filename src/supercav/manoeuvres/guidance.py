@@ -183,6 +183,27 @@ class GuidanceConfig:
     correction_forgetting: float = 0.9  # per control period, of the recursive least squares
     # s, the correction acts on the horizon with weight exp(-t / this) (None: constant)
     bias_time_s: float | None = None
+    # state estimate in front of the planner (docs/guidance.md "State filter"): "kalman" (one
+    # scalar Kalman filter per measured state on the applied plan's prediction; with no
+    # measurement noise configured its gain is 1, i.e. the measurement itself) or "none"
+    estimator: str = "kalman"
+    # std of the applied plan's one-period prediction error of the plant (the filter's process
+    # noise): depth [m], speed [m/s], path angle and pitch [deg], pitch rate [deg/s]
+    process_depth_m: float = 3e-4
+    process_speed_mps: float = 1e-3
+    process_path_angle_deg: float = 5e-3
+    process_pitch_deg: float = 0.05
+    process_rate_degps: float = 1.0
+    # the model correction's samples whose residual exceeds this many running standard
+    # deviations are taken as a transient disturbance, not model error, and skipped -- unless
+    # ``outlier_run`` of them come in a row (then the change persists: it is learned) (None: off)
+    outlier_sigma: float | None = 4.0
+    outlier_run: int = 6
+    # planning margin: the planner's deflection and rate bounds are tightened by this fraction,
+    # fading linearly to 0 at ``margin_time_s`` (authority kept in reserve while the model
+    # correction is still being learned)
+    margin: float = 0.0
+    margin_time_s: float = 1.0
     # s, IPOPT CPU cap of one in-flight solve attempt (None: none; a cap of 0.25 s made the
     # acceptance case fail 44 of 65 steps on the shared machine: failures cascade)
     max_solve_cpu_s: float | None = None
@@ -260,6 +281,17 @@ class GuidanceConfig:
         _finite(self.correction_forgetting, "correction_forgetting", 0.5, 1.0)
         if self.bias_time_s is not None:
             _finite(self.bias_time_s, "bias_time_s", 0.0, 100.0, lo_open=True)
+        if self.estimator not in ("kalman", "none"):
+            raise ValueError(f"estimator: must be 'kalman' or 'none', got {self.estimator!r}")
+        for k in ("process_depth_m", "process_speed_mps", "process_path_angle_deg",
+                  "process_pitch_deg", "process_rate_degps"):
+            _finite(getattr(self, k), k, 0.0, lo_open=True)
+        if self.outlier_sigma is not None:
+            _finite(self.outlier_sigma, "outlier_sigma", 1.0, 100.0)
+        if isinstance(self.outlier_run, bool) or not isinstance(self.outlier_run, int) or \
+                not 1 <= self.outlier_run <= 100:
+            raise ValueError(f"outlier_run: must be an integer in [1, 100], "
+                             f"got {self.outlier_run!r}")
         if self.max_solve_cpu_s is not None:
             _finite(self.max_solve_cpu_s, "max_solve_cpu_s", 0.0, 60.0, lo_open=True)
         if self.max_step_cpu_s is not None:
@@ -595,12 +627,33 @@ class _ModelCorrection:
 
     P0 = 10.0  # initial covariance (normalised regressor): the first samples dominate the prior
 
-    def __init__(self, mode: str, lam: float, alpha_scale: float):
+    #: floors of the residuals' running standard deviation (V' [m/s^2], Theta' [rad/s],
+    #: omega' [rad/s^2]) for the outlier test (ours: about 3x the residuals' median of the
+    #: noise-free acceptance case, docs/guidance.md)
+    SCALE_FLOOR = np.array([0.02, 0.1 * _DEG, 15.0 * _DEG])
+    WARMUP = 3  # samples always taken before the outlier test starts
+
+    #: prior scale of the correction per output (V' [m/s^2], Theta' [rad/s], omega' [rad/s^2];
+    #: ours, the size of the acceptance case's errors, docs/guidance.md): with measurement noise
+    #: of per-sample standard deviation s_z, output z starts from the covariance
+    #: min(P0, (PRIOR_z / s_z)^2) and is capped there (a Bayesian weighting of the noisy samples
+    #: against the prior 0); without noise every output has P0 (unweighted least squares)
+    PRIOR = np.array([1.0, 0.3 * _DEG, 500.0 * _DEG])
+
+    def __init__(self, mode: str, lam: float, alpha_scale: float,
+                 outlier_sigma: float | None = None, outlier_run: int = 6, noise_rate=None):
         self.mode, self.lam, self.scale = mode, float(lam), float(alpha_scale)
         k = 2 if mode == "affine" else 1
         self.theta = np.zeros((k, 3))
-        self.P = np.eye(k) * self.P0
+        nr = np.zeros(3) if noise_rate is None else np.asarray(noise_rate, dtype=float)
+        self.p0 = np.array([self.P0 if v <= 0 else min(self.P0, (self.PRIOR[z] / v) ** 2)
+                            for z, v in enumerate(nr)])
+        self.P = np.stack([np.eye(k) * v for v in self.p0])
         self.samples = 0
+        self.gate, self.run_max = outlier_sigma, int(outlier_run)
+        self.var = np.zeros(3)  # running mean square of the residuals of the taken samples
+        self.run = 0  # skipped samples in a row
+        self.skipped = 0
 
     def _phi(self, alpha: float) -> np.ndarray:
         return np.array([1.0, alpha / self.scale]) if self.mode == "affine" else np.ones(1)
@@ -611,26 +664,74 @@ class _ModelCorrection:
 
     def update(self, alpha: float, error_rate, used) -> None:
         """One sample at mean incidence ``alpha``: the plan's prediction error / period (3
-        values) on top of the correction ``used`` by that plan (3 values)."""
+        values) on top of the correction ``used`` by that plan (3 values). With an outlier
+        threshold, a sample whose residual exceeds it (in running standard deviations, floored
+        by SCALE_FLOOR) is skipped as a transient disturbance unless it is the ``outlier_run``-th
+        in a row. Returns whether the sample was taken."""
         if self.mode == "none":
-            return
+            return True
         phi = self._phi(alpha)
-        Pphi = self.P @ phi
-        k = Pphi / (self.lam + phi @ Pphi)
         innovation = np.asarray(used, dtype=float) + np.asarray(error_rate, dtype=float) \
             - phi @ self.theta
-        self.theta = self.theta + np.outer(k, innovation)
-        self.P = (self.P - np.outer(k, Pphi)) / self.lam
-        tr = np.trace(self.P)
-        if tr > self.P0 * self.P.shape[0]:
-            self.P *= self.P0 * self.P.shape[0] / tr
+        if self.gate is not None and self.samples >= self.WARMUP:
+            sd = np.sqrt(np.maximum(self.var, self.SCALE_FLOOR ** 2))
+            if np.max(np.abs(innovation) / sd) > self.gate:
+                self.run += 1
+                if self.run < self.run_max:  # a transient: not learned
+                    self.skipped += 1
+                    return False
+                self.var = innovation ** 2  # it persists: a new level, learned from now on
+        self.run = 0
+        self.var = innovation ** 2 if self.samples == 0 else \
+            self.lam * self.var + (1.0 - self.lam) * innovation ** 2
+        n = phi.size
+        for z in range(3):  # one recursive least squares per output (own prior and cap)
+            P = self.P[z]
+            Pphi = P @ phi
+            k = Pphi / (self.lam + phi @ Pphi)
+            self.theta[:, z] += k * innovation[z]
+            P = (P - np.outer(k, Pphi)) / self.lam
+            tr = np.trace(P)
+            if tr > self.p0[z] * n:
+                P *= self.p0[z] * n / tr
+            self.P[z] = P
         self.samples += 1
+        return True
 
     def coefficients(self) -> tuple[np.ndarray, np.ndarray]:
         """(biases b (3), slopes a per rad of alpha (3)) for :meth:`RecedingHorizon.parameters`."""
         b = self.theta[0]
         a = self.theta[1] / self.scale if self.mode == "affine" else np.zeros(3)
         return b, a
+
+
+class _StateFilter:
+    """One scalar Kalman filter per measured state (depth, speed, path angle, pitch, pitch
+    rate; ours, a diagonal simplification): the prediction is the applied plan's state at the
+    measurement time (the planner's corrected model from the previous estimate under the
+    applied deflections), its variance grows by ``q**2`` per control period, the measurement's
+    variance is ``r**2`` (the configured noise). With r = 0 the gain is 1: the estimate is the
+    measurement. x (index 0) is not measured and not filtered."""
+
+    def __init__(self, r, q):
+        self.r2 = np.asarray(r, dtype=float) ** 2
+        self.q2 = np.asarray(q, dtype=float) ** 2
+        self.P = None
+        self.x = None
+
+    def update(self, y, prediction=None, periods: float = 1.0) -> np.ndarray:
+        y = np.asarray(y, dtype=float)
+        if self.P is None or prediction is None:  # no prediction: the measurement
+            self.P, self.x = self.r2.copy(), y.copy()
+            return self.x.copy()
+        pred = np.asarray(prediction, dtype=float)
+        Pm = self.P + self.q2 * max(periods, 1e-6)
+        gain = np.where(self.r2 > 0.0, Pm / np.where(self.r2 > 0, Pm + self.r2, 1.0), 1.0)
+        self.x = pred + gain * (y - pred)
+        self.x[0] = y[0]
+        self.P = (1.0 - gain) * Pm
+        self.gain = gain
+        return self.x.copy()
 
 
 @dataclass(frozen=True)
@@ -855,7 +956,14 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
         "ipopt.acceptable_tol": g.acceptable_tol, "ipopt.acceptable_iter": g.acceptable_iter,
         "ipopt.acceptable_constr_viol_tol": g.ipopt_tol, "ipopt.acceptable_dual_inf_tol": 1e10,
         "ipopt.acceptable_compl_inf_tol": g.ipopt_tol, "ipopt.acceptable_obj_change_tol": 1e20}
-    corr = _ModelCorrection(g.correction, g.correction_forgetting, dive.bounds.alpha_max)
+    # per-sample standard deviation of the measured prediction-error rates of V, Theta, omega
+    # from the measurement noise (a difference of two measurements over one period)
+    noise_rate = math.sqrt(2.0) * noise[[2, 3, 5]] / g.period
+    corr = _ModelCorrection(g.correction, g.correction_forgetting, dive.bounds.alpha_max,
+                            g.outlier_sigma, g.outlier_run, noise_rate)
+    filt = _StateFilter(noise, [0.0, g.process_depth_m, g.process_speed_mps,
+                                g.process_path_angle_deg * _DEG, g.process_pitch_deg * _DEG,
+                                g.process_rate_degps * _DEG]) if g.estimator == "kalman" else None
     t, hist, x_now = 0.0, history0, x0.copy()
     ts, xs, us, hs = [], [], [], []
     steps: list[StepRecord] = []
@@ -867,6 +975,12 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
         x_meas = x_now + noise * rng.standard_normal(6)
         x_meas[0] = x_now[0]
         u_cmd = cmd.values(t)[0]
+        # the applied plan's prediction of now (from the previous estimate)
+        pred_now = None
+        if plan is not None and t > plan_t0 and t - plan_t0 <= float(plan.tf) + 1e-9:
+            pred_now = np.asarray(plan.state(t - plan_t0), dtype=float).reshape(-1)[:6]
+        x_est = x_meas if filt is None else \
+            filt.update(x_meas, pred_now, (t - plan_t0) / g.period if plan else 1.0)
         s_fit = t + horizon.fit_points()
         if t > 0:
             past = np.asarray(hist(s_fit), dtype=float).reshape(-1, 6)
@@ -878,8 +992,8 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
         # period's measurement error (an error constant over the 60 ms window). Without it a
         # 1 mm depth error is a fake 1 mm offset between the hull and its own cavity, as large
         # as the tail's clearance (docs/guidance.md)
-        past += (x_meas - x_now)[None, :]
-        state8 = horizon.clip_state(np.concatenate([x_meas, u_cmd]))
+        past += (x_est - x_now)[None, :]
+        state8 = horizon.clip_state(np.concatenate([x_est, u_cmd]))
         # model correction: the last plan's prediction error over the last period
         if plan is not None and steps and steps[-1].success and t > plan_t0:
             dt = t - plan_t0
@@ -891,6 +1005,14 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                              * alpha_mean for k in ("bias_V", "bias_Theta", "bias_omega")])
             corr.update(alpha_mean, err, used)
         p = horizon.parameters(state8, horizon.fit_past(past), *corr.coefficients())
+        m_now = g.margin * max(0.0, 1.0 - t / g.margin_time_s)
+        if m_now > 0.0 and t > 0:
+            b = dive.bounds
+            for key, full, i in (("delta_N_max", b.delta_N_max, 6),
+                                 ("delta_F_max", b.delta_F_max, 7)):
+                p[key] = max((1.0 - m_now) * full, min(full, abs(state8[i]) * (1 + 1e-6)))
+            p["rate_N_max"] = (1.0 - m_now) * b.rate_N_max
+            p["rate_F_max"] = (1.0 - m_now) * b.rate_F_max
         p_used = p
         guess = None
         if last_ok is not None:
@@ -935,7 +1057,8 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
         solve_cpu_s = time.process_time() - cpu0
         if record is not None:  # for diagnosis: what each step solved
             record.append({"t": t, "parameters": p, "guess": guess, "solution": sol,
-                           "x_true": x_now.copy(), "x_meas": x_meas.copy()})
+                           "x_true": x_now.copy(), "x_meas": x_meas.copy(),
+                           "x_est": np.asarray(x_est, dtype=float).copy()})
         if ok:
             plan, plan_t0, plan_params = sol, t, p_used
             last_ok, last_ok_t0 = sol, t

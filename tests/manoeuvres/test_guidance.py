@@ -238,6 +238,91 @@ def test_model_correction_recovers_an_affine_error():
     assert np.all(np.concatenate(c0.coefficients()) == 0.0)
 
 
+def test_model_correction_skips_a_transient_and_learns_a_persistent_change():
+    """The outlier test of the model correction: a 4-sample burst (a force pulse) far outside
+    the residuals' spread leaves the estimate where the same samples without the burst put it;
+    a change that lasts ``outlier_run`` samples is learned."""
+    from supercav.manoeuvres.guidance import _ModelCorrection
+
+    b_true, a_true = np.array([-0.8, 0.03, 0.9]), np.array([0.2, 1.5, -300.0])
+    rng = np.random.default_rng(3)
+    alphas = rng.uniform(-1.0, 1.0, 40) * _DEG
+    jitter = rng.standard_normal((40, 3)) * np.array([0.01, 1e-4, 0.05])
+
+    def feed(c, burst=(), shift=None):
+        taken = []
+        for i, alpha in enumerate(alphas):
+            used = c.value(alpha)
+            target = b_true + a_true * alpha + jitter[i]
+            if i in burst:
+                target = target + np.array([0.0, 0.04, 0.0])  # +2.3 deg/s of Theta'
+            if shift is not None and i >= shift:
+                target = target + np.array([0.0, 0.04, 0.0])
+            taken.append(c.update(alpha, target - used, used))
+        return taken
+
+    clean = _ModelCorrection("affine", 0.9, _DEG, 4.0, 6)
+    feed(clean)
+    pulsed = _ModelCorrection("affine", 0.9, _DEG, 4.0, 6)
+    taken = feed(pulsed, burst=range(20, 24))
+    assert taken[20:24] == [False] * 4 and all(taken[:20]) and all(taken[24:])
+    # the same estimate as without the burst, up to the 4 samples it did not see
+    assert np.allclose(pulsed.theta, clean.theta, rtol=0.02, atol=1e-3)
+    ungated = _ModelCorrection("affine", 0.9, _DEG)
+    feed(ungated, burst=range(20, 24))
+    assert abs(ungated.theta[0, 1] - clean.theta[0, 1]) > 10 * abs(pulsed.theta[0, 1]
+                                                                   - clean.theta[0, 1])
+    shifted = _ModelCorrection("affine", 0.9, _DEG, 4.0, 6)
+    taken = feed(shifted, shift=20)
+    assert taken[20:25] == [False] * 5 and all(taken[25:])  # taken from the 6th in a row on
+    b, _a = shifted.coefficients()
+    assert 0.03 < b[1] - b_true[1] < 0.045  # most of the new level learned in 15 samples
+
+
+def test_model_correction_prior_weighs_noisy_outputs():
+    """With measurement noise s_z per sample the output z starts (and is capped) at the
+    covariance min(P0, (PRIOR_z / s_z)^2); without noise all outputs have P0."""
+    from supercav.manoeuvres.guidance import _ModelCorrection
+
+    c = _ModelCorrection("affine", 0.9, _DEG)
+    assert np.allclose(c.p0, _ModelCorrection.P0)
+    s = np.array([0.28, 0.28 * _DEG, 1.4 * _DEG])
+    n = _ModelCorrection("affine", 0.9, _DEG, noise_rate=s)
+    assert np.allclose(n.p0, np.minimum(_ModelCorrection.P0, (_ModelCorrection.PRIOR / s) ** 2))
+    # one sample at alpha = 0: the bias moves by p0 / (lam + p0) of the target
+    n.update(0.0, [1.0, 0.01, 1.0], [0.0, 0.0, 0.0])
+    assert n.theta[0, 1] == pytest.approx(0.01 * n.p0[1] / (0.9 + n.p0[1]))
+
+
+def test_state_filter_gain_and_noise_reduction():
+    """The loop's scalar Kalman filters: without measurement noise the estimate is the
+    measurement; with noise r and process noise q per period the gain converges to the
+    steady-state value L = (-rho^2 + sqrt(rho^4 + 4 rho^2)) / 2, rho = q / r, and on a state the
+    prediction follows exactly the estimate's error std is sqrt(L / (2 - L)) r (analytic)."""
+    from supercav.manoeuvres.guidance import _StateFilter
+
+    f0 = _StateFilter(np.zeros(6), np.full(6, 1e-3))
+    y = np.arange(6.0)
+    f0.update(y)
+    assert np.array_equal(f0.update(y + 1.0, y), y + 1.0)
+    r = np.array([0.0, 1e-3, 1e-2, 1e-4, 1e-4, 1e-3])
+    q = np.array([0.0, 3e-4, 1e-3, 1e-4, 1e-3, 1e-2])
+    f = _StateFilter(r, q)
+    rng = np.random.default_rng(5)
+    truth = np.zeros(6)
+    est = f.update(truth + r * rng.standard_normal(6))
+    errs = []
+    for k in range(4000):
+        est = f.update(truth + r * rng.standard_normal(6), est)  # a perfect model: pred = est
+        if k > 100:
+            errs.append(est - truth)
+    rho = q[1:] / r[1:]
+    L = (-rho ** 2 + np.sqrt(rho ** 4 + 4 * rho ** 2)) / 2
+    assert np.allclose(f.gain[1:], L, rtol=1e-6)
+    sd = np.std(np.array(errs)[:, 1:], axis=0)
+    assert np.allclose(sd, np.sqrt(L / (2 - L)) * r[1:], rtol=0.1)
+
+
 # ---------------------------------------------------------------------------- CLI
 @pytest.mark.parametrize("argv, field", [
     (["--mismatch", "mass=abc"], "--mismatch.mass"),

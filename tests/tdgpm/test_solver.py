@@ -133,3 +133,52 @@ def test_per_solve_options_without_rebuild():
     assert full.success and full.timings["build"] == 0.0
     with pytest.raises(ValueError, match="options must be a dict"):
         solver.solve(options=[("ipopt.max_iter", 2)])
+
+
+def _free_time_delay_problem():
+    """Minimum time x: 0 -> 1 with x' = u + x(t - 0.1) / 2, |u| <= 1 (history 0): a fixed delay
+    with a free final time, so a solution far from the build guess's tf moves the delayed
+    times into other segments (the windows must be widened)."""
+    import numpy as np
+
+    from supercav.tdgpm import Mesh, OptimalControlProblem
+
+    ocp = OptimalControlProblem(
+        n_states=1, n_controls=1,
+        dynamics=lambda t, x, u, past: [u[0] + 0.5 * past(t - 0.1)[0]],
+        history=lambda s: [0.0], terminal_cost=lambda t0, xa, tf, xb: tf,
+        t0=0.0, tf=(0.05, 10.0), initial_state=[0.0], final_state=[1.0],
+        control_bounds=([-1.0], [1.0]))
+    guess = {"t": np.array([0.0, 4.0]), "x": np.array([[0.0], [1.0]]),
+             "u": np.array([[0.25], [0.25]]), "tf": 4.0}
+    return ocp, Mesh(breaks=np.linspace(0, 1, 17), nodes=4), guess
+
+
+def test_window_widening_respects_the_cpu_cap():
+    """Without a cap (or with a generous one) the solve widens its windows once and converges
+    to the same optimum; with a cap spent by the first IPOPT run it does not rebuild (the cap
+    bounds the whole call) and says so, and the next uncapped solve still converges."""
+    from supercav.tdgpm import Solver
+
+    ocp, mesh, guess = _free_time_delay_problem()
+    free = Solver(ocp, mesh, guess=guess, margin=0)
+    ref = free.solve(guess=guess)
+    assert ref.success and free.rebuilds == 1 and ref.timings["build"] > 0
+    # independent check: the optimum is u = 1 throughout (x' > 0 grows with u), so t_f is
+    # where x' = 1 + x(t - 0.1)/2, x = 0 before 0, reaches 1: method of steps, explicit Euler
+    dt, lag = 1e-5, 10000
+    xs = [0.0]
+    while xs[-1] < 1.0:
+        xs.append(xs[-1] + dt * (1.0 + 0.5 * (xs[-1 - lag] if len(xs) > lag else 0.0)))
+    assert ref.tf == pytest.approx((len(xs) - 1) * dt, abs=1e-4)
+    roomy = Solver(ocp, mesh, guess=guess, margin=0)
+    sol = roomy.solve(guess=guess, options={"ipopt.max_cpu_time": 30.0})
+    assert sol.success and roomy.rebuilds == 1
+    assert sol.tf == pytest.approx(ref.tf, rel=1e-6)
+    capped = Solver(ocp, mesh, guess=guess, margin=0)
+    sol = capped.solve(guess=guess, options={"ipopt.max_cpu_time": 1e-4})
+    assert not sol.success and capped.rebuilds == 0
+    if sol.status == "Delayed_Time_Outside_Window":
+        assert "CPU cap was spent" in sol.message
+    again = capped.solve(guess=guess)
+    assert again.success and again.tf == pytest.approx(ref.tf, rel=1e-6)

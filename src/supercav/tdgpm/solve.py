@@ -315,10 +315,18 @@ class Solver:
         """Solve for ``parameters`` (a dict name -> value updating the defaults) from ``guess``
         (None, a :class:`Solution` / :class:`PhasedSolution` or a dict, as for :func:`solve`).
         ``options``: IPOPT options for this call only (e.g. ``{"ipopt.max_iter": 20}``; one IPOPT
-        instance per distinct set, made once, no symbolic work). Never raises for
+        instance per distinct set, made once, no symbolic work). A CPU cap
+        (``ipopt.max_cpu_time``, here or in the solver's options) bounds the whole call: when a
+        solution's delayed times leave their windows, the NLP is widened and solved again only
+        while some of the cap is left (at least 10 ms), and that run gets what is left, in whole
+        10 ms; otherwise the status is ``Delayed_Time_Outside_Window``. Never raises for
         non-convergence: check ``success`` / ``status``."""
         if options is not None and not isinstance(options, dict):
             raise ValueError("options must be a dict of nlpsol/IPOPT options")
+        cpu0 = time.process_time()
+        # a CPU cap (IPOPT's max_cpu_time) bounds the whole call: the window widening and every
+        # IPOPT run after it share what is left of it
+        budget = (options or {}).get("ipopt.max_cpu_time", self.options.get("ipopt.max_cpu_time"))
         tr = self.transcription
         pvec = self.ocp.parameter_values(parameters)
         lbw, ubw, lbg, ubg, bds = tr.bounds(pvec)
@@ -343,11 +351,16 @@ class Solver:
         w0 = np.clip(w0, lbw, ubw)
         tic = time.perf_counter()
         rounds = 0
+        run_options = options
+        if budget is not None and t_build > 0.0:  # the guess's widening spent part of the cap
+            left = math.floor((float(budget) - (time.process_time() - cpu0)) * 100) / 100
+            run_options = {**(options or {}), "ipopt.max_cpu_time": max(left, 0.01)}
+        spent = False  # the CPU cap ran out before a widened NLP could be solved again
         while True:
             args = {"x0": w0, "p": pvec, "lbx": lbw, "ubx": ubw, "lbg": lbg, "ubg": ubg}
             if lam is not None:
                 args["lam_x0"], args["lam_g0"] = lam
-            solver = self._nlpsol(lam is not None, options)
+            solver = self._nlpsol(lam is not None, run_options)
             res = solver(**args)
             wv = np.array(res["x"]).ravel()
             T, X, U = tr.unpack(wv)
@@ -356,6 +369,11 @@ class Solver:
             if windows_ok or rounds >= 3:
                 break
             # a delayed time left its window: widen from the solution and solve again from it
+            # (with a CPU cap: only while some of it is left, the run after the rebuild gets
+            # the rest)
+            if budget is not None and float(budget) - (time.process_time() - cpu0) < 0.01:
+                spent = True
+                break
             rounds += 1
             t_part = time.perf_counter()
             t_build += self._widen(tr.windows_for(T, X, U, Zs, pvec, self.margin))
@@ -363,12 +381,21 @@ class Solver:
             lbw, ubw, lbg, ubg, bds = tr.bounds(pvec)
             w0 = np.clip(wv, lbw, ubw)
             lam = None
+            if budget is not None:
+                # what is left of the cap, in whole 10 ms (a bounded number of IPOPT instances)
+                left = math.floor((float(budget) - (time.process_time() - cpu0)) * 100) / 100
+                if left < 0.01:
+                    spent = True
+                    break
+                run_options = {**(options or {}), "ipopt.max_cpu_time": left}
         t_solve = time.perf_counter() - tic
         stats = dict(solver.stats())
         status = str(stats.get("return_status", "unknown"))
         success = bool(stats.get("success", False)) and windows_ok
         if not windows_ok:
             status = "Delayed_Time_Outside_Window"
+            if spent:
+                stats["cpu_budget_spent"] = True
         lam_g = np.array(res["lam_g"]).ravel()
         return self._solution(res, wv, lam_g, stats, status, success, pvec, t_build, t_solve)
 
@@ -382,7 +409,10 @@ class Solver:
         message = f"IPOPT: {stats.get('return_status', 'unknown')} after " \
                   f"{stats.get('iter_count', -1)} iterations"
         if status == "Delayed_Time_Outside_Window":
-            message += "; a delayed time lies outside its window of segments after 3 rebuilds"
+            message += ("; a delayed time lies outside its window of segments and the CPU cap "
+                        "was spent before the widened NLP was solved"
+                        if stats.get("cpu_budget_spent") else
+                        "; a delayed time lies outside its window of segments after 3 rebuilds")
         params = dict(zip(self.ocp.param_names, (float(v) for v in pvec), strict=True))
         objective = float(res["f"]) * tr.sj
         extra = {"n_past_calls": tr.n_past_calls, "nlp_size": (tr.n_w, tr.n_g),

@@ -14,7 +14,9 @@ only when that code predates the CPU-time field). ``--mesh-baseline`` also flies
 horizon with N = 20 nodes (the dive's own final mesh) with the current code.
 
 Run with one core: ``OMP_NUM_THREADS=1 python benchmarks/bench_guidance.py [--case offset]
-[--baseline-rev REV | --no-baseline] [--mesh-baseline] [--json]``.
+[--baseline-rev REV | --no-baseline] [--mesh-baseline] [--step-budget S] [--json]``. The baseline
+child runs with the same environment (set SUPERCAV_JIT=1 to compile its kernels too: older code
+reads only that; the current loop compiles them by default, ``GuidanceConfig.jit``).
 Target (issue 9): median <= 50 ms, max <= 200 ms per step.
 """
 
@@ -70,7 +72,7 @@ def _row(name: str, r) -> dict:
             "open_loop_depth_error_m": round(s["open_loop"]["depth_error_m"], 3)}
 
 
-def _baseline(rev: str, case: str) -> dict:
+def _baseline(rev: str, case: str, budget: float | None = None) -> dict:
     """The same case with the code of git revision ``rev`` (subprocess, temp dir)."""
     with tempfile.TemporaryDirectory() as tmp:
         arc = Path(tmp) / "src.tar"
@@ -79,8 +81,9 @@ def _baseline(rev: str, case: str) -> dict:
         with tarfile.open(arc) as tf:
             tf.extractall(tmp, filter="data")
         env = dict(os.environ, PYTHONPATH=str(Path(tmp) / "src"), SUPERCAV_BENCH_CHILD="1")
+        extra = [] if budget is None else ["--step-budget", str(budget)]
         out = subprocess.run([sys.executable, __file__, "--case", case, "--no-baseline",
-                              "--json", "--label", f"baseline: revision {rev}"],
+                              "--json", "--label", f"baseline: revision {rev}", *extra],
                              env=env, capture_output=True, text=True, check=True,
                              cwd=tmp)
         return json.loads(out.stdout)["rows"][0]
@@ -94,12 +97,16 @@ def main() -> int:
     ap.add_argument("--mesh-baseline", action="store_true")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--label", default="current code, default horizon mesh")
+    ap.add_argument("--step-budget", type=float, default=None,
+                    help="max_step_cpu_s of the loop (CPU budget per step), also for the baseline")
     args = ap.parse_args()
     if os.environ.get("OMP_NUM_THREADS") != "1":
         print("note: run with OMP_NUM_THREADS=1 for one-core numbers", file=sys.stderr)
     dive = DiveConfig(depth=20.0)
     nominal = DivePlanner(dive).solve()
     base = GuidanceConfig(**CASES[args.case])
+    if args.step_budget is not None:
+        base = replace(base, max_step_cpu_s=args.step_budget)
     rows = [_row(args.label, run_guidance(dive, base, nominal=nominal))]
     if args.mesh_baseline:
         one = replace(base, nodes=20, breaks=(0.0, 1.0))
@@ -109,7 +116,7 @@ def main() -> int:
         rev = args.baseline_rev or subprocess.run(
             ["git", "-C", str(ROOT), "merge-base", "HEAD", "main"], check=True,
             capture_output=True, text=True).stdout.strip()
-        rows.append(_baseline(rev, args.case))
+        rows.append(_baseline(rev, args.case, args.step_budget))
     if args.json:
         print(json.dumps({"case": args.case, "ipopt_tol": base.ipopt_tol, "rows": rows}))
         return 0

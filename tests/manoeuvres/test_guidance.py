@@ -188,13 +188,14 @@ def test_mismatch_case_reaches_the_end_state_near_the_plants_own_optimum(nominal
 
 
 @pytest.mark.slow
-def test_disturbance_and_noise_case_keeps_flying_and_reports(nominal20):
-    """The acceptance case plus a 200 N upward pulse for 0.2 s at 1.5 s and seeded measurement
-    noise (docs/guidance.md: the loop MISSES this case, many steps fail). What is asserted is
-    what holds: no exception, the loop flies to an end, every failed step is recorded with the
-    action taken (the previous plan held, or a plan from the uncorrected retry), the same seed
-    gives the same noise (first measured state), and the status is not "reached" unless the
-    end errors are within the tolerances."""
+def test_disturbance_and_noise_case(nominal20):
+    """Issue 9's second acceptance case: the mismatch case plus a 200 N upward pulse for 0.2 s
+    at 1.5 s and seeded measurement noise. Asserted first what must hold: no exception, the loop
+    flies to an end, every failed step is recorded with the action taken, the same seed gives
+    the same noise (first measured state), "reached" only within the tolerances. Then issue 9's
+    end thresholds (0.1 m, 0.2 deg, deflections at trim within 0.05 deg): NOT met yet
+    (docs/guidance.md, "Disturbance and noise: missed"): reported as an expected failure with
+    the measured errors, asserted as soon as the loop gets there."""
     dive, nom = nominal20
     g = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3,
                        disturbances=(ForcePulse(1.5, 0.2, 200.0),), noise_depth_m=0.001,
@@ -216,6 +217,15 @@ def test_disturbance_and_noise_case_keeps_flying_and_reports(nominal20):
     x0 = rec[0]["x_true"]
     assert rec[0]["x_meas"][1] == pytest.approx(x0[1] + 0.001 * e[1], abs=1e-12)
     assert rec[0]["x_meas"][2] == pytest.approx(x0[2] + 0.01 * e[2], abs=1e-12)
+    end_ok = (abs(s["depth_error_m"]) < 0.1 and abs(s["pitch_error_deg"]) < 0.2
+              and s["deflection_error_deg"] < 0.05)
+    if not end_ok:
+        pytest.xfail(f"issue 9: the disturbance+noise case misses: {s['depth_error_m']:+.3f} m, "
+                     f"{s['pitch_error_deg']:+.3f} deg, {s['failed_steps']} of {s['steps']} "
+                     "steps failed (docs/guidance.md)")
+    assert abs(s["depth_error_m"]) < 0.1
+    assert abs(s["pitch_error_deg"]) < 0.2
+    assert s["deflection_error_deg"] < 0.05
 
 
 def test_model_correction_recovers_an_affine_error():

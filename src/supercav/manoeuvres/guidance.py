@@ -186,7 +186,7 @@ class GuidanceConfig:
     # state estimate in front of the planner (docs/guidance.md "State filter"): "kalman" (one
     # scalar Kalman filter per measured state on the applied plan's prediction; with no
     # measurement noise configured its gain is 1, i.e. the measurement itself) or "none"
-    estimator: str = "kalman"
+    estimator: str = "none"
     # std of the applied plan's one-period prediction error of the plant (the filter's process
     # noise): depth [m], speed [m/s], path angle and pitch [deg], pitch rate [deg/s]
     process_depth_m: float = 3e-4
@@ -199,11 +199,10 @@ class GuidanceConfig:
     # ``outlier_run`` of them come in a row (then the change persists: it is learned) (None: off)
     outlier_sigma: float | None = 4.0
     outlier_run: int = 6
-    # planning margin: the planner's deflection and rate bounds are tightened by this fraction,
-    # fading linearly to 0 at ``margin_time_s`` (authority kept in reserve while the model
-    # correction is still being learned)
-    margin: float = 0.0
-    margin_time_s: float = 1.0
+    # compiled kernels of the horizon's NLP (C, cached on disk, docs/tdgpm.md; the first run on
+    # a machine compiles them, ~8 s; without a C compiler the SX Functions stay). None: the
+    # environment variable SUPERCAV_JIT decides
+    jit: bool | None = True
     # s, IPOPT CPU cap of one in-flight solve attempt (None: none; a cap of 0.25 s made the
     # acceptance case fail 44 of 65 steps on the shared machine: failures cascade)
     max_solve_cpu_s: float | None = None
@@ -281,6 +280,8 @@ class GuidanceConfig:
         _finite(self.correction_forgetting, "correction_forgetting", 0.5, 1.0)
         if self.bias_time_s is not None:
             _finite(self.bias_time_s, "bias_time_s", 0.0, 100.0, lo_open=True)
+        if self.jit is not None and not isinstance(self.jit, bool):
+            raise ValueError(f"jit: must be true, false or None, got {self.jit!r}")
         if self.estimator not in ("kalman", "none"):
             raise ValueError(f"estimator: must be 'kalman' or 'none', got {self.estimator!r}")
         for k in ("process_depth_m", "process_speed_mps", "process_path_angle_deg",
@@ -422,7 +423,7 @@ class RecedingHorizon:
                  history_degree: int = 6, cavity: str | None = None, tol: float = 1e-6,
                  breaks=(0.0, 1.0), bound_points: int = 0, max_cpu_s: float | None = None,
                  bias_time: float | None = None, max_iter: int = 60,
-                 rate_weight: float = 0.0):
+                 rate_weight: float = 0.0, jit: bool | None = None):
         if config.formulation != "rate":
             raise ValueError("formulation: guidance needs the rate formulation (continuous "
                              "deflections)")
@@ -513,7 +514,8 @@ class RecedingHorizon:
         tic = time.perf_counter()
         self.mesh = Mesh(breaks=tuple(breaks), nodes=nodes)
         self.solver = Solver(self.problem, self.mesh, guess=sol, options=options,
-                             parameters=self.defaults, bound_points=int(bound_points))
+                             parameters=self.defaults, bound_points=int(bound_points),
+                             jit=jit)
         self.build_time = time.perf_counter() - tic
         self.nodes = int(sum(self.mesh.nodes))
         self.max_degree = int(max(np.atleast_1d(self.mesh.nodes)))
@@ -913,7 +915,7 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
     if horizon is None:
         horizon = RecedingHorizon(dive, tr, nominal, g.nodes, g.history_degree, g.cavity,
                                   g.ipopt_tol, g.breaks, g.bound_points, g.max_solve_cpu_s,
-                                  g.bias_time_s, g.max_iter, g.rate_weight)
+                                  g.bias_time_s, g.max_iter, g.rate_weight, jit=g.jit)
     build_time = time.perf_counter() - tic
     u_trim = np.array([tr.delta_N, tr.delta_F], dtype=float)
     target = {"y": dive.y0 - dive.depth, "u": u_trim}
@@ -1005,14 +1007,6 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                              * alpha_mean for k in ("bias_V", "bias_Theta", "bias_omega")])
             corr.update(alpha_mean, err, used)
         p = horizon.parameters(state8, horizon.fit_past(past), *corr.coefficients())
-        m_now = g.margin * max(0.0, 1.0 - t / g.margin_time_s)
-        if m_now > 0.0 and t > 0:
-            b = dive.bounds
-            for key, full, i in (("delta_N_max", b.delta_N_max, 6),
-                                 ("delta_F_max", b.delta_F_max, 7)):
-                p[key] = max((1.0 - m_now) * full, min(full, abs(state8[i]) * (1 + 1e-6)))
-            p["rate_N_max"] = (1.0 - m_now) * b.rate_N_max
-            p["rate_F_max"] = (1.0 - m_now) * b.rate_F_max
         p_used = p
         guess = None
         if last_ok is not None:

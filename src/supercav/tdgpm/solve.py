@@ -276,6 +276,7 @@ class Solver:
 
     # ------------------------------------------------------------------------------------ build
     def _build(self, windows):
+        cpu0 = time.process_time()
         tr = self.transcription
         nlp = tr.build(windows)
         w = ca.MX.sym("w", tr.n_w)
@@ -283,6 +284,7 @@ class Solver:
         self._nlp = {"x": w, "p": p, "f": nlp.f(w, p), "g": nlp.g(w, p)}
         self._derivs = {"grad_f": nlp.grad_f, "jac_g": nlp.jac_g, "hess_lag": nlp.hess_lag}
         self._solvers: dict[tuple, ca.Function] = {}
+        self._build_cpu = time.process_time() - cpu0  # CPU s of the last (re)build
 
     def _nlpsol(self, warm: bool, extra: dict | None = None) -> ca.Function:
         key = (warm, tuple(sorted((extra or {}).items())))
@@ -318,8 +320,9 @@ class Solver:
         instance per distinct set, made once, no symbolic work). A CPU cap
         (``ipopt.max_cpu_time``, here or in the solver's options) bounds the whole call: when a
         solution's delayed times leave their windows, the NLP is widened and solved again only
-        while some of the cap is left (at least 10 ms), and that run gets what is left, in whole
-        10 ms; otherwise the status is ``Delayed_Time_Outside_Window``. Never raises for
+        while enough of the cap is left for that (the CPU time of the last build + 10 ms), and
+        that run gets what is left, in whole 10 ms; otherwise the status is
+        ``Delayed_Time_Outside_Window``. Never raises for
         non-convergence: check ``success`` / ``status``."""
         if options is not None and not isinstance(options, dict):
             raise ValueError("options must be a dict of nlpsol/IPOPT options")
@@ -371,7 +374,8 @@ class Solver:
             # a delayed time left its window: widen from the solution and solve again from it
             # (with a CPU cap: only while some of it is left, the run after the rebuild gets
             # the rest)
-            if budget is not None and float(budget) - (time.process_time() - cpu0) < 0.01:
+            if budget is not None and float(budget) - (time.process_time() - cpu0) \
+                    < self._build_cpu + 0.01:  # not enough left for a rebuild and a run
                 spent = True
                 break
             rounds += 1

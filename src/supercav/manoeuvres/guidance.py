@@ -28,10 +28,10 @@ manoeuvre from there and applies the new plan's deflections until the next perio
   z = V, Theta, omega (the fins' incidence: the measured plant-model difference of a cavitation
   number or fin error is affine in it), with b, a estimated every period by recursive least
   squares from the applied plan's prediction error (:class:`_ModelCorrection`).
-- **A failed solve** (IPOPT not converged, or an exception) does not stop the loop: the step is
-  retried once with the model correction off; if that fails too it is counted as failed, the
-  previous plan keeps being applied (shifted; after its end, the trim deflections are held) and
-  the next step re-solves from the last converged solution.
+- **A failed solve** (IPOPT not converged, or an exception) does not stop the loop: it is
+  counted as failed, the previous plan keeps being applied (shifted; after its end, the trim
+  deflections are held) and the next step re-solves from the last converged solution (a retry
+  with the model correction off, or from a cold start, is an option: ``retry``).
 
 The plant is ``flight.simulate`` with the EXACT contact model and a vehicle whose parameters
 differ from the planner's (:class:`GuidanceConfig`: mass, inertia, cavitation number, cavitator
@@ -217,9 +217,11 @@ class GuidanceConfig:
     # violation at most ipopt_tol (None: off)
     acceptable_tol: float | None = None
     acceptable_iter: int = 1
-    # a failed in-flight attempt is retried once: "uncorrected" warm from the shift with the
-    # model correction off, "cold" a cold start from the shift, "none" no retry
-    retry: str = "uncorrected"
+    # a failed in-flight attempt: "none" (default) holds the previous plan; "uncorrected"
+    # retries once warm from the shift with the model correction off, "cold" from a cold start
+    # (measured, docs/guidance.md: flying an uncorrected plan in the mismatched plant spoils the
+    # state: 3 of 4 perturbed cases ended closer without a retry)
+    retry: str = "none"
     # J = t_f + rate_weight x integral of the squared normalised deflection rates (0: none)
     rate_weight: float = 0.0
 

@@ -632,8 +632,9 @@ class _ModelCorrection:
     P0 = 10.0  # initial covariance (normalised regressor): the first samples dominate the prior
 
     #: floors of the residuals' running standard deviation (V' [m/s^2], Theta' [rad/s],
-    #: omega' [rad/s^2]) for the outlier test (ours: about 3x the residuals' median of the
-    #: noise-free acceptance case, docs/guidance.md)
+    #: omega' [rad/s^2]) for the outlier test (ours: 1.2-2x the median one-period prediction
+    #: error rates of the noise-free acceptance case, 0.01, 0.07 deg/s, 12 deg/s^2;
+    #: docs/guidance.md)
     SCALE_FLOOR = np.array([0.02, 0.1 * _DEG, 15.0 * _DEG])
     WARMUP = 3  # samples always taken before the outlier test starts
 
@@ -666,7 +667,7 @@ class _ModelCorrection:
         """The correction (V' [m/s^2], Theta' [rad/s], omega' [rad/s^2]) at ``alpha``."""
         return self._phi(alpha) @ self.theta
 
-    def update(self, alpha: float, error_rate, used) -> None:
+    def update(self, alpha: float, error_rate, used) -> bool:
         """One sample at mean incidence ``alpha``: the plan's prediction error / period (3
         values) on top of the correction ``used`` by that plan (3 values). With an outlier
         threshold, a sample whose residual exceeds it (in running standard deviations, floored

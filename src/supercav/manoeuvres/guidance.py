@@ -512,6 +512,12 @@ class RecedingHorizon:
         options = dict(cfg.ipopt_options)
         options.setdefault("ipopt.tol", float(tol))
         options.setdefault("ipopt.max_iter", int(max_iter))
+        # MUMPS with the METIS ordering: the horizon's delay windows couple every node to the
+        # segments its past reads, and METIS orders that KKT system better than the AMD the
+        # engine picks for an NLP this small (acceptance case, one core, CPU per step, two runs
+        # each: median 51 / 49 ms against 59 / 54 ms, p95 130 / 125 against 167 / 149 ms, the
+        # same end state to 1e-8; benchmarks/README.md)
+        options.setdefault("ipopt.mumps_pivot_order", 5)
         self.max_cpu_s = max_cpu_s
         tic = time.perf_counter()
         self.mesh = Mesh(breaks=tuple(breaks), nodes=nodes)

@@ -200,6 +200,16 @@ def initial_guess(config: DiveConfig, trim_result) -> dict:
     return {"t": t, "x": x, "u": u, "tf": tf}
 
 
+def segment_grid(breaks, points: int, one_sided: bool = False) -> np.ndarray:
+    """``points`` equally spaced times in every segment [a, c] of ``breaks``, both ends
+    included; ``one_sided`` pulls them in by 1e-9 of the segment, so that a piecewise control
+    (discontinuous at the breaks) is evaluated on each segment's own side of its ends."""
+    e = 1e-9 if one_sided else 0.0
+    br = np.asarray(breaks, dtype=float)
+    return np.concatenate([np.linspace(a + e * (c - a), c - e * (c - a), points)
+                           for a, c in zip(br[:-1], br[1:], strict=True)])
+
+
 class StagedStatus:
     """The solver side of a result solved in ``stages`` (DiveResult, the manoeuvre
     library's result): success, IPOPT status, solver status, first failed stage, and the
@@ -293,19 +303,14 @@ class DiveResult(StagedStatus):
         everywhere."""
         sol = self.solution
         cfg, b = self.config, self.config.bounds
-        t = np.concatenate([np.linspace(a, c, points) for a, c in zip(sol.breaks[:-1],
-                                                                       sol.breaks[1:],
-                                                                       strict=True)])
-        x = np.asarray(sol.state(t))
+        x = np.asarray(sol.state(segment_grid(sol.breaks, points)))
         limits = [(2, b.speed_min, b.speed_max), (3, -b.pitch_max, b.pitch_max),
                   (4, -b.pitch_max, b.pitch_max), (5, -b.omega_max, b.omega_max)]
         if cfg.formulation == "rate":
             limits += [(6, -b.delta_N_max, b.delta_N_max), (7, -b.delta_F_max, b.delta_F_max)]
         cols = [(x[:, i], lo, hi) for i, lo, hi in limits]
         cols.append((x[:, 4] - x[:, 3], -b.alpha_max, b.alpha_max))
-        tin = np.concatenate([np.linspace(a + 1e-9 * (c - a), c - 1e-9 * (c - a), points)
-                              for a, c in zip(sol.breaks[:-1], sol.breaks[1:], strict=True)])
-        u = np.asarray(sol.control(tin))
+        u = np.asarray(sol.control(segment_grid(sol.breaks, points, one_sided=True)))
         if cfg.formulation == "box":
             cols += [(u[:, 0], -b.delta_N_max, b.delta_N_max),
                      (u[:, 1], -b.delta_F_max, b.delta_F_max)]

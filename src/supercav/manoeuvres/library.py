@@ -33,7 +33,7 @@ from ..vehicle import (
 from ..vehicle.compiled import compiled_vehicle
 from ..vehicle.dynamics import derivative_from_loads
 from ..vehicle.forces import EXACT
-from .dive import StagedStatus, _dive_functions, delayed_track, dive_parameters
+from .dive import StagedStatus, _dive_functions, delayed_track, dive_parameters, segment_grid
 from .spec import THRUST, ManoeuvreSpec
 
 __all__ = ["build_problem", "plan", "ManoeuvreResult", "plain_guess", "assess_manoeuvre",
@@ -544,9 +544,7 @@ class ManoeuvreResult(StagedStatus):
     def _grid(self, points: int = 40):
         out = []
         for k, sol in enumerate(self.phase_solutions):
-            br = np.asarray(sol.breaks, dtype=float)
-            t = np.concatenate([np.linspace(a, c, points) for a, c in zip(br[:-1], br[1:],
-                                                                         strict=True)])
+            t = segment_grid(sol.breaks, points)
             out.append((k, t, np.asarray(sol.state(t))))
         return out
 
@@ -578,10 +576,8 @@ class ManoeuvreResult(StagedStatus):
             # the rates (controls): the flown deflection / thrust rates, each segment's
             # interpolant up to both of its ends (one-sided at the breaks)
             sol = self.phase_solutions[k]
-            br = np.asarray(sol.breaks, dtype=float)
-            tin = np.concatenate([np.linspace(a + 1e-9 * (c - a), c - 1e-9 * (c - a), points)
-                                  for a, c in zip(br[:-1], br[1:], strict=True)])
-            u = np.asarray(sol.control(tin), dtype=float)
+            u = np.asarray(sol.control(segment_grid(sol.breaks, points, one_sided=True)),
+                           dtype=float)
             th = self.spec.thrust
             rates = [("rate_N", u[:, 0], b.rate_N_max), ("rate_F", u[:, 1], b.rate_F_max)]
             if th is not None:

@@ -346,6 +346,13 @@ class Solver:
         # a CPU cap (IPOPT's max_cpu_time) bounds the whole call: the window widening and every
         # IPOPT run after it share what is left of it
         budget = (options or {}).get("ipopt.max_cpu_time", self.options.get("ipopt.max_cpu_time"))
+
+        def cap_left() -> float:  # CPU s of the cap left now (budget is not None)
+            return float(budget) - (time.process_time() - cpu0)
+
+        def capped(left: float) -> dict:  # this call's options with the cap at ``left`` s
+            return {**(options or {}), "ipopt.max_cpu_time": left}
+
         tr = self.transcription
         pvec = self.ocp.parameter_values(parameters)
         lbw, ubw, lbg, ubg, bds = tr.bounds(pvec)
@@ -372,8 +379,7 @@ class Solver:
         rounds = 0
         run_options = options
         if budget is not None and t_build > 0.0:  # the guess's widening spent part of the cap
-            left = math.floor((float(budget) - (time.process_time() - cpu0)) * 100) / 100
-            run_options = {**(options or {}), "ipopt.max_cpu_time": max(left, 0.01)}
+            run_options = capped(max(math.floor(cap_left() * 100) / 100, 0.01))
         spent = False  # the CPU cap ran out before a widened NLP could be solved again
         while True:
             args = {"x0": w0, "p": pvec, "lbx": lbw, "ubx": ubw, "lbg": lbg, "ubg": ubg}
@@ -390,8 +396,8 @@ class Solver:
             # a delayed time left its window: widen from the solution and solve again from it
             # (with a CPU cap: only while some of it is left, the run after the rebuild gets
             # the rest)
-            if budget is not None and float(budget) - (time.process_time() - cpu0) \
-                    < self._build_cpu + 0.01:  # not enough left for a rebuild and a run
+            if budget is not None and cap_left() < self._build_cpu + 0.01:
+                # not enough left for a rebuild and a run
                 spent = True
                 break
             rounds += 1
@@ -403,11 +409,11 @@ class Solver:
             lam = None
             if budget is not None:
                 # what is left of the cap, in whole 10 ms (a bounded number of IPOPT instances)
-                left = math.floor((float(budget) - (time.process_time() - cpu0)) * 100) / 100
+                left = math.floor(cap_left() * 100) / 100
                 if left < 0.01:
                     spent = True
                     break
-                run_options = {**(options or {}), "ipopt.max_cpu_time": left}
+                run_options = capped(left)
         t_solve = time.perf_counter() - tic
         stats = dict(solver.stats())
         status = str(stats.get("return_status", "unknown"))

@@ -472,15 +472,18 @@ class Transcription:
         quad = Xs[:, N + 1] - Xs[:, 0] - ca.mtimes(Xs[:, :N + 1], ca.DM(s.D.T @ s.w))
         return ca.Function(f"k_quadrature{N}", [ca.vec(Xs), d, p], [quad])
 
+    def _bound_taus(self) -> np.ndarray:
+        """tau of the ``bound_points`` equally spaced interior points of a segment."""
+        K = self.bound_points
+        return -1.0 + 2.0 * (np.arange(K) + 0.5) / K
+
     def _bound_kernel(self, N: int) -> ca.Function:
         """v = vec(Xs_seg) (n x (N+1)) -> the state polynomial at ``bound_points`` equally spaced
         interior points of the segment (n per point, scaled): the state bounds hold there too."""
         s = next(sg for sg in self.segs if sg.N == N)
         Xs = ca.SX.sym("Xs", self.n, N + 1)
         d, p = ca.SX.sym("d", 0), ca.SX.sym("p", self.ocp.n_parameters)
-        K = self.bound_points
-        taus = -1.0 + 2.0 * (np.arange(K) + 0.5) / K
-        L = legendre_basis(taus, N + 1) @ s.C  # (K, N+1): Lagrange basis at the points
+        L = legendre_basis(self._bound_taus(), N + 1) @ s.C  # (K, N+1): Lagrange basis there
         return ca.Function(f"k_bound{N}", [ca.vec(Xs), d, p], [ca.vec(ca.mtimes(Xs, ca.DM(L).T))])
 
     def _control_bound_kernel(self, N: int) -> ca.Function:
@@ -506,14 +509,13 @@ class Transcription:
         constraints read (t, x, u) only, never the past, so no delayed value is needed."""
         s = next(sg for sg in self.segs if sg.N == N)
         n, m, c = self.n, self.m, self.nT + 1
-        K = self.bound_points
         Ts = ca.SX.sym("Ts", self.nT)
         T = [Ts[j] * self.st for j in range(self.nT)]
         Xs, Us = ca.SX.sym("Xs", n, N + 1), ca.SX.sym("Us", m, N)
         d, p = ca.SX.sym("d", 2 * c), ca.SX.sym("p", self.ocp.n_parameters)
         a = _lin([d[j] for j in range(c)], T)
         b = _lin([d[c + j] for j in range(c)], T)
-        taus = -1.0 + 2.0 * (np.arange(K) + 0.5) / K
+        taus = self._bound_taus()
         Lx = legendre_basis(taus, N + 1) @ s.C
         Lu = legendre_basis(taus, N) @ s.Cu
         z0 = ca.DM.zeros(self.traces[k].n_z)
@@ -872,6 +874,7 @@ class Transcription:
             K = self.bound_points
             lbg[r:r + q * K] = np.tile(gb[:, 0], K)
             ubg[r:r + q * K] = np.tile(gb[:, 1], K)
+        idx = self.point_index() if self.control_bound_rows else None
         for k, r in self.control_bound_rows.items():
             ub = np.array(bds[self.segs[k].phase].u, dtype=float).reshape(m, 2)
             N = self.segs[k].N
@@ -879,7 +882,7 @@ class Transcription:
             ubg[r:r + m * N] = np.tile(ub[:, 1] / self.su, N)
             # implied by the coefficient rows (the node values are convex combinations of
             # them); kept as node bounds they would make every saturated node degenerate
-            lgi = self.point_index()[k][3]
+            lgi = idx[k][3]
             lbw[self.iu[:, lgi]] = -np.inf
             ubw[self.iu[:, lgi]] = np.inf
         return lbw, ubw, lbg, ubg, bds

@@ -224,6 +224,21 @@ class GuidanceConfig:
     retry: str = "none"
     # J = t_f + rate_weight x integral of the squared normalised deflection rates (0: none)
     rate_weight: float = 0.0
+    # elastic end (docs/guidance.md "When a solve fails"): "none"; "fallback": a failed
+    # in-flight min-time attempt is re-solved once on the same solver with the end box widened
+    # to +- elastic_slack x RecedingHorizon.END_SCALE and elastic_weight x the squared scaled
+    # distance to the target in the cost, and that plan is flown (reported as elastic, with
+    # its end distance); "always": every in-flight step solves the elastic problem
+    elastic: str = "none"
+    elastic_slack: float = 1000.0
+    elastic_weight: float = 10.0  # s per squared END_SCALE unit
+    # a re-plan may end at most this much earlier than the plan it replaces [s] (lower bound
+    # of the remaining time; None: no bound)
+    max_shorten_s: float | None = None
+    # the planner uses the model correction shrunk by its confidence (b * s^2 / (s^2 + var),
+    # s the prior scale, var the estimate's variance from the residual spread; only with
+    # measurement noise configured)
+    correction_shrink: bool = False
 
     def __post_init__(self):
         _finite(self.period, "period", 0.005, 1.0)
@@ -306,6 +321,16 @@ class GuidanceConfig:
             raise ValueError(f"acceptable_iter: must be an integer in [1, 100], "
                              f"got {self.acceptable_iter!r}")
         _finite(self.rate_weight, "rate_weight", 0.0, 1.0)
+        if self.elastic not in ("none", "fallback", "always"):
+            raise ValueError(f"elastic: must be 'none', 'fallback' or 'always', "
+                             f"got {self.elastic!r}")
+        _finite(self.elastic_slack, "elastic_slack", 0.0, 1e6, lo_open=True)
+        _finite(self.elastic_weight, "elastic_weight", 0.0, 1e8, lo_open=True)
+        if self.max_shorten_s is not None:
+            _finite(self.max_shorten_s, "max_shorten_s", 0.0, 100.0)
+        if not isinstance(self.correction_shrink, bool):
+            raise ValueError(f"correction_shrink: must be true or false, "
+                             f"got {self.correction_shrink!r}")
         if self.retry not in ("uncorrected", "cold", "none"):
             raise ValueError(f"retry: must be 'uncorrected', 'cold' or 'none', "
                              f"got {self.retry!r}")
@@ -468,7 +493,13 @@ class RecedingHorizon:
                          "rate_N_max": b.rate_N_max, "rate_F_max": b.rate_F_max,
                          "speed": cfg.speed, "alpha_excess": 0.0,
                          "bias_V": 0.0, "bias_Theta": 0.0, "bias_omega": 0.0,
-                         "slope_V": 0.0, "slope_Theta": 0.0, "slope_omega": 0.0})
+                         "slope_V": 0.0, "slope_Theta": 0.0, "slope_omega": 0.0,
+                         # elastic end (docs/guidance.md "When a solve fails"): the end box
+                         # widened to +- end_slack x END_SCALE and end_weight x the squared
+                         # scaled distance to the target added to the cost (0, 0: the exact end)
+                         "end_slack": 0.0, "end_weight": 0.0,
+                         # lower bound of the remaining time [s] (tf_min_s of the loop)
+                         "tf_min": 1e-3})
 
         def history(s, p):
             tau = ca.fmax(ca.fmin(2.0 * s / H + 1.0, 1.0), -1.0)
@@ -486,16 +517,16 @@ class RecedingHorizon:
                  b.delta_N_max, b.delta_F_max]
         self.problem = OptimalControlProblem(
             n_states=n, n_controls=2, dynamics=dynamics, history=history,
-            terminal_cost=lambda t0, xa, tf, xb, p: tf,
+            terminal_cost=lambda t0, xa, tf, xb, p: tf + p["end_weight"] * sum(
+                ((xb[i] - tgt) / sc) ** 2 for i, tgt, sc in self._end_terms(p)),
             # optional regularisation: rate_weight x the integral of the squared normalised
             # deflection rates (0: pure minimum time)
             running_cost=(lambda t, x, u, p: rate_weight * ((u[0] / b.rate_N_max) ** 2
                                                             + (u[1] / b.rate_F_max) ** 2))
             if rate_weight else None,
-            t0=0.0, tf=(1e-3, b.tf_max),
+            t0=0.0, tf=lambda p: (p["tf_min"], b.tf_max),
             initial_state=lambda p: [p[f"x0_{i}"] for i in range(n)],
-            final_state=lambda p: [None, p["y_target"], cfg.final_speed, 0.0, 0.0, 0.0,
-                                   p["delta_N_trim"], p["delta_F_trim"]],
+            final_state=self._final_state,
             state_bounds=state_bounds,
             control_bounds=lambda p: ([-p["rate_N_max"], -p["rate_F_max"]],
                                       [p["rate_N_max"], p["rate_F_max"]]),
@@ -527,6 +558,39 @@ class RecedingHorizon:
         self.build_time = time.perf_counter() - tic
         self.nodes = int(sum(self.mesh.nodes))
         self.max_degree = int(max(np.atleast_1d(self.mesh.nodes)))
+
+    #: scales of the elastic end's distance to the target (ours: about issue 9's end
+    #: tolerances): depth [m], path angle and pitch [rad], pitch rate [rad/s], deflections [rad]
+    END_SCALE = {1: 0.1, 3: 0.2 * _DEG, 4: 0.2 * _DEG, 5: 1.0 * _DEG, 6: 0.05 * _DEG,
+                 7: 0.05 * _DEG}
+
+    def _end_terms(self, p):
+        """(state index, target, scale) of the end conditions softened by the elastic end."""
+        tgt = {1: p["y_target"], 3: 0.0, 4: 0.0, 5: 0.0, 6: p["delta_N_trim"],
+               7: p["delta_F_trim"]}
+        return [(i, tgt[i], self.END_SCALE[i]) for i in sorted(tgt)]
+
+    def _final_state(self, p):
+        out: list = [None] * 8
+        out[2] = self.config.final_speed
+        for i, tgt, sc in self._end_terms(p):
+            w = p["end_slack"] * sc
+            out[i] = (tgt - w, tgt + w)
+        return out
+
+    def end_distance(self, sol, params: dict) -> dict:
+        """The plan's end against the exact end conditions: the largest scaled distance
+        (|x_i(tf) - target_i| / END_SCALE_i) and the depth [m] and pitch [deg] distances."""
+        xf = np.asarray(sol.final_state, dtype=float).reshape(-1)
+        terms = self._end_terms(params)
+        d = max(abs(float(xf[i]) - float(tgt)) / sc for i, tgt, sc in terms)
+        return {"scaled": float(d), "depth_m": float(xf[1] - params["y_target"]),
+                "pitch_deg": float(xf[4]) / _DEG}
+
+    @staticmethod
+    def elastic(params: dict, slack: float, weight: float) -> dict:
+        """``params`` with the end box widened to +- slack x END_SCALE and the penalty weight."""
+        return {**params, "end_slack": float(slack), "end_weight": float(weight)}
 
     # the past as Chebyshev coefficients -------------------------------------------------
     def fit_points(self) -> np.ndarray:
@@ -657,6 +721,7 @@ class _ModelCorrection:
         k = 2 if mode == "affine" else 1
         self.theta = np.zeros((k, 3))
         nr = np.zeros(3) if noise_rate is None else np.asarray(noise_rate, dtype=float)
+        self.noise_rate = nr
         self.p0 = np.array([self.P0 if v <= 0 else min(self.P0, (self.PRIOR[z] / v) ** 2)
                             for z, v in enumerate(nr)])
         self.P = np.stack([np.eye(k) * v for v in self.p0])
@@ -709,10 +774,18 @@ class _ModelCorrection:
         self.samples += 1
         return True
 
-    def coefficients(self) -> tuple[np.ndarray, np.ndarray]:
-        """(biases b (3), slopes a per rad of alpha (3)) for :meth:`RecedingHorizon.parameters`."""
-        b = self.theta[0]
-        a = self.theta[1] / self.scale if self.mode == "affine" else np.zeros(3)
+    def coefficients(self, shrink: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """(biases b (3), slopes a per rad of alpha (3)) for :meth:`RecedingHorizon.parameters`.
+        ``shrink``: each coefficient times s^2 / (s^2 + var), s = PRIOR of its output, var its
+        estimate's variance (the residuals' spread, at least the measurement noise's, times its
+        covariance entry); no shrinking without measurement noise."""
+        th = self.theta
+        if shrink and np.any(self.noise_rate > 0) and self.samples:
+            s2 = np.maximum(self.noise_rate ** 2, self.var)  # per output
+            var = np.stack([np.diag(self.P[z]) for z in range(3)], axis=1) * s2[None, :]
+            th = th * (self.PRIOR ** 2)[None, :] / ((self.PRIOR ** 2)[None, :] + var)
+        b = th[0]
+        a = th[1] / self.scale if self.mode == "affine" else np.zeros(3)
         return b, a
 
 
@@ -762,6 +835,10 @@ class StepRecord:
     # of the fins' incidence
     correction: tuple = ()
     solve_cpu_s: float = float("nan")  # CPU time of the step's solve(s) [s] (process time)
+    # the flown plan is an elastic one (its end may miss the end conditions) and its end's
+    # largest scaled distance to them (RecedingHorizon.END_SCALE units; 0 for a min-time plan)
+    elastic: bool = False
+    end_distance: float = 0.0
 
 
 class _Command:
@@ -864,6 +941,9 @@ class GuidanceResult:
             "steps": len(self.steps),
             "failed_steps": len(failed),
             "failures": [{"t_s": s.t, "status": s.status, "action": s.action} for s in failed],
+            # flown elastic plans whose end misses the end conditions by > 0.01 END_SCALE units
+            "elastic_steps": sum(1 for s in self.steps if s.elastic and s.end_distance > 0.01),
+            "max_end_distance": max([s.end_distance for s in self.steps], default=0.0),
             "step_solve_s": {"median": q(np.median), "p95": q(lambda a: np.percentile(a, 95)),
                              "max": q(np.max)},
             "step_solve_cpu_s": _quantiles(self.solve_cpu_times),
@@ -1015,8 +1095,15 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
             used = np.array([plan_params[k] + plan_params[k.replace("bias", "slope")]
                              * alpha_mean for k in ("bias_V", "bias_Theta", "bias_omega")])
             corr.update(alpha_mean, err, used)
-        p = horizon.parameters(state8, horizon.fit_past(past), *corr.coefficients())
+        p = horizon.parameters(state8, horizon.fit_past(past),
+                               *corr.coefficients(g.correction_shrink))
+        if steps and plan is not None and g.max_shorten_s is not None:
+            # a re-plan may not end more than max_shorten_s before the plan it replaces
+            p["tf_min"] = max(1e-3, plan_t0 + float(plan.tf) - t - g.max_shorten_s)
+        if steps and g.elastic == "always":
+            p = horizon.elastic(p, g.elastic_slack, g.elastic_weight)
         p_used = p
+        elastic = g.elastic == "always" and bool(steps)
         guess = None
         if last_ok is not None:
             guess = horizon.shifted(last_ok, t - last_ok_t0, p) or last_ok
@@ -1054,8 +1141,24 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                 ok = bool(sol.success)
                 st = f"{st}; uncorrected retry: {sol.status}"
                 its += int(sol.iterations)
+            if not ok and steps and g.elastic == "fallback":
+                # the ladder's second rung, on the same solver: the elastic end from the same
+                # guess (a plan that may end off the end conditions, reported as such)
+                p_el = horizon.elastic(p, g.elastic_slack, g.elastic_weight)
+                sol = horizon.solve(p_el, guess)
+                ok = bool(sol.success)
+                st = f"{st}; elastic: {sol.status}"
+                its += int(sol.iterations)
+                if ok:
+                    p_used, elastic = p_el, True
         except Exception as exc:  # noqa: BLE001 - a failed step must not stop the loop
             sol, ok, st, its = None, False, f"exception: {exc}", -1
+        end_distance = 0.0
+        if ok and elastic:
+            d = horizon.end_distance(sol, p_used)
+            end_distance = d["scaled"]
+            st = f"{st}; elastic plan ends {d['depth_m']:+.4f} m, {d['pitch_deg']:+.3f} deg " \
+                 f"off (scaled distance {end_distance:.3g})"
         solve_s = time.perf_counter() - tic
         solve_cpu_s = time.process_time() - cpu0
         if record is not None:  # for diagnosis: what each step solved
@@ -1065,7 +1168,7 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
         if ok:
             plan, plan_t0, plan_params = sol, t, p_used
             last_ok, last_ok_t0 = sol, t
-            action = "new plan"
+            action = "new elastic plan" if elastic else "new plan"
             cmd.add(t, t + float(sol.tf), sol)
         else:
             action = "held previous plan" if plan is not None else "held trim"
@@ -1074,7 +1177,8 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                                 success=ok, action=action, remaining_s=float(remaining),
                                 correction=tuple(float(v) for v in
                                                  np.concatenate(corr.coefficients())),
-                                solve_cpu_s=solve_cpu_s))
+                                solve_cpu_s=solve_cpu_s, elastic=bool(ok and elastic),
+                                end_distance=float(end_distance)))
         if plan is not None and remaining <= g.final_hold * g.period:
             t_next, done = plan_t0 + float(plan.tf), True
         else:

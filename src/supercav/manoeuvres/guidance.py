@@ -239,6 +239,11 @@ class GuidanceConfig:
     # s the prior scale, var the estimate's variance from the residual spread; only with
     # measurement noise configured)
     correction_shrink: bool = False
+    # a failed pre-launch solve is retried as a continuation in the parameters from the nominal
+    # start to the measured state in this many steps (0: off)
+    prelaunch_continuation: int = 2
+    # steps of the in-flight continuation retry (retry = "continuation")
+    retry_continuation: int = 2
 
     def __post_init__(self):
         _finite(self.period, "period", 0.005, 1.0)
@@ -331,9 +336,19 @@ class GuidanceConfig:
         if not isinstance(self.correction_shrink, bool):
             raise ValueError(f"correction_shrink: must be true or false, "
                              f"got {self.correction_shrink!r}")
-        if self.retry not in ("uncorrected", "cold", "none"):
-            raise ValueError(f"retry: must be 'uncorrected', 'cold' or 'none', "
-                             f"got {self.retry!r}")
+        if isinstance(self.prelaunch_continuation, bool) or \
+                not isinstance(self.prelaunch_continuation, int) or \
+                not 0 <= self.prelaunch_continuation <= 20:
+            raise ValueError(f"prelaunch_continuation: must be an integer in [0, 20], "
+                             f"got {self.prelaunch_continuation!r}")
+        if self.retry not in ("uncorrected", "cold", "none", "continuation"):
+            raise ValueError(f"retry: must be 'uncorrected', 'cold', 'continuation' or "
+                             f"'none', got {self.retry!r}")
+        if isinstance(self.retry_continuation, bool) or \
+                not isinstance(self.retry_continuation, int) or \
+                not 1 <= self.retry_continuation <= 20:
+            raise ValueError(f"retry_continuation: must be an integer in [1, 20], "
+                             f"got {self.retry_continuation!r}")
 
 
 def parse_assignments(text: str, keys, name: str, relative: bool) -> dict:
@@ -586,6 +601,25 @@ class RecedingHorizon:
         d = max(abs(float(xf[i]) - float(tgt)) / sc for i, tgt, sc in terms)
         return {"scaled": float(d), "depth_m": float(xf[1] - params["y_target"]),
                 "pitch_deg": float(xf[4]) / _DEG}
+
+    def continuation(self, p_from: dict, p_to: dict, guess, steps: int):
+        """Solve at p_from from ``guess``, then at p_from + k/steps (p_to - p_from) for
+        k = 1..steps, each from the last solution. Returns (the last solution, a status
+        summary, the total IPOPT iterations); stops at the first failure."""
+        its, out = 0, []
+        sol = self.solve(dict(p_from), guess)
+        its += int(sol.iterations)
+        out.append(f"0/{steps} {sol.status}")
+        for k in range(1, steps + 1):
+            if not sol.success:
+                break
+            lam = k / steps
+            pk = {key: float(p_from[key]) + lam * (float(p_to[key]) - float(p_from[key]))
+                  for key in p_to}
+            sol = self.solve(pk, sol)
+            its += int(sol.iterations)
+            out.append(f"{k}/{steps} {sol.status}")
+        return sol, ", ".join(out), its
 
     @staticmethod
     def elastic(params: dict, slack: float, weight: float) -> dict:
@@ -1097,6 +1131,9 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
             corr.update(alpha_mean, err, used)
         p = horizon.parameters(state8, horizon.fit_past(past),
                                *corr.coefficients(g.correction_shrink))
+        pred_state8 = None
+        if pred_now is not None:
+            pred_state8 = horizon.clip_state(np.concatenate([pred_now[:6], u_cmd]))
         if steps and plan is not None and g.max_shorten_s is not None:
             # a re-plan may not end more than max_shorten_s before the plan it replaces
             p["tf_min"] = max(1e-3, plan_t0 + float(plan.tf) - t - g.max_shorten_s)
@@ -1120,6 +1157,15 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                 horizon.set_limits(None, 1000)
             sol = horizon.solve(p, guess)
             ok, st, its = bool(sol.success), str(sol.status), int(sol.iterations)
+            if not ok and not steps and g.prelaunch_continuation:
+                # the pre-launch plan (no time pressure): a continuation in the parameters
+                # from the nominal start (the nominal problem itself, solved from the nominal
+                # plan) to the measured state and past, in prelaunch_continuation steps
+                sol, st_c, its_c = horizon.continuation(horizon.defaults, p, nominal.solution,
+                                                        g.prelaunch_continuation)
+                ok = bool(sol.success)
+                st = f"{st}; continuation from the nominal start: {st_c}"
+                its += its_c
             retry = g.retry
             if not ok and steps and g.max_step_cpu_s is not None:
                 left = math.floor((g.max_step_cpu_s - (time.process_time() - cpu0)) * 100) / 100
@@ -1135,6 +1181,19 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                     ok = bool(sol.success)
                     st = f"{st}; cold retry: {sol.status}"
                     its += int(sol.iterations)
+            elif not ok and retry == "continuation" and pred_state8 is not None:
+                # a state jump: from the previous plan's own prediction of now (the measured
+                # past shifted to end there), where the shifted plan is nearly optimal, to the
+                # measured state in continuation steps
+                p_pred = horizon.parameters(pred_state8, horizon.fit_past(
+                    past + (pred_state8[:6] - state8[:6])[None, :]), *corr.coefficients(
+                        g.correction_shrink))
+                p_pred = {k: p_pred[k] if k.startswith(("x0_", "c")) else p[k] for k in p}
+                sol, st_c, its_c = horizon.continuation(p_pred, p, guess,
+                                                        g.retry_continuation)
+                ok = bool(sol.success)
+                st = f"{st}; continuation from the predicted state: {st_c}"
+                its += its_c
             elif not ok and retry == "uncorrected" and g.correction != "none":
                 p_used = horizon.parameters(state8, horizon.fit_past(past))
                 sol = horizon.solve(p_used, guess)

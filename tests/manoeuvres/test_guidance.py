@@ -111,6 +111,34 @@ def test_horizon_reproduces_the_nominal_from_its_start(nominal20):
 
 
 @pytest.mark.slow
+def test_horizon_continuation_reaches_the_direct_optimum(nominal20):
+    """RecedingHorizon.continuation (the loop's pre-launch and in-flight retries) from the
+    nominal start (the nominal problem, solved from the nominal plan) to a state 0.3 m deeper,
+    pitched 0.05 deg and 0.2 m/s faster, in 2 steps, ends at the optimum the direct solve from the
+    nominal plan finds (same t_f, same end state); every intermediate step is reported."""
+    dive, nom = nominal20
+    g = GuidanceConfig()
+    h = RecedingHorizon(dive, nom.trim, nom, g.nodes, g.history_degree, None, 1e-8, g.breaks)
+    h.set_limits(None, 1000)
+    p = dict(h.defaults)
+    p["x0_1"] -= 0.3
+    p["x0_2"] += 0.2
+    p["x0_4"] += 0.05 * _DEG
+    past = np.array([[p[f"c{i}_{j}"] for j in range(h.degree + 1)] for i in range(6)])
+    past[1, 0] -= 0.3  # the constant Chebyshev term: the level past moved with the state
+    past[2, 0] += 0.2
+    past[4, 0] += 0.05 * _DEG
+    p.update({f"c{i}_{j}": float(past[i, j]) for i in range(6) for j in range(h.degree + 1)})
+    direct = h.solve(p, nom.solution)
+    sol, status, its = h.continuation(h.defaults, p, nom.solution, 2)
+    assert direct.success and sol.success
+    assert status.count("Solve_Succeeded") == 3 and its > 0
+    assert sol.tf == pytest.approx(direct.tf, abs=1e-6)
+    assert np.asarray(sol.initial_state)[1] == pytest.approx(p["x0_1"], abs=1e-9)
+    assert np.allclose(sol.final_state, direct.final_state, atol=1e-8)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("cap", ["max_solve_cpu_s", "max_step_cpu_s"])
 def test_failed_solves_hold_the_plan(nominal20, cap):
     """With every in-flight solve starved (IPOPT CPU cap 1 us, per attempt or per step) each
@@ -188,18 +216,20 @@ def test_mismatch_case_reaches_the_end_state_near_the_plants_own_optimum(nominal
 
 
 @pytest.mark.slow
-def test_disturbance_and_noise_case(nominal20):
+@pytest.mark.parametrize("seed", [1, 2])
+def test_disturbance_and_noise_case(nominal20, seed):
     """Issue 9's second acceptance case: the mismatch case plus a 200 N upward pulse for 0.2 s
-    at 1.5 s and seeded measurement noise. Asserted first what must hold: no exception, the loop
-    flies to an end, every failed step is recorded with the action taken, the same seed gives
-    the same noise (first measured state), "reached" only within the tolerances. Then issue 9's
-    end thresholds (0.1 m, 0.2 deg, deflections at trim within 0.05 deg): NOT met yet
-    (docs/guidance.md, "Disturbance and noise: missed"): reported as an expected failure with
-    the measured errors, asserted as soon as the loop gets there."""
+    at 1.5 s and seeded measurement noise (seeds 1 and 2; seed 3 reaches too, docs/guidance.md,
+    not run here for the suite's time). Asserted: no exception, the loop flies to an end, every
+    failed step is recorded with the action taken, the same seed gives the same noise (first
+    measured state), "reached" only within the tolerances, and issue 9's end thresholds (0.1 m,
+    0.2 deg, deflections at trim within 0.05 deg). The time is not asserted: the noisy runs
+    take 1.18-1.23 x the plant's own optimum (docs/guidance.md, "Disturbance and noise")."""
     dive, nom = nominal20
     g = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3,
                        disturbances=(ForcePulse(1.5, 0.2, 200.0),), noise_depth_m=0.001,
-                       noise_speed_mps=0.01, noise_angle_deg=0.01, noise_rate_degps=0.05, seed=1)
+                       noise_speed_mps=0.01, noise_angle_deg=0.01, noise_rate_degps=0.05,
+                       seed=seed)
     rec: list = []
     r = run_guidance(dive, g, nominal=nom, record=rec)
     s = r.summary()
@@ -212,17 +242,11 @@ def test_disturbance_and_noise_case(nominal20):
           and s["deflection_error_deg"] <= g.deflection_tol_deg
           and abs(s["time_ratio"] - 1.0) <= g.time_tol)
     assert (s["status"] == "reached") == ok
-    rng = np.random.default_rng(1)
+    rng = np.random.default_rng(seed)
     e = rng.standard_normal(6)
     x0 = rec[0]["x_true"]
     assert rec[0]["x_meas"][1] == pytest.approx(x0[1] + 0.001 * e[1], abs=1e-12)
     assert rec[0]["x_meas"][2] == pytest.approx(x0[2] + 0.01 * e[2], abs=1e-12)
-    end_ok = (abs(s["depth_error_m"]) < 0.1 and abs(s["pitch_error_deg"]) < 0.2
-              and s["deflection_error_deg"] < 0.05)
-    if not end_ok:
-        pytest.xfail(f"issue 9: the disturbance+noise case misses: {s['depth_error_m']:+.3f} m, "
-                     f"{s['pitch_error_deg']:+.3f} deg, {s['failed_steps']} of {s['steps']} "
-                     "steps failed (docs/guidance.md)")
     assert abs(s["depth_error_m"]) < 0.1
     assert abs(s["pitch_error_deg"]) < 0.2
     assert s["deflection_error_deg"] < 0.05
@@ -302,6 +326,44 @@ def test_model_correction_prior_weighs_noisy_outputs():
     # one sample at alpha = 0: the bias moves by p0 / (lam + p0) of the target
     n.update(0.0, [1.0, 0.01, 1.0], [0.0, 0.0, 0.0])
     assert n.theta[0, 1] == pytest.approx(0.01 * n.p0[1] / (0.9 + n.p0[1]))
+
+
+def test_model_correction_shrink_by_confidence():
+    """The planner's correction shrunk by its confidence: without measurement noise it is the
+    estimate itself; with noise each coefficient is multiplied by s^2 / (s^2 + n^2 P_jj)
+    (s the output's prior scale, n one sample's noise, P_jj its covariance entry), computed
+    here from the first sample's posterior covariance of an independent Bayesian linear
+    regression; as varied samples accumulate the factor approaches 1."""
+    from supercav.manoeuvres.guidance import _ModelCorrection
+
+    amax = 10 * _DEG
+    clean = _ModelCorrection("affine", 0.9, amax)
+    clean.update(0.5 * amax, [0.5, 0.02, 2.0], [0.0, 0.0, 0.0])
+    assert np.array_equal(np.concatenate(clean.coefficients(True)),
+                          np.concatenate(clean.coefficients(False)))
+    s = np.array([0.28, 0.28 * _DEG, 1.4 * _DEG])
+    c = _ModelCorrection("affine", 0.9, amax, noise_rate=s)
+    assert np.array_equal(np.concatenate(c.coefficients(True)), np.zeros(6))  # no sample yet
+    phi = np.array([1.0, 0.5])
+    c.update(0.5 * amax, [0.5, 0.02, 2.0], [0.0, 0.0, 0.0])
+    b, a = c.coefficients(False)
+    bs, as_ = c.coefficients(True)
+    for z in range(3):
+        # covariance (normalised) after one sample with forgetting lam, information form:
+        # (lam P0^-1 + phi phi^T)^-1 (its trace stays under the cap 2 p0)
+        P = np.linalg.inv(np.eye(2) / c.p0[z] * 0.9 + np.outer(phi, phi))
+        assert np.allclose(P, c.P[z], rtol=1e-9)
+        f = c.PRIOR[z] ** 2 / (c.PRIOR[z] ** 2 + s[z] ** 2 * np.diag(P))
+        assert bs[z] == pytest.approx(b[z] * f[0], rel=1e-9)
+        assert as_[z] == pytest.approx(a[z] * f[1], rel=1e-9)
+    assert bs[1] / b[1] < 0.7  # Theta' is noise-dominated: strongly shrunk at first
+    rng = np.random.default_rng(3)
+    for _ in range(60):
+        al = rng.uniform(-1.0, 1.0) * amax
+        c.update(al, [0.5, 0.02, 2.0], [0.0, 0.0, 0.0])
+    b, _a = c.coefficients(False)
+    bs, _as = c.coefficients(True)
+    assert 0.85 < bs[1] / b[1] < 1.0  # more confident: closer to the estimate
 
 
 def test_state_filter_gain_and_noise_reduction():

@@ -217,28 +217,19 @@ class GuidanceConfig:
     # violation at most ipopt_tol (None: off)
     acceptable_tol: float | None = None
     acceptable_iter: int = 1
-    # a failed in-flight attempt: "none" (default) holds the previous plan; "uncorrected"
-    # retries once warm from the shift with the model correction off, "cold" from a cold start
-    # (measured, docs/guidance.md: flying an uncorrected plan in the mismatched plant spoils the
-    # state: 3 of 4 perturbed cases ended closer without a retry)
-    retry: str = "none"
+    # a failed in-flight attempt: "continuation" (default) re-solves as a continuation in the
+    # parameters from the previous plan's own prediction of now (where the shifted plan is
+    # nearly optimal) to the measured state, in retry_continuation steps; "none" holds the
+    # previous plan; "uncorrected" retries once warm from the shift with the model correction
+    # off, "cold" from a cold start (measured, docs/guidance.md: flying an uncorrected plan in
+    # the mismatched plant spoils the state). When the retry fails too, the previous plan is held
+    retry: str = "continuation"
     # J = t_f + rate_weight x integral of the squared normalised deflection rates (0: none)
     rate_weight: float = 0.0
-    # elastic end (docs/guidance.md "When a solve fails"): "none"; "fallback": a failed
-    # in-flight min-time attempt is re-solved once on the same solver with the end box widened
-    # to +- elastic_slack x RecedingHorizon.END_SCALE and elastic_weight x the squared scaled
-    # distance to the target in the cost, and that plan is flown (reported as elastic, with
-    # its end distance); "always": every in-flight step solves the elastic problem
-    elastic: str = "none"
-    elastic_slack: float = 1000.0
-    elastic_weight: float = 10.0  # s per squared END_SCALE unit
-    # a re-plan may end at most this much earlier than the plan it replaces [s] (lower bound
-    # of the remaining time; None: no bound)
-    max_shorten_s: float | None = None
     # the planner uses the model correction shrunk by its confidence (b * s^2 / (s^2 + var),
-    # s the prior scale, var the estimate's variance from the residual spread; only with
-    # measurement noise configured)
-    correction_shrink: bool = False
+    # s the prior scale, var the estimate's variance from the measurement noise; a no-op
+    # without measurement noise; docs/guidance.md "Planning on a confident correction")
+    correction_shrink: bool = True
     # a failed pre-launch solve is retried as a continuation in the parameters from the nominal
     # start to the measured state in this many steps (0: off)
     prelaunch_continuation: int = 2
@@ -326,13 +317,6 @@ class GuidanceConfig:
             raise ValueError(f"acceptable_iter: must be an integer in [1, 100], "
                              f"got {self.acceptable_iter!r}")
         _finite(self.rate_weight, "rate_weight", 0.0, 1.0)
-        if self.elastic not in ("none", "fallback", "always"):
-            raise ValueError(f"elastic: must be 'none', 'fallback' or 'always', "
-                             f"got {self.elastic!r}")
-        _finite(self.elastic_slack, "elastic_slack", 0.0, 1e6, lo_open=True)
-        _finite(self.elastic_weight, "elastic_weight", 0.0, 1e8, lo_open=True)
-        if self.max_shorten_s is not None:
-            _finite(self.max_shorten_s, "max_shorten_s", 0.0, 100.0)
         if not isinstance(self.correction_shrink, bool):
             raise ValueError(f"correction_shrink: must be true or false, "
                              f"got {self.correction_shrink!r}")
@@ -508,13 +492,7 @@ class RecedingHorizon:
                          "rate_N_max": b.rate_N_max, "rate_F_max": b.rate_F_max,
                          "speed": cfg.speed, "alpha_excess": 0.0,
                          "bias_V": 0.0, "bias_Theta": 0.0, "bias_omega": 0.0,
-                         "slope_V": 0.0, "slope_Theta": 0.0, "slope_omega": 0.0,
-                         # elastic end (docs/guidance.md "When a solve fails"): the end box
-                         # widened to +- end_slack x END_SCALE and end_weight x the squared
-                         # scaled distance to the target added to the cost (0, 0: the exact end)
-                         "end_slack": 0.0, "end_weight": 0.0,
-                         # lower bound of the remaining time [s] (tf_min_s of the loop)
-                         "tf_min": 1e-3})
+                         "slope_V": 0.0, "slope_Theta": 0.0, "slope_omega": 0.0})
 
         def history(s, p):
             tau = ca.fmax(ca.fmin(2.0 * s / H + 1.0, 1.0), -1.0)
@@ -532,16 +510,16 @@ class RecedingHorizon:
                  b.delta_N_max, b.delta_F_max]
         self.problem = OptimalControlProblem(
             n_states=n, n_controls=2, dynamics=dynamics, history=history,
-            terminal_cost=lambda t0, xa, tf, xb, p: tf + p["end_weight"] * sum(
-                ((xb[i] - tgt) / sc) ** 2 for i, tgt, sc in self._end_terms(p)),
+            terminal_cost=lambda t0, xa, tf, xb, p: tf,
             # optional regularisation: rate_weight x the integral of the squared normalised
             # deflection rates (0: pure minimum time)
             running_cost=(lambda t, x, u, p: rate_weight * ((u[0] / b.rate_N_max) ** 2
                                                             + (u[1] / b.rate_F_max) ** 2))
             if rate_weight else None,
-            t0=0.0, tf=lambda p: (p["tf_min"], b.tf_max),
+            t0=0.0, tf=(1e-3, b.tf_max),
             initial_state=lambda p: [p[f"x0_{i}"] for i in range(n)],
-            final_state=self._final_state,
+            final_state=lambda p: [None, p["y_target"], cfg.final_speed, 0.0, 0.0, 0.0,
+                                   p["delta_N_trim"], p["delta_F_trim"]],
             state_bounds=state_bounds,
             control_bounds=lambda p: ([-p["rate_N_max"], -p["rate_F_max"]],
                                       [p["rate_N_max"], p["rate_F_max"]]),
@@ -574,40 +552,32 @@ class RecedingHorizon:
         self.nodes = int(sum(self.mesh.nodes))
         self.max_degree = int(max(np.atleast_1d(self.mesh.nodes)))
 
-    #: scales of the elastic end's distance to the target (ours: about issue 9's end
-    #: tolerances): depth [m], path angle and pitch [rad], pitch rate [rad/s], deflections [rad]
-    END_SCALE = {1: 0.1, 3: 0.2 * _DEG, 4: 0.2 * _DEG, 5: 1.0 * _DEG, 6: 0.05 * _DEG,
-                 7: 0.05 * _DEG}
-
-    def _end_terms(self, p):
-        """(state index, target, scale) of the end conditions softened by the elastic end."""
-        tgt = {1: p["y_target"], 3: 0.0, 4: 0.0, 5: 0.0, 6: p["delta_N_trim"],
-               7: p["delta_F_trim"]}
-        return [(i, tgt[i], self.END_SCALE[i]) for i in sorted(tgt)]
-
-    def _final_state(self, p):
-        out: list = [None] * 8
-        out[2] = self.config.final_speed
-        for i, tgt, sc in self._end_terms(p):
-            w = p["end_slack"] * sc
-            out[i] = (tgt - w, tgt + w)
-        return out
-
-    def end_distance(self, sol, params: dict) -> dict:
-        """The plan's end against the exact end conditions: the largest scaled distance
-        (|x_i(tf) - target_i| / END_SCALE_i) and the depth [m] and pitch [deg] distances."""
-        xf = np.asarray(sol.final_state, dtype=float).reshape(-1)
-        terms = self._end_terms(params)
-        d = max(abs(float(xf[i]) - float(tgt)) / sc for i, tgt, sc in terms)
-        return {"scaled": float(d), "depth_m": float(xf[1] - params["y_target"]),
-                "pitch_deg": float(xf[4]) / _DEG}
-
-    def continuation(self, p_from: dict, p_to: dict, guess, steps: int):
+    def continuation(self, p_from: dict, p_to: dict, guess, steps: int,
+                     cpu_end: float | None = None):
         """Solve at p_from from ``guess``, then at p_from + k/steps (p_to - p_from) for
         k = 1..steps, each from the last solution. Returns (the last solution, a status
-        summary, the total IPOPT iterations); stops at the first failure."""
+        summary, the total IPOPT iterations); stops at the first failure. ``cpu_end``: the
+        process time by which the whole continuation must end (each solve is capped at what
+        is left, in whole 10 ms; none is started with under 20 ms left)."""
         its, out = 0, []
-        sol = self.solve(dict(p_from), guess)
+        limits = dict(getattr(self, "_limits", None) or {})
+
+        def run(pk, g):
+            if cpu_end is not None:
+                left = math.floor((cpu_end - time.process_time()) * 100) / 100
+                if left < 0.02:
+                    return None
+                cap = limits.get("ipopt.max_cpu_time")
+                self._limits = {**limits, "ipopt.max_cpu_time":
+                                left if cap is None else min(left, cap)}
+            try:
+                return self.solve(pk, g)
+            finally:
+                self._limits = limits
+
+        sol = run(dict(p_from), guess)
+        if sol is None:
+            return None, "step CPU budget spent", 0
         its += int(sol.iterations)
         out.append(f"0/{steps} {sol.status}")
         for k in range(1, steps + 1):
@@ -616,15 +586,15 @@ class RecedingHorizon:
             lam = k / steps
             pk = {key: float(p_from[key]) + lam * (float(p_to[key]) - float(p_from[key]))
                   for key in p_to}
-            sol = self.solve(pk, sol)
+            nxt = run(pk, sol)
+            if nxt is None:
+                out.append("step CPU budget spent")
+                sol = dataclasses.replace(sol, success=False)
+                break
+            sol = nxt
             its += int(sol.iterations)
             out.append(f"{k}/{steps} {sol.status}")
         return sol, ", ".join(out), its
-
-    @staticmethod
-    def elastic(params: dict, slack: float, weight: float) -> dict:
-        """``params`` with the end box widened to +- slack x END_SCALE and the penalty weight."""
-        return {**params, "end_slack": float(slack), "end_weight": float(weight)}
 
     # the past as Chebyshev coefficients -------------------------------------------------
     def fit_points(self) -> np.ndarray:
@@ -811,11 +781,11 @@ class _ModelCorrection:
     def coefficients(self, shrink: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """(biases b (3), slopes a per rad of alpha (3)) for :meth:`RecedingHorizon.parameters`.
         ``shrink``: each coefficient times s^2 / (s^2 + var), s = PRIOR of its output, var its
-        estimate's variance (the residuals' spread, at least the measurement noise's, times its
-        covariance entry); no shrinking without measurement noise."""
+        estimate's variance (one sample's noise variance from the configured measurement noise
+        times its covariance entry); no shrinking without measurement noise."""
         th = self.theta
         if shrink and np.any(self.noise_rate > 0) and self.samples:
-            s2 = np.maximum(self.noise_rate ** 2, self.var)  # per output
+            s2 = self.noise_rate ** 2  # per output: one sample's noise variance
             var = np.stack([np.diag(self.P[z]) for z in range(3)], axis=1) * s2[None, :]
             th = th * (self.PRIOR ** 2)[None, :] / ((self.PRIOR ** 2)[None, :] + var)
         b = th[0]
@@ -869,10 +839,6 @@ class StepRecord:
     # of the fins' incidence
     correction: tuple = ()
     solve_cpu_s: float = float("nan")  # CPU time of the step's solve(s) [s] (process time)
-    # the flown plan is an elastic one (its end may miss the end conditions) and its end's
-    # largest scaled distance to them (RecedingHorizon.END_SCALE units; 0 for a min-time plan)
-    elastic: bool = False
-    end_distance: float = 0.0
 
 
 class _Command:
@@ -975,9 +941,6 @@ class GuidanceResult:
             "steps": len(self.steps),
             "failed_steps": len(failed),
             "failures": [{"t_s": s.t, "status": s.status, "action": s.action} for s in failed],
-            # flown elastic plans whose end misses the end conditions by > 0.01 END_SCALE units
-            "elastic_steps": sum(1 for s in self.steps if s.elastic and s.end_distance > 0.01),
-            "max_end_distance": max([s.end_distance for s in self.steps], default=0.0),
             "step_solve_s": {"median": q(np.median), "p95": q(lambda a: np.percentile(a, 95)),
                              "max": q(np.max)},
             "step_solve_cpu_s": _quantiles(self.solve_cpu_times),
@@ -1134,13 +1097,7 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
         pred_state8 = None
         if pred_now is not None:
             pred_state8 = horizon.clip_state(np.concatenate([pred_now[:6], u_cmd]))
-        if steps and plan is not None and g.max_shorten_s is not None:
-            # a re-plan may not end more than max_shorten_s before the plan it replaces
-            p["tf_min"] = max(1e-3, plan_t0 + float(plan.tf) - t - g.max_shorten_s)
-        if steps and g.elastic == "always":
-            p = horizon.elastic(p, g.elastic_slack, g.elastic_weight)
         p_used = p
-        elastic = g.elastic == "always" and bool(steps)
         guess = None
         if last_ok is not None:
             guess = horizon.shifted(last_ok, t - last_ok_t0, p) or last_ok
@@ -1188,10 +1145,13 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                 p_pred = horizon.parameters(pred_state8, horizon.fit_past(
                     past + (pred_state8[:6] - state8[:6])[None, :]), *corr.coefficients(
                         g.correction_shrink))
-                p_pred = {k: p_pred[k] if k.startswith(("x0_", "c")) else p[k] for k in p}
-                sol, st_c, its_c = horizon.continuation(p_pred, p, guess,
-                                                        g.retry_continuation)
-                ok = bool(sol.success)
+                p_pred = {k: p_pred[k] if k.startswith("x0_") or (k[0] == "c" and k[1].isdigit())
+                          else p[k] for k in p}
+                sol_c, st_c, its_c = horizon.continuation(
+                    p_pred, p, guess, g.retry_continuation,
+                    None if g.max_step_cpu_s is None else cpu0 + g.max_step_cpu_s)
+                sol = sol if sol_c is None else sol_c
+                ok = sol_c is not None and bool(sol_c.success)
                 st = f"{st}; continuation from the predicted state: {st_c}"
                 its += its_c
             elif not ok and retry == "uncorrected" and g.correction != "none":
@@ -1200,24 +1160,8 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                 ok = bool(sol.success)
                 st = f"{st}; uncorrected retry: {sol.status}"
                 its += int(sol.iterations)
-            if not ok and steps and g.elastic == "fallback":
-                # the ladder's second rung, on the same solver: the elastic end from the same
-                # guess (a plan that may end off the end conditions, reported as such)
-                p_el = horizon.elastic(p, g.elastic_slack, g.elastic_weight)
-                sol = horizon.solve(p_el, guess)
-                ok = bool(sol.success)
-                st = f"{st}; elastic: {sol.status}"
-                its += int(sol.iterations)
-                if ok:
-                    p_used, elastic = p_el, True
         except Exception as exc:  # noqa: BLE001 - a failed step must not stop the loop
             sol, ok, st, its = None, False, f"exception: {exc}", -1
-        end_distance = 0.0
-        if ok and elastic:
-            d = horizon.end_distance(sol, p_used)
-            end_distance = d["scaled"]
-            st = f"{st}; elastic plan ends {d['depth_m']:+.4f} m, {d['pitch_deg']:+.3f} deg " \
-                 f"off (scaled distance {end_distance:.3g})"
         solve_s = time.perf_counter() - tic
         solve_cpu_s = time.process_time() - cpu0
         if record is not None:  # for diagnosis: what each step solved
@@ -1227,7 +1171,7 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
         if ok:
             plan, plan_t0, plan_params = sol, t, p_used
             last_ok, last_ok_t0 = sol, t
-            action = "new elastic plan" if elastic else "new plan"
+            action = "new plan"
             cmd.add(t, t + float(sol.tf), sol)
         else:
             action = "held previous plan" if plan is not None else "held trim"
@@ -1236,8 +1180,7 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                                 success=ok, action=action, remaining_s=float(remaining),
                                 correction=tuple(float(v) for v in
                                                  np.concatenate(corr.coefficients())),
-                                solve_cpu_s=solve_cpu_s, elastic=bool(ok and elastic),
-                                end_distance=float(end_distance)))
+                                solve_cpu_s=solve_cpu_s))
         if plan is not None and remaining <= g.final_hold * g.period:
             t_next, done = plan_t0 + float(plan.tf), True
         else:

@@ -27,11 +27,16 @@ manoeuvre from there and applies the new plan's deflections until the next perio
 - **Model correction.** The planner's dynamics carry z' += b_z + a_z (alpha + delta_F) for
   z = V, Theta, omega (the fins' incidence: the measured plant-model difference of a cavitation
   number or fin error is affine in it), with b, a estimated every period by recursive least
-  squares from the applied plan's prediction error (:class:`_ModelCorrection`).
+  squares from the applied plan's prediction error (:class:`_ModelCorrection`); with
+  measurement noise the planner gets each coefficient shrunk by its confidence
+  (``correction_shrink``: a minimum-time planner exploits a noisy point estimate).
 - **A failed solve** (IPOPT not converged, or an exception) does not stop the loop: it is
-  counted as failed, the previous plan keeps being applied (shifted; after its end, the trim
-  deflections are held) and the next step re-solves from the last converged solution (a retry
-  with the model correction off, or from a cold start, is an option: ``retry``).
+  retried as a continuation in the parameters from the previous plan's prediction of now to
+  the measured state (``retry = "continuation"``; a failed pre-launch plan likewise from the
+  nominal start); if that fails too the step is counted as failed, the previous plan keeps
+  being applied (shifted; after its end, the trim deflections are held) and the next step
+  re-solves from the last converged solution (a retry with the model correction off, from a
+  cold start, or none are options: ``retry``).
 
 The plant is ``flight.simulate`` with the EXACT contact model and a vehicle whose parameters
 differ from the planner's (:class:`GuidanceConfig`: mass, inertia, cavitation number, cavitator

@@ -498,16 +498,19 @@ def test_fixed_final_time_is_refused_where_it_is_minimised():
 
 
 @pytest.mark.slow
-def test_fixed_final_time_min_effort():
+@pytest.mark.parametrize("tf", [2.5, 4.0])
+def test_fixed_final_time_min_effort(tf):
     """tf_min = tf_max: a fixed final time (IPOPT removes the time variable). The 10 m dive in
-    exactly 2.5 s with minimum rate effort: t_f exact, the objective equals the effort integral
-    recomputed on a fine grid from the rate interpolants, replay verified."""
-    res = plan(_fixed_time_dive(2.5))
+    exactly 2.5 s and 4.0 s (the minimum time is 2.35 s) with minimum rate effort: t_f exact,
+    the objective equals the effort integral recomputed on a fine grid from the rate
+    interpolants, replay verified. (4.0 s failed in the coarse stage while the glide guess
+    kept the rule's 2.33 s duration.)"""
+    res = plan(_fixed_time_dive(tf))
     assert res.solver_status == "converged", res.status
     sol = res.solution
-    assert float(sol.tf) == 2.5
+    assert float(sol.tf) == tf
     b = res.spec.phases[0].bounds
-    t = np.linspace(0.0, 2.5, 20001)
+    t = np.linspace(0.0, tf, 20001)
     u = np.asarray(sol.control(t))
     effort = np.trapezoid((u[:, 0] / b.rate_N_max) ** 2 + (u[:, 1] / b.rate_F_max) ** 2, t)
     assert float(res.stages[-1].objective) == pytest.approx(effort, rel=1e-3)

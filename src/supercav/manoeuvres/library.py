@@ -74,7 +74,15 @@ def _end_depths(spec: ManoeuvreSpec) -> list[float]:
 def _durations(spec: ManoeuvreSpec) -> list[float]:
     """Guessed duration of each phase: x-distance / speed when an end x is given, else the
     dive's rule 2 sqrt(|depth change| / 7.4 m/s^2) (dive.initial_guess); base.tf_guess for a
-    one-phase spec."""
+    one-phase spec. Each is moved into its phase's duration window [tf_min, tf_max]: a glide
+    guessed over the rule's 2.33 s sampled on a phase fixed at 3 s or 4 s failed the coarse
+    stage (Restoration_Failed), the glide over the phase's own duration converges (10 m at
+    minimum effort in 2.5 / 3.0 / 4.0 s: 22 / 18 / 23 coarse iterations; 2.5 s took 142)."""
+    return [min(max(tau, ph.bounds.tf_min), ph.bounds.tf_max)
+            for tau, ph in zip(_rule_durations(spec), spec.phases, strict=True)]
+
+
+def _rule_durations(spec: ManoeuvreSpec) -> list[float]:
     if len(spec.phases) == 1 and spec.base.tf_guess is not None:
         return [spec.base.tf_guess]
     d = _end_depths(spec)

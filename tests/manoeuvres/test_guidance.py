@@ -204,6 +204,10 @@ def test_disturbance_and_noise_case(nominal20):
     r = run_guidance(dive, g, nominal=nom, record=rec)
     s = r.summary()
     assert s["status"] in ("reached", "missed")
+    # the plan before launch exists: with this seed's first measurement it fails with MUMPS's
+    # METIS ordering (Restoration_Failed) and the loop then flew trim to the end ("failed",
+    # 14 m off); it is solved again (PRELAUNCH_RETRIES)
+    assert r.steps[0].success and r.steps[0].action == "new plan", r.steps[0].status
     assert r.t[-1] == pytest.approx(s["final_time_s"])
     assert abs(s["open_loop"]["depth_error_m"]) > 0.5
     assert len(s["failures"]) == s["failed_steps"]

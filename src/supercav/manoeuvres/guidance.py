@@ -412,6 +412,10 @@ def _clenshaw(tau, coefs):
     return tau * b1 - b2 + coefs[0]
 
 
+# the plan before launch, when it fails, is solved again with these IPOPT options, in turn
+PRELAUNCH_RETRIES = ({"ipopt.mumps_pivot_order": 0}, {"ipopt.mu_strategy": "adaptive"})
+
+
 class RecedingHorizon:
     """The remaining dive from "now" (local t = 0) as one Solver, re-solved every period.
 
@@ -1033,6 +1037,18 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                 horizon.set_limits(None, 1000)
             sol = horizon.solve(p, guess)
             ok, st, its = bool(sol.success), str(sol.status), int(sol.iterations)
+            if not ok and not steps:
+                # the plan before launch has no time limit: a failed first plan would leave the
+                # loop without a warm start for the whole flight, so it is solved again with
+                # MUMPS's AMD ordering and then with IPOPT's adaptive barrier (PRELAUNCH_RETRIES)
+                for extra in PRELAUNCH_RETRIES:
+                    horizon.set_limits(None, 1000, extra)
+                    sol = horizon.solve(p, guess)
+                    st = f"{st}; retry {extra}: {sol.status}"
+                    its += int(sol.iterations)
+                    if sol.success:
+                        ok = True
+                        break
             retry = g.retry
             if not ok and steps and g.max_step_cpu_s is not None:
                 left = math.floor((g.max_step_cpu_s - (time.process_time() - cpu0)) * 100) / 100

@@ -413,7 +413,43 @@ def _clenshaw(tau, coefs):
 
 
 # the plan before launch, when it fails, is solved again with these IPOPT options, in turn
+# (after the continuation of _prelaunch_retry)
 PRELAUNCH_RETRIES = ({"ipopt.mumps_pivot_order": 0}, {"ipopt.mu_strategy": "adaptive"})
+
+
+def _prelaunch_retry(horizon, p: dict, guess, sol, st: str, its: int):
+    """The plan before launch when its solve failed (it has no time limit; without it no
+    in-flight step has a warm start and the loop flies trim to the end): a continuation from
+    the horizon's nominal start (the planner's own state and level past, ``horizon.defaults``,
+    with this step's model correction): solved there, then warm at 1/2 and all of the way to the
+    measured state and past; then ``PRELAUNCH_RETRIES`` from ``guess``. Returns (sol, ok,
+    status, iterations)."""
+    horizon.set_limits(None, 1000)
+    base = {**horizon.defaults, **{k: v for k, v in p.items() if k.startswith(("bias_",
+                                                                              "slope_"))}}
+    cur = horizon.solve(base, guess)
+    its += int(cur.iterations)
+    notes = [f"continuation start {cur.status}"]
+    if cur.success:
+        for lam in (0.5, 1.0):
+            q = {k: base[k] + lam * (float(v) - base[k]) for k, v in p.items()}
+            nxt = horizon.solve(q, cur)
+            its += int(nxt.iterations)
+            notes.append(f"{lam:g}: {nxt.status}")
+            if not nxt.success:
+                break
+            cur = nxt
+        else:
+            return cur, True, f"{st}; continuation from the nominal start: {', '.join(notes)}", its
+    st = f"{st}; continuation from the nominal start: {', '.join(notes)}"
+    for extra in PRELAUNCH_RETRIES:
+        horizon.set_limits(None, 1000, extra)
+        sol = horizon.solve(p, guess)
+        st = f"{st}; retry {extra}: {sol.status}"
+        its += int(sol.iterations)
+        if sol.success:
+            return sol, True, st, its
+    return sol, False, st, its
 
 
 class RecedingHorizon:
@@ -1038,17 +1074,7 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
             sol = horizon.solve(p, guess)
             ok, st, its = bool(sol.success), str(sol.status), int(sol.iterations)
             if not ok and not steps:
-                # the plan before launch has no time limit: a failed first plan would leave the
-                # loop without a warm start for the whole flight, so it is solved again with
-                # MUMPS's AMD ordering and then with IPOPT's adaptive barrier (PRELAUNCH_RETRIES)
-                for extra in PRELAUNCH_RETRIES:
-                    horizon.set_limits(None, 1000, extra)
-                    sol = horizon.solve(p, guess)
-                    st = f"{st}; retry {extra}: {sol.status}"
-                    its += int(sol.iterations)
-                    if sol.success:
-                        ok = True
-                        break
+                sol, ok, st, its = _prelaunch_retry(horizon, p, guess, sol, st, its)
             retry = g.retry
             if not ok and steps and g.max_step_cpu_s is not None:
                 left = math.floor((g.max_step_cpu_s - (time.process_time() - cpu0)) * 100) / 100

@@ -193,9 +193,10 @@ def test_disturbance_and_noise_case(nominal20):
     at 1.5 s and seeded measurement noise. Asserted first what must hold: no exception, the loop
     flies to an end, every failed step is recorded with the action taken, the same seed gives
     the same noise (first measured state), "reached" only within the tolerances. Then issue 9's
-    end thresholds (0.1 m, 0.2 deg, deflections at trim within 0.05 deg): NOT met yet
-    (docs/guidance.md, "Disturbance and noise: missed"): reported as an expected failure with
-    the measured errors, asserted as soon as the loop gets there."""
+    end thresholds (0.1 m, 0.2 deg, deflections at trim within 0.05 deg): met with this seed
+    since the pre-launch continuation (-0.3 mm, -0.011 deg, one and two BLAS threads), missed
+    with seeds 2 and 3 (docs/guidance.md, "Disturbance and noise"); the loop is chaotic in the
+    floating-point details, so a miss is reported as an expected failure with the errors."""
     dive, nom = nominal20
     g = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3,
                        disturbances=(ForcePulse(1.5, 0.2, 200.0),), noise_depth_m=0.001,

@@ -219,8 +219,8 @@ def test_mismatch_case_reaches_the_end_state_near_the_plants_own_optimum(nominal
 @pytest.mark.parametrize("seed", [1, 2])
 def test_disturbance_and_noise_case(nominal20, seed):
     """Issue 9's second acceptance case: the mismatch case plus a 200 N upward pulse for 0.2 s
-    at 1.5 s and seeded measurement noise (seeds 1 and 2; seed 3 reaches too, docs/guidance.md,
-    not run here for the suite's time). Asserted: no exception, the loop flies to an end, every
+    at 1.5 s and seeded measurement noise (seeds 1 and 2; seed 3 misses, docs/guidance.md,
+    "Disturbance and noise"). Asserted: no exception, the loop flies to an end, every
     failed step is recorded with the action taken, the same seed gives the same noise (first
     measured state), "reached" only within the tolerances, and issue 9's end thresholds (0.1 m,
     0.2 deg, deflections at trim within 0.05 deg). The time is not asserted: the noisy runs
@@ -234,6 +234,10 @@ def test_disturbance_and_noise_case(nominal20, seed):
     r = run_guidance(dive, g, nominal=nom, record=rec)
     s = r.summary()
     assert s["status"] in ("reached", "missed")
+    # the plan before launch exists: with seed 1's first measurement its solve fails with
+    # MUMPS's METIS ordering (Restoration_Failed) and the loop then flew trim to the end
+    # ("failed", 14 m off); it is continued from the nominal start (_prelaunch_retry)
+    assert r.steps[0].success and r.steps[0].action == "new plan", r.steps[0].status
     assert r.t[-1] == pytest.approx(s["final_time_s"])
     assert abs(s["open_loop"]["depth_error_m"]) > 0.5
     assert len(s["failures"]) == s["failed_steps"]

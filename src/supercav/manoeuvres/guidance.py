@@ -235,9 +235,6 @@ class GuidanceConfig:
     # s the prior scale, var the estimate's variance from the measurement noise; a no-op
     # without measurement noise; docs/guidance.md "Planning on a confident correction")
     correction_shrink: bool = True
-    # a failed pre-launch solve is retried as a continuation in the parameters from the nominal
-    # start to the measured state in this many steps (0: off)
-    prelaunch_continuation: int = 2
     # steps of the in-flight continuation retry (retry = "continuation")
     retry_continuation: int = 2
 
@@ -325,11 +322,6 @@ class GuidanceConfig:
         if not isinstance(self.correction_shrink, bool):
             raise ValueError(f"correction_shrink: must be true or false, "
                              f"got {self.correction_shrink!r}")
-        if isinstance(self.prelaunch_continuation, bool) or \
-                not isinstance(self.prelaunch_continuation, int) or \
-                not 0 <= self.prelaunch_continuation <= 20:
-            raise ValueError(f"prelaunch_continuation: must be an integer in [0, 20], "
-                             f"got {self.prelaunch_continuation!r}")
         if self.retry not in ("uncorrected", "cold", "none", "continuation"):
             raise ValueError(f"retry: must be 'uncorrected', 'cold', 'continuation' or "
                              f"'none', got {self.retry!r}")
@@ -439,6 +431,46 @@ def _clenshaw(tau, coefs):
     for c in coefs[:0:-1]:
         b1, b2 = 2.0 * tau * b1 - b2 + c, b1
     return tau * b1 - b2 + coefs[0]
+
+
+# the plan before launch, when it fails, is solved again with these IPOPT options, in turn
+# (after the continuation of _prelaunch_retry)
+PRELAUNCH_RETRIES = ({"ipopt.mumps_pivot_order": 0}, {"ipopt.mu_strategy": "adaptive"})
+
+
+def _prelaunch_retry(horizon, p: dict, guess, sol, st: str, its: int):
+    """The plan before launch when its solve failed (it has no time limit; without it no
+    in-flight step has a warm start and the loop flies trim to the end): a continuation from
+    the horizon's nominal start (the planner's own state and level past, ``horizon.defaults``,
+    with this step's model correction): solved there, then warm at 1/2 and all of the way to the
+    measured state and past; then ``PRELAUNCH_RETRIES`` from ``guess``. Returns (sol, ok,
+    status, iterations)."""
+    horizon.set_limits(None, 1000)
+    base = {**horizon.defaults, **{k: v for k, v in p.items() if k.startswith(("bias_",
+                                                                              "slope_"))}}
+    cur = horizon.solve(base, guess)
+    its += int(cur.iterations)
+    notes = [f"continuation start {cur.status}"]
+    if cur.success:
+        for lam in (0.5, 1.0):
+            q = {k: base[k] + lam * (float(v) - base[k]) for k, v in p.items()}
+            nxt = horizon.solve(q, cur)
+            its += int(nxt.iterations)
+            notes.append(f"{lam:g}: {nxt.status}")
+            if not nxt.success:
+                break
+            cur = nxt
+        else:
+            return cur, True, f"{st}; continuation from the nominal start: {', '.join(notes)}", its
+    st = f"{st}; continuation from the nominal start: {', '.join(notes)}"
+    for extra in PRELAUNCH_RETRIES:
+        horizon.set_limits(None, 1000, extra)
+        sol = horizon.solve(p, guess)
+        st = f"{st}; retry {extra}: {sol.status}"
+        its += int(sol.iterations)
+        if sol.success:
+            return sol, True, st, its
+    return sol, False, st, its
 
 
 class RecedingHorizon:
@@ -1119,15 +1151,8 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                 horizon.set_limits(None, 1000)
             sol = horizon.solve(p, guess)
             ok, st, its = bool(sol.success), str(sol.status), int(sol.iterations)
-            if not ok and not steps and g.prelaunch_continuation:
-                # the pre-launch plan (no time pressure): a continuation in the parameters
-                # from the nominal start (the nominal problem itself, solved from the nominal
-                # plan) to the measured state and past, in prelaunch_continuation steps
-                sol, st_c, its_c = horizon.continuation(horizon.defaults, p, nominal.solution,
-                                                        g.prelaunch_continuation)
-                ok = bool(sol.success)
-                st = f"{st}; continuation from the nominal start: {st_c}"
-                its += its_c
+            if not ok and not steps:
+                sol, ok, st, its = _prelaunch_retry(horizon, p, guess, sol, st, its)
             retry = g.retry
             if not ok and steps and g.max_step_cpu_s is not None:
                 left = math.floor((g.max_step_cpu_s - (time.process_time() - cpu0)) * 100) / 100

@@ -109,6 +109,9 @@ class ProblemEvaluator:
         t, x, u = ca.SX.sym("t"), ca.SX.sym("x", n), ca.SX.sym("u", m)
         past, calls = recording_past(n, m)
         f = _column(_call_user(ocp, ocp.dynamics, t, x, u, past, p=p), n, "dynamics")
+        g = None
+        if ocp.n_path:  # traced with the same past: its delayed calls join the dynamics'
+            g = _column(ocp.call_path(t, x, u, past, p=p), ocp.n_path, "path_constraints")
         self.calls = tuple((c, int(z.numel())) for _s, z, c in calls)
         zall = ca.vertcat(*[z for _s, z, _c in calls]) if calls else ca.SX(0, 1)
         # constant delays: calls whose t - s depends on nothing (t - tau with a number tau)
@@ -133,10 +136,8 @@ class ProblemEvaluator:
         S = ca.vertcat(*[s for s, _z, _c in calls]) if calls else ca.SX(0, 1)
         self._fdyn = ca.Function("adaptive_dyn", [t, x, u, zall], [f, S])
         self.nz = int(zall.numel())
-        if ocp.n_path:
-            g = _column(_call_user(ocp, ocp.path_constraints, t, x, u, p=p), ocp.n_path,
-                        "path_constraints")
-            self._fpath = ca.Function("adaptive_path", [t, x, u], [g])
+        if g is not None:
+            self._fpath = ca.Function("adaptive_path", [t, x, u, zall], [g])
         else:
             self._fpath = None
         s = ca.SX.sym("s")
@@ -172,6 +173,12 @@ class ProblemEvaluator:
 
     def dynamics(self, t, X, U, sol: Solution) -> np.ndarray:
         """f(t_j, X_j, U_j, past) for P points (t (P,), X (P, n), U (P, m)) -> (P, n)."""
+        t, Xt, Ut, z = self._args(t, X, U, sol)
+        f, _S = self._mapped(self._fdyn, [t[None, :], Xt, Ut, z], t.size)
+        return f.T
+
+    def _args(self, t, X, U, sol):
+        """(t, X^T, U^T, z): the points and the delayed values at them from ``sol``."""
         t = np.asarray(t, dtype=float).ravel()
         P = t.size
         Xt, Ut = np.asarray(X, dtype=float).T, np.asarray(U, dtype=float).reshape(P, self.m).T
@@ -182,16 +189,15 @@ class ProblemEvaluator:
             for j, (control, size) in enumerate(self.calls):
                 z[row:row + size] = self._past_values(S[j], control, sol).T
                 row += size
-        f, _S = self._mapped(self._fdyn, [t[None, :], Xt, Ut, z], P)
-        return f.T
+        return t, Xt, Ut, z
 
-    def path(self, t, X, U) -> np.ndarray:
-        t = np.asarray(t, dtype=float).ravel()
+    def path(self, t, X, U, sol: Solution) -> np.ndarray:
+        """The path constraints at P points -> (P, n_path), the past (if they read it) from
+        ``sol``."""
         if self._fpath is None:
-            return np.zeros((t.size, 0))
-        P = t.size
-        U = np.asarray(U, dtype=float).reshape(P, self.m)
-        return self._mapped(self._fpath, [t[None, :], np.asarray(X).T, U.T], P)[0].T
+            return np.zeros((np.asarray(t).size, 0))
+        t, Xt, Ut, z = self._args(t, X, U, sol)
+        return self._mapped(self._fpath, [t[None, :], Xt, Ut, z], t.size)[0].T
 
 
 # --------------------------------------------------------------------------- segment polynomials
@@ -312,7 +318,7 @@ def assess(ocp: OptimalControlProblem, sol: Solution, evaluator: ProblemEvaluato
         parts.append((tg, h, tq.size))
     T = np.concatenate(t_all)
     F = ev.dynamics(T, np.vstack(x_all), np.vstack(u_all), sol)
-    G = ev.path(T, np.vstack(x_all), np.vstack(u_all)) if ocp.n_path else None
+    G = ev.path(T, np.vstack(x_all), np.vstack(u_all), sol) if ocp.n_path else None
     out, row = [], 0
     for sp, (tg, h, nq), tt, xx, uu in zip(polys, parts, t_all, x_all, u_all, strict=True):
         f = F[row:row + tt.size]

@@ -134,6 +134,25 @@ class Bounds:
     g: tuple
 
 
+def same_call(calls, s, control: bool):
+    """The symbol of an earlier recorded ``past(s)`` call (s, z, control) with the same s
+    expression (structurally, e.g. the dynamics and a path constraint both reading past(t - a)),
+    or None: a repeated delayed value is one lifted value."""
+    if not isinstance(s, ca.SX):
+        try:
+            s = ca.SX(s)
+        except Exception:
+            return None
+    for s_, z, c in calls:
+        if c == control and isinstance(s_, (ca.SX, float, int)) and \
+                ca.is_equal(ca.SX(s_), s, _SAME_DEPTH):
+            return z
+    return None
+
+
+_SAME_DEPTH = 64  # expression depth compared by same_call; ours
+
+
 def _takes(fn, nargs: int) -> bool:
     """True if ``fn`` can be called with ``nargs`` positional arguments."""
     try:
@@ -153,6 +172,9 @@ class OptimalControlProblem:
     subject to ``x'(t) = dynamics(t, x, u, past)``, where ``past(s)`` is the state at any earlier
     time ``s`` (``past(s)`` for ``s < t0`` returns ``history(s)``), the boundary conditions, the
     bounds and ``path_bounds[0] <= path_constraints(t, x, u) <= path_bounds[1]``.
+``path_constraints`` may also read the past: ``path_constraints(t, x, u, past)`` (detected from
+its arity, like ``p``) gets the same ``past(s)`` accessor as the dynamics, evaluated at the LG
+nodes and, with ``bound_path``, at the bound points between them (``path_reads_past``).
 
     ``tf`` (and ``t0``) is a number (fixed) or a ``(lo, hi)`` pair (free). Entries of
     ``initial_state`` / ``final_state`` are numbers (fixed), ``None`` (free) or ``(lo, hi)``.
@@ -198,6 +220,7 @@ class OptimalControlProblem:
     g_bounds: tuple = field(init=False, repr=False)
     param_names: tuple[str, ...] = field(init=False, repr=False)
     param_defaults: tuple[float, ...] = field(init=False, repr=False)
+    path_reads_past: bool = field(init=False, repr=False)
 
     # ------------------------------------------------------------------------------ parameters
     def _setup_parameters(self):
@@ -223,12 +246,19 @@ class OptimalControlProblem:
         extra = 1 if names else 0
         arity = {"dynamics": 4, "history": 1, "running_cost": 3, "terminal_cost": 4,
                  "path_constraints": 3, "control_history": 1}
+        # path_constraints(t, x, u[, p]) or, reading the past, (t, x, u, past[, p])
+        fn = self.path_constraints
+        reads = (fn is not None and callable(fn) and not _takes(fn, 3 + extra)
+                 and _takes(fn, 4 + extra))
+        put(self, "path_reads_past", bool(reads))
+        if reads:
+            arity["path_constraints"] = 4
         for name, k in arity.items():
             fn = getattr(self, name)
             if fn is not None and callable(fn) and not _takes(fn, k + extra):
                 args = {"dynamics": "t, x, u, past", "history": "s", "running_cost": "t, x, u",
-                        "terminal_cost": "t0, x0, tf, xf", "path_constraints": "t, x, u",
-                        "control_history": "s"}[name]
+                        "terminal_cost": "t0, x0, tf, xf",
+                        "path_constraints": "t, x, u[, past]", "control_history": "s"}[name]
                 want = f"({args}, p)" if extra else f"({args})"
                 raise ValueError(f"{name} must accept {k + extra} positional arguments {want}")
 
@@ -258,6 +288,12 @@ class OptimalControlProblem:
         """The mapping handed to the callables, at the defaults updated by ``values``."""
         return ParameterValues(self.param_names, [float(v) for v in
                                                   self.parameter_values(values)])
+
+    def call_path(self, t, x, u, past, p=None):
+        """path_constraints(t, x, u[, past][, p]) in whichever form the problem gives."""
+        if self.path_reads_past:
+            return self.call("path_constraints", t, x, u, past, p=p)
+        return self.call("path_constraints", t, x, u, p=p)
 
     def call(self, name: str, *args, p=None):
         """Call the problem's callable ``name`` with ``p`` appended when parameters exist."""
@@ -350,13 +386,17 @@ class OptimalControlProblem:
         calls: list = []
 
         def fake_past(s_):
-            z = ca.SX.sym("xp", n)
-            calls.append((s_, z, False))
+            z = same_call(calls, s_, False)
+            if z is None:
+                z = ca.SX.sym("xp", n)
+                calls.append((s_, z, False))
             return z
 
         def fake_past_control(s_):
-            z = ca.SX.sym("up", m)
-            calls.append((s_, z, True))
+            z = same_call(calls, s_, True)
+            if z is None:
+                z = ca.SX.sym("up", m)
+                calls.append((s_, z, True))
             return z
 
         fake_past.control = fake_past_control
@@ -380,7 +420,7 @@ class OptimalControlProblem:
                 raise ValueError("path_bounds given without path_constraints")
             put(self, "n_path", 0)
         else:
-            g_out = self.call("path_constraints", t, x, u, p=psym)
+            g_out = self.call_path(t, x, u, fake_past, p=psym)
             put(self, "n_path", _size_of(g_out))
             if self.path_bounds is None:
                 raise ValueError("path_constraints requires path_bounds=(lower list, upper list)")

@@ -36,7 +36,7 @@ from .nodes import (
     legendre_coefficient_matrix,
     lg_nodes,
 )
-from .problem import Mesh, MultiPhaseProblem, OptimalControlProblem, ParameterValues
+from .problem import Mesh, MultiPhaseProblem, OptimalControlProblem, ParameterValues, same_call
 
 __all__ = ["Transcription", "build_transcription", "as_column", "recording_past"]
 
@@ -101,6 +101,9 @@ def recording_past(n: int, m: int):
         sv = ca.SX(sv)
         if sv.numel() != 1:
             raise ValueError(f"past(s): s must be a scalar, got {sv.numel()} entries")
+        z = same_call(calls, sv, bool(control))
+        if z is not None:  # the same delayed value asked for again: one symbol
+            return z
         z = ca.SX.sym(f"zp{len(calls)}", m if control else n)
         calls.append((sv, z, bool(control)))
         return z
@@ -138,7 +141,7 @@ class _Trace:
             f = as_column(ocp.call("dynamics", tp, xp, up, past, p=pmap), n, "dynamics")
             L = (as_column(ocp.call("running_cost", tp, xp, up, p=pmap), 1, "running_cost")
                  if ocp.running_cost is not None else ca.SX(0))
-            g = (as_column(ocp.call("path_constraints", tp, xp, up, p=pmap), q,
+            g = (as_column(ocp.call_path(tp, xp, up, past, p=pmap), q,
                            "path_constraints") if q else ca.SX(0, 1))
         self.n_calls = len(calls)
         outs = ca.vertcat(f, L, g)
@@ -157,6 +160,10 @@ class _Trace:
         else:
             S = ca.SX(0, 1)
         self.node = ca.Function("tdgpm_node", [tp, xp, up, zvec, psym], [f, L, g, S])
+        # the path constraints read delayed values (path_constraints(t, x, u, past)); a delayed
+        # time that depends on another delayed value (nested delays) needs one pass per call
+        self.path_past = bool(self.n_z and ca.depends_on(g, zvec))
+        self.nested = bool(self.n_z and ca.depends_on(S, zvec))
         self.rows_x = tuple(sorted({r for c, rows in lifted if not c for r in rows}))
         self.rows_u = tuple(sorted({r for c, rows in lifted if c for r in rows}))
         # history Functions (s, p) -> value; None = the default (the initial state / control)
@@ -505,8 +512,8 @@ class Transcription:
     def _path_bound_kernel(self, N: int, k: int) -> ca.Function:
         """v = [T, vec(Xs_seg) (n x (N+1)), vec(Us_seg) (m x N)], d = [a coef, b coef] -> the
         path constraints of phase k at the ``bound_points`` interior points of the segment
-        (the state polynomial, the control interpolant and the time there; q per point). Path
-        constraints read (t, x, u) only, never the past, so no delayed value is needed."""
+        (the state polynomial, the control interpolant and the time there; q per point), for
+        path constraints of (t, x, u) only (those that read the past: :meth:`_path_past_kernel`)."""
         s = next(sg for sg in self.segs if sg.N == N)
         n, m, c = self.n, self.m, self.nT + 1
         Ts = ca.SX.sym("Ts", self.nT)
@@ -528,31 +535,34 @@ class Transcription:
         v = ca.vertcat(Ts, ca.vec(Xs), ca.vec(Us))
         return ca.Function(f"k_gbound{N}_{k}", [v, d, p], [ca.vertcat(*g)])
 
-    def _past_kernel(self, k: int, window: tuple[int, ...], hist: bool) -> ca.Function:
-        """z rows of a node of phase k: v = [T, xs, us, zs, per window segment its state points
-        (the rows phase k reads) and LG controls], d = [t coef, per segment a coef, b coef]."""
+    def _window(self, k: int, window: tuple[int, ...], d, o: int, T):
+        """Symbols of the window segments' state points (the rows phase k reads) and LG controls
+        (``vin``) and their polynomials, the segment edges from ``d[o:]`` (a coef, b coef per
+        segment)."""
         tr = self.traces[k]
-        h0 = self.traces[0]  # the history before T_0 is the first phase's
         rx, ru = tr.rows_x, tr.rows_u
         c = self.nT + 1
-        Ts, xs, us, zs, T = self._syms(k)
-        p = ca.SX.sym("p", self.ocp.n_parameters)
-        segs = [self.segs[j] for j in window]
-        d = ca.SX.sym("d", c + 2 * c * len(segs))
-        t = _lin([d[j] for j in range(c)], T)
-        vin = [Ts, xs, us, zs]
-        polys = []
-        for j, s in enumerate(segs):
+        vin, polys = [], []
+        for j, sk in enumerate(window):
+            s = self.segs[sk]
             Xp = ca.SX.sym(f"X{j}", len(rx), s.N + 1)
             Up = ca.SX.sym(f"U{j}", len(ru), s.N)
             vin += [ca.vec(Xp), ca.vec(Up)]
-            o = c + 2 * c * j
-            a = _lin([d[o + i] for i in range(c)], T)
-            b = _lin([d[o + c + i] for i in range(c)], T)
+            oj = o + 2 * c * j
+            a = _lin([d[oj + i] for i in range(c)], T)
+            b = _lin([d[oj + c + i] for i in range(c)], T)
             Xphys = ca.DM(self.sx[list(rx)]) * Xp if rx else None
             Uphys = ca.DM(self.su[list(ru)]) * Up if ru else None
             polys.append((a, b, s, Xphys, Uphys, Xp, Up))
-        _f, _L, _g, S = self._node_eval(k, t, xs, us, zs, p)
+        return vin, polys
+
+    def _delayed(self, k: int, polys, S, hist: bool, T, p) -> ca.SX:
+        """The lifted delayed values (physical, in the trace's order) of phase k at the delayed
+        times S: the polynomial of the window segment containing each s, the first phase's
+        history before T_0 (``hist``: the window starts at the first segment)."""
+        tr = self.traces[k]
+        h0 = self.traces[0]  # the history before T_0 is the first phase's
+        rx, ru = tr.rows_x, tr.rows_u
 
         def seg_value(j, sv, ctl):
             # Lagrange basis values l(tau) = C^T P(tau) (Legendre recurrence, then the constant
@@ -580,16 +590,59 @@ class Transcription:
         out = []
         for q, (ctl, rows) in enumerate(tr.lifted):
             sv = S[q]
-            res = seg_value(len(segs) - 1, sv, ctl)
-            for j in range(len(segs) - 2, -1, -1):
+            res = seg_value(len(polys) - 1, sv, ctl)
+            for j in range(len(polys) - 2, -1, -1):
                 res = ca.if_else(sv < polys[j][1], seg_value(j, sv, ctl), res)
             if hist:
                 res = ca.if_else(sv < T[0], history(sv, ctl), res)
             pos = [(ru if ctl else rx).index(r) for r in rows]
             out.append(res[pos])
-        z_row = zs - ca.vertcat(*out) / ca.DM(self.zscales[k])
+        return ca.vertcat(*out)
+
+    def _past_kernel(self, k: int, window: tuple[int, ...], hist: bool) -> ca.Function:
+        """z rows of a node of phase k: v = [T, xs, us, zs, per window segment its state points
+        (the rows phase k reads) and LG controls], d = [t coef, per segment a coef, b coef]."""
+        c = self.nT + 1
+        Ts, xs, us, zs, T = self._syms(k)
+        p = ca.SX.sym("p", self.ocp.n_parameters)
+        d = ca.SX.sym("d", c + 2 * c * len(window))
+        t = _lin([d[j] for j in range(c)], T)
+        vw, polys = self._window(k, window, d, c, T)
+        _f, _L, _g, S = self._node_eval(k, t, xs, us, zs, p)
+        z_row = zs - self._delayed(k, polys, S, hist, T, p) / ca.DM(self.zscales[k])
+        segs = [self.segs[j] for j in window]
         name = f"k_past{k}_{'h' if hist else ''}{'_'.join(str(s.N) for s in segs)}"
-        return ca.Function(name, [ca.vertcat(*vin), d, p], [z_row])
+        return ca.Function(name, [ca.vertcat(Ts, xs, us, zs, *vw), d, p], [z_row])
+
+    def _path_past_kernel(self, k: int, window: tuple[int, ...], hist: bool) -> ca.Function:
+        """The path constraints of phase k at ONE point inside a segment (the last of
+        ``window``) when they read the past: v = [T, vec(Xs_seg) (n x (N+1)), vec(Us_seg)
+        (m x N), the window as in the past kernel], d = [a coef, b coef, tau, the Lagrange basis
+        of the state (N+1) and of the control (N) at tau, per window segment a coef, b coef];
+        the delayed values come straight from the window's polynomials (not lifted), one pass
+        per delayed call when a delayed time reads another delayed value."""
+        tr = self.traces[k]
+        s = self.segs[window[-1]]
+        N, n, m, c = s.N, self.n, self.m, self.nT + 1
+        Ts = ca.SX.sym("Ts", self.nT)
+        T = [Ts[j] * self.st for j in range(self.nT)]
+        Xs, Us = ca.SX.sym("Xs", n, N + 1), ca.SX.sym("Us", m, N)
+        o = 2 * c + 1 + (N + 1) + N
+        d = ca.SX.sym("d", o + 2 * c * len(window))
+        p = ca.SX.sym("p", self.ocp.n_parameters)
+        a = _lin([d[j] for j in range(c)], T)
+        b = _lin([d[c + j] for j in range(c)], T)
+        t = (b - a) / 2 * d[2 * c] + (a + b) / 2
+        x = ca.DM(self.sx) * ca.mtimes(Xs, d[2 * c + 1:2 * c + 2 + N])
+        u = ca.DM(self.su) * ca.mtimes(Us, d[2 * c + 2 + N:o]) if m else ca.SX(0, 1)
+        vw, polys = self._window(k, window, d, o, T)
+        z = ca.SX.zeros(tr.n_z)
+        for _ in range(len(tr.lifted) if tr.nested else 1):
+            S = tr.node(t, x, u, z, p)[3]
+            z = self._delayed(k, polys, S, hist, T, p)
+        g = tr.node(t, x, u, z, p)[2]
+        name = f"k_gpast{k}_{'h' if hist else ''}{'_'.join(str(self.segs[j].N) for j in window)}"
+        return ca.Function(name, [ca.vertcat(Ts, ca.vec(Xs), ca.vec(Us), *vw), d, p], [g])
 
     def _terminal_kernel(self, k: int) -> ca.Function:
         """v = [T_k, T_{k+1}, x at the phase start, x at its end] -> terminal cost of phase k."""
@@ -630,6 +683,59 @@ class Transcription:
         return [k for k in range(self.n_phases)
                 if (tb[k][0] < tb[k][1] or tb[k + 1][0] < tb[k + 1][1])
                 and tb[k + 1][0] <= tb[k][1]]
+
+    def bound_windows(self, windows) -> list:
+        """Per segment: the window of its bound points, the segments from the earliest window
+        start of its LG nodes and of the previous segment's last node (a bound point before the
+        first node reads further back than that node) to its own."""
+        out, lg0 = [], 0
+        for k, sg in enumerate(self.segs):
+            nodes = list(range(max(lg0 - 1, 0), lg0 + sg.N))
+            out.append(tuple(range(min(windows[i][0] for i in nodes), k + 1)))
+            lg0 += sg.N
+        return out
+
+    def _path_past_blocks(self, blocks, windows, row, idx, Tidx) -> int:
+        """Blocks of the path constraints that read the past at the bound points (one instance
+        per point, grouped by (phase, window shape, history branch)); returns the next row."""
+        if windows is None or len(windows) != self.n_lg:
+            raise ValueError("build: one window per LG node is required")
+        taus = self._bound_taus()
+        groups: dict[tuple, list] = {}
+        for k, win in enumerate(self.bound_windows(windows)):
+            ph = self.segs[k].phase
+            if not self.phases[ph].n_path or not self.traces[ph].path_past:
+                continue
+            key = (ph, tuple(self.segs[j].N for j in win), win[0] == 0)
+            groups.setdefault(key, []).append((k, win))
+        for (ph, _Ns, hist), items in groups.items():
+            tr, q = self.traces[ph], self.phases[ph].n_path
+            rows_idx, data = [], []
+            for k, win in items:
+                sg = self.segs[k]
+                start, nodes, _end, lgi = idx[k]
+                own = [Tidx, self.ix[:, [start, *nodes]].T.ravel(), self.iu[:, lgi].T.ravel()]
+                for j in win:
+                    sj, nj, _ej, lj = idx[j]
+                    own.append(self.ix[list(tr.rows_x)][:, [sj, *nj]].T.ravel())
+                    own.append(self.iu[list(tr.rows_u)][:, lj].T.ravel())
+                vrow = np.concatenate([np.asarray(v, dtype=np.int64).ravel() for v in own])
+                Lx = legendre_basis(taus, sg.N + 1) @ sg.C
+                Lu = legendre_basis(taus, sg.N) @ sg.Cu
+                wdat = np.concatenate([np.concatenate([self.segs[j].a, self.segs[j].b])
+                                       for j in win])
+                rows = []
+                for jp, tau in enumerate(taus):
+                    rows_idx.append(vrow)
+                    data.append(np.concatenate([sg.a, sg.b, [tau], Lx[jp], Lu[jp], wdat]))
+                    rows.append(np.arange(row, row + q))
+                    row += q
+                self.path_bound_rows[k] = np.concatenate(rows)
+            win0 = items[0][1]
+            fn = self._kernel(("gpast", ph, _Ns, hist),
+                              lambda ph=ph, w=win0, h=hist: self._path_past_kernel(ph, w, h))
+            blocks.append(Block(fn.name(), fn, np.array(rows_idx), np.array(data)))
+        return row
 
     def build(self, windows) -> Assembled:
         """Assemble the NLP for ``windows`` (per LG node, a tuple of segment indices ending at its
@@ -700,12 +806,14 @@ class Transcription:
                 blocks.append(Block(f"bound{N}",
                                     self._kernel(("bound", N), lambda N=N: self._bound_kernel(N)),
                                     np.array(rows_idx), np.zeros((len(ks), 0))))
-        # path constraints between the nodes (bound_points per segment), grouped by (N, phase)
+        # path constraints between the nodes (bound_points per segment), grouped by (N, phase);
+        # path constraints that read the past: one instance per point, grouped by window shape
         self.path_bound_rows = {}
         if self.bound_path and self.bound_points:
+            K = self.bound_points
             for (N, ph), ks in groups_c.items():
                 q = self.phases[ph].n_path
-                if not q:
+                if not q or self.traces[ph].path_past:
                     continue
                 rows_idx, data = [], []
                 for k in ks:
@@ -713,12 +821,14 @@ class Transcription:
                     rows_idx.append(np.concatenate([Tidx, self.ix[:, [start, *nodes]].T.ravel(),
                                                     self.iu[:, lgi].T.ravel()]))
                     data.append(np.concatenate([self.segs[k].a, self.segs[k].b]))
-                    self.path_bound_rows[k] = row
-                    row += q * self.bound_points
+                    self.path_bound_rows[k] = np.arange(row, row + q * K)
+                    row += q * K
                 blocks.append(Block(f"gbound{N}_{ph}",
                                     self._kernel(("gbound", N, ph),
                                                  lambda N=N, ph=ph: self._path_bound_kernel(N, ph)),
                                     np.array(rows_idx).astype(np.int64), np.array(data)))
+            if any(self.traces[self.segs[k].phase].path_past for k in range(len(self.segs))):
+                row = self._path_past_blocks(blocks, windows, row, idx, Tidx)
         # control bounds on the interpolant's Bernstein coefficients, grouped by N
         self.control_bound_rows = {}
         if self.bound_controls and self.m:
@@ -867,13 +977,13 @@ class Transcription:
             K = self.bound_points
             lbg[r:r + n * K] = np.tile(xb[:, 0] / self.sx, K)
             ubg[r:r + n * K] = np.tile(xb[:, 1] / self.sx, K)
-        for k, r in self.path_bound_rows.items():
+        for k, r in self.path_bound_rows.items():  # r: the segment's q x K rows, point-major
             bd = bds[self.segs[k].phase]
             q = len(bd.g)
             gb = np.array(bd.g, dtype=float).reshape(q, 2)
             K = self.bound_points
-            lbg[r:r + q * K] = np.tile(gb[:, 0], K)
-            ubg[r:r + q * K] = np.tile(gb[:, 1], K)
+            lbg[r] = np.tile(gb[:, 0], K)
+            ubg[r] = np.tile(gb[:, 1], K)
         idx = self.point_index() if self.control_bound_rows else None
         for k, r in self.control_bound_rows.items():
             ub = np.array(bds[self.segs[k].phase].u, dtype=float).reshape(m, 2)

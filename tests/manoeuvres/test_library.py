@@ -41,6 +41,14 @@ def _spec(**phase):
     ({"phase": [{"end": {"depth": 1.0}, "path": {"floor": [[0, 1], [0, 2]]}}]},
      "phase[0].path.floor[1][0]"),
     ({"phase": [{"end": {"depth": 1.0}, "path": {"h0_max": -0.1}}]}, "phase[0].path.h0_max"),
+    ({"phase": [{"end": {"depth": 1.0}, "path": {"h0_min": 0.0}}]}, "phase[0].path.h0_min"),
+    ({"phase": [{"end": {"depth": 1.0}, "path": {"h0_min": 0.002, "h0_max": 0.001}}]},
+     "phase[0].path.h0_max"),
+    ({"phase": [{"end": {"depth": 1.0}, "path": {"contact_limit": "soft"}}]},
+     "phase[0].path.contact_limit"),
+    ({"phase": [{"end": {"depth": 1.0}, "path": {"planing_wall": "left"}}]},
+     "phase[0].path.planing_wall"),
+    ({"phase": [{"end": {"depth": 1.0}, "duration_min_s": -0.1}]}, "phase[0].duration_min_s"),
     ({"phase": [{"end": {"depth": 1.0}, "bounds": {"delta_N_max": 0.1}}]},
      "phase[0].bounds.delta_N_max"),
     ({"phase": [{"end": {"x": 100.0}}]}, "phase[0].end.depth"),
@@ -119,6 +127,30 @@ def test_build_problem_kinds():
     assert two.n_phases == 2 and two.phases[0].n_states == 8
     nc = build_problem(load_spec(EXAMPLES / "no_contact.toml"))
     assert nc.n_states == 9  # the contact integral
+    assert not nc.path_reads_past
+    # pointwise immersion limits: path constraints that read the delayed cavity, no extra state
+    pw = build_problem(spec_from_dict({"phase": [
+        {"path": {"h0_max": 0.0, "contact_limit": "pointwise"}},
+        {"duration_min_s": 0.25, "path": {"h0_min": 0.001, "planing_wall": "upper"}},
+        {"end": {"depth": 10.0}}]}))
+    p0, p1, p2 = pw.phases
+    assert p0.n_states == 8 and p0.path_reads_past and p0.n_path == 3  # alpha, h_+, h_-
+    assert p1.path_reads_past and p1.n_path == 2 and p1.g_bounds[1] == (0.001, np.inf)
+    assert p1.duration_bounds == (0.25, np.inf) and p0.duration_bounds is None
+    assert not p2.path_reads_past
+    # the rows are the contact force's immersion: max(h_+, h_-) = Loads.h0_raw, here for a
+    # pitched state over the level trim past (numbers, the delayed cavity from past(s))
+    from supercav.manoeuvres.dive import delayed_track
+    from supercav.vehicle import ContactModel, level_flight_history, loads
+
+    cfg = spec_from_dict(_spec()).base
+    past = level_flight_history(cfg.speed, cfg.y0)
+    x = [0.0, cfg.y0, cfg.speed, 0.0, 0.02, 0.0, 0.0, 0.0]
+    g = np.array(p0.call_path(0.0, x, [0.0, 0.0], past, p=p0.parameter_map()), dtype=float)
+    X, ages, track = delayed_track(cfg, 0.0, x, past)
+    ld = loads(X, [0.0, 0.0], track, ages, cfg.params, 3500.0, ContactModel(None))
+    assert max(g[1], g[2]) == pytest.approx(float(ld.h0_raw), abs=1e-12)
+    assert g[1] - g[2] == pytest.approx(2.0 * float(ld.e_T), abs=1e-12)
 
 
 def test_thrust_control_spec_and_problem():

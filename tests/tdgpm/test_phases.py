@@ -3,6 +3,8 @@ back across a phase boundary into the earlier phase's polynomial."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -71,6 +73,13 @@ def test_free_phase_boundary_and_interior_waypoint():
     assert sol.success
     assert sol.boundary_times[1] == pytest.approx(0.5, abs=1e-7)
     assert sol.objective == pytest.approx(4.0, rel=1e-8)
+    # a minimum phase duration (one row T_2 - T_1 >= 0.65) moves the boundary: T1 = 0.35
+    sol = solve(MultiPhaseProblem((ph(0.0, (0.2, 0.8), [0.0], [1.0]),
+                                   replace(ph((0.2, 0.8), 1.0, None, [0.0]),
+                                           duration=(0.65, 10.0)))), mesh=[4, 4])
+    assert sol.success
+    assert sol.boundary_times[1] == pytest.approx(0.35, abs=1e-7)
+    assert sol.objective == pytest.approx(1 / 0.35 + 1 / 0.65, rel=1e-7)  # active row
 
 
 def test_phase_errors():

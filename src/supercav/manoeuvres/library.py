@@ -26,6 +26,7 @@ import numpy as np
 from ..tdgpm import Mesh, MultiPhaseProblem, OptimalControlProblem, Solver
 from ..vehicle import (
     ContactModel,
+    cavity_section_at_station,
     level_flight_history,
     loads,
     trim,
@@ -38,7 +39,7 @@ from .spec import THRUST, ManoeuvreSpec
 
 __all__ = ["build_problem", "plan", "ManoeuvreResult", "plain_guess", "assess_manoeuvre",
            "check_start", "end_trims", "n_states", "trajectory_table",
-           "FINE_SEGMENTS", "FINE_NODES", "BOUND_POINTS", "CONSTRAINT_TOLERANCE"]
+           "FINE_SEGMENTS", "FINE_NODES", "BOUND_POINTS", "PATH_POINTS", "CONSTRAINT_TOLERANCE"]
 
 _DEG = math.pi / 180.0
 # mesh = "segments": the fine stage has spec.fine_segments (default FINE_SEGMENTS) x FINE_NODES
@@ -47,6 +48,11 @@ _DEG = math.pi / 180.0
 FINE_SEGMENTS = 8
 FINE_NODES = 5
 BOUND_POINTS = 20
+# pointwise immersion limits (path constraints that read the delayed cavity) at PATH_POINTS
+# points inside every segment instead: their Hessian is dense in the points of the delay window
+# (measured at 3 phases x 8 x 5 nodes: the Lagrangian Hessian 0.05 s without, 0.91 s with 20
+# points per segment); ours
+PATH_POINTS = 5
 # largest constraint_violation_max (relative) of an "optimal" manoeuvre (issue 11: 1 % of the limit)
 CONSTRAINT_TOLERANCE = 0.01
 # smoothing width [m of x] of the kinks of a piecewise-linear floor / ceiling inside the NLP
@@ -61,20 +67,43 @@ CONTACT_BUDGET = 1.0e-6
 _MIN_SPAN = 10.0
 
 
+def _groups(spec: ManoeuvreSpec) -> list[list[int]]:
+    """Runs of consecutive phases that end at a given depth: the phases with a free end depth
+    before it and that phase (a trailing run of free ends is one group too)."""
+    out, cur = [], []
+    for k, ph in enumerate(spec.phases):
+        cur.append(k)
+        if ph.end_of(1) is not None:
+            out.append(cur)
+            cur = []
+    if cur:
+        out.append(cur)
+    return out
+
+
 def _end_depths(spec: ManoeuvreSpec) -> list[float]:
-    """Depth below the start at each phase boundary [0, end_1, ...]; a free end depth takes the
-    previous one (for the bounds and the guess only)."""
-    d = [0.0]
-    for ph in spec.phases:
-        c = ph.end_of(1)
-        d.append(d[-1] if c is None else 0.5 * (c.lo + c.hi))
+    """Depth below the start at each phase boundary [0, end_1, ...] (for the bounds and the
+    guess only): a given end depth, else on the straight line (in guessed time) between the
+    given depths around it (or the previous one when no later depth is given)."""
+    taus = _durations(spec)
+    d = [0.0] * (len(spec.phases) + 1)
+    for grp in _groups(spec):
+        a = d[grp[0]]
+        c = spec.phases[grp[-1]].end_of(1)
+        b = a if c is None else 0.5 * (c.lo + c.hi)
+        total = sum(taus[k] for k in grp)
+        run = 0.0
+        for k in grp:
+            run += taus[k]
+            d[k + 1] = a + (b - a) * run / total
     return d
 
 
 def _durations(spec: ManoeuvreSpec) -> list[float]:
     """Guessed duration of each phase: x-distance / speed when an end x is given, else the
-    dive's rule 2 sqrt(|depth change| / 7.4 m/s^2) (dive.initial_guess); base.tf_guess for a
-    one-phase spec. Each is moved into its phase's duration window [tf_min, tf_max]: a glide
+    dive's rule 2 sqrt(|depth change| / 7.4 m/s^2) (dive.initial_guess) over a run of phases
+    up to a given end depth, shared equally (each at least its duration_min); base.tf_guess for
+    a one-phase spec. Each is moved into its phase's duration window [tf_min, tf_max]: a glide
     guessed over the rule's 2.33 s sampled on a phase fixed at 3 s or 4 s failed the coarse
     stage (Restoration_Failed), the glide over the phase's own duration converges (10 m at
     minimum effort in 2.5 / 3.0 / 4.0 s: 22 / 18 / 23 coarse iterations; 2.5 s took 142)."""
@@ -85,18 +114,23 @@ def _durations(spec: ManoeuvreSpec) -> list[float]:
 def _rule_durations(spec: ManoeuvreSpec) -> list[float]:
     if len(spec.phases) == 1 and spec.base.tf_guess is not None:
         return [spec.base.tf_guess]
-    d = _end_depths(spec)
-    out = []
-    x_prev = 0.0
-    for k, ph in enumerate(spec.phases):
-        cx = ph.end_of(0)
-        if cx is not None:
-            x_end = 0.5 * (cx.lo + cx.hi)
-            out.append(max((x_end - x_prev) / spec.base.speed, 0.3))
-            x_prev = x_end
-        else:
-            out.append(2.0 * math.sqrt(max(abs(d[k + 1] - d[k]), 1.0) / 7.4))
-            x_prev += out[-1] * spec.base.speed
+    out = [0.0] * len(spec.phases)
+    x_prev, d_prev = 0.0, 0.0
+    for grp in _groups(spec):
+        c = spec.phases[grp[-1]].end_of(1)
+        d_end = d_prev if c is None else 0.5 * (c.lo + c.hi)
+        share = 2.0 * math.sqrt(max(abs(d_end - d_prev), 1.0) / 7.4) / len(grp)
+        for k in grp:
+            ph = spec.phases[k]
+            cx = ph.end_of(0)
+            if cx is not None:
+                x_end = 0.5 * (cx.lo + cx.hi)
+                out[k] = max((x_end - x_prev) / spec.base.speed, 0.3)
+                x_prev = x_end
+            else:
+                out[k] = max(share, ph.duration_min)
+                x_prev += out[k] * spec.base.speed
+        d_prev = d_end
     return out
 
 
@@ -256,7 +290,7 @@ def _functions(spec: ManoeuvreSpec, k: int):
 
     if not thr and not contact:
         return dyn, hist, 8
-    lim = spec.phases[k].path.h0_max
+    lim = spec.phases[k].path.h0_max if spec.phases[k].contact else None
     pv = cfg.params
 
     def history(s, p):
@@ -293,7 +327,8 @@ def _phase_problem(spec: ManoeuvreSpec, k: int, tr, depths, stage: int,
     y0 = cfg.y0
     dynamics, history, n = _functions(spec, k)
     tr_end = (trims_end or {}).get(k)
-    ya, yb = y0 - depths[k], y0 - depths[k + 1]
+    grp = next(g for g in _groups(spec) if k in g)  # the bounds of the run's straight glide
+    ya, yb = y0 - depths[grp[0]], y0 - depths[grp[-1] + 1]
     span = max(abs(ya - yb), _MIN_SPAN)
     y_lo, y_hi = min(ya, yb) - 0.5 * span, max(ya, yb) + 0.5 * span
     lo = [None, y_lo, b.speed_min, -b.pitch_max, -b.pitch_max, -b.omega_max,
@@ -338,8 +373,11 @@ def _phase_problem(spec: ManoeuvreSpec, k: int, tr, depths, stage: int,
 
     floor = _pwl(ph.path.floor, _KINK_WIDTH) if ph.path.floor else None
     ceiling = _pwl(ph.path.ceiling, _KINK_WIDTH) if ph.path.ceiling else None
+    lim = ph.path
+    pw_max = lim.h0_max is not None and lim.contact_limit == "pointwise"
+    pw_min = lim.h0_min is not None
 
-    def path(t, x, u, p):
+    def rows(t, x):
         g = [x[4] - x[3]]
         if floor is not None:
             g.append(floor(x[0]) - (y0 - x[1]))
@@ -347,8 +385,39 @@ def _phase_problem(spec: ManoeuvreSpec, k: int, tr, depths, stage: int,
             g.append((y0 - x[1]) - ceiling(x[0]))
         return g
 
+    def immersion(t, x, past):
+        """[h_+, h_-]: the transom immersion into the lower / upper cavity wall, the
+        expression of the contact force (vehicle.forces: b e_T + R - R_cT, delayed cavity)."""
+        X, ages, track = delayed_track(cfg, t, x, past)
+        sec = cavity_section_at_station(X, track, ages, cfg.params.L, cfg.params)
+        base = cfg.params.R - sec.R_c
+        return [sec.e + base, -sec.e + base]
+
+    if pw_max or pw_min:
+        side = 0 if lim.planing_wall == "lower" else 1
+
+        def path(t, x, u, past, p):
+            h = immersion(t, x, past)
+            g = rows(t, x)
+            if pw_max:
+                g += h
+            if pw_min:
+                g.append(h[side])
+            return g
+    else:
+        def path(t, x, u, p):
+            return rows(t, x)
+
     n_g = 1 + (floor is not None) + (ceiling is not None)
-    path_bounds = ([-b.alpha_max] + [0.0] * (n_g - 1), [b.alpha_max] + [None] * (n_g - 1))
+    g_lo = [-b.alpha_max] + [0.0] * (n_g - 1)
+    g_hi: list[Any] = [b.alpha_max] + [None] * (n_g - 1)
+    if pw_max:
+        g_lo += [None, None]
+        g_hi += [lim.h0_max, lim.h0_max]
+    if pw_min:
+        g_lo.append(lim.h0_min)
+        g_hi.append(lim.h0_max)
+    path_bounds = (g_lo, g_hi)
     last = k == len(spec.phases) - 1
     tw, ew = spec.time_weight, spec.effort_weight + spec.regularization
     running = None
@@ -377,7 +446,8 @@ def _phase_problem(spec: ManoeuvreSpec, k: int, tr, depths, stage: int,
         control_bounds=(u_lo, u_hi),
         path_constraints=path, path_bounds=path_bounds, state_scale=scale,
         control_scale=u_scale,
-        parameters=dive_parameters(cfg, tr, stage))
+        parameters=dive_parameters(cfg, tr, stage),
+        duration=(ph.duration_min, math.inf) if ph.duration_min > 0.0 else None)
 
 
 def build_problem(spec: ManoeuvreSpec, trim_result=None, stage: int = -1):
@@ -401,6 +471,12 @@ def plain_guess(spec: ManoeuvreSpec, tr) -> dict:
     depths = _end_depths(spec)
     taus = _durations(spec)
     T = np.concatenate([[0.0], np.cumsum(taus)])
+    # the straight glide of a run of phases (free end depths inside it): its path angle
+    slope = {}
+    for grp in _groups(spec):
+        dd = depths[grp[-1] + 1] - depths[grp[0]]
+        for k in grp:
+            slope[k] = -math.atan2(dd, cfg.speed * sum(taus[j] for j in grp))
     n = n_states(spec)
     thr = spec.thrust is not None
     te = end_trims(spec) if thr else {}
@@ -411,7 +487,7 @@ def plain_guess(spec: ManoeuvreSpec, tr) -> dict:
         t = np.linspace(0.0, tau, 11)
         s = t / tau
         dd = depths[k + 1] - depths[k]
-        gamma = -math.atan2(dd, cfg.speed * tau)
+        gamma = slope[k]
         x = np.zeros((t.size, n))
         x[:, 0] = cfg.speed * (t + T[k])
         x[:, 1] = cfg.y0 - depths[k] - dd * s
@@ -605,10 +681,16 @@ class ManoeuvreResult(StagedStatus):
                 v = sign * (d - lim)
                 put(f"phase{k}.{name}", np.max(np.maximum(v, 0.0) / np.maximum(np.abs(lim),
                                                                                 1.0)))
-            if ph.contact:
-                h0 = self.h0_exact(t, x)
-                put(f"phase{k}.h0", max(float(np.max(h0)) - ph.path.h0_max, 0.0)
+            if ph.path.h0_max is not None or ph.path.h0_min is not None:
+                ld = self.loads_exact(t, x)
+            if ph.path.h0_max is not None:
+                put(f"phase{k}.h0", max(float(np.max(ld["h0"])) - ph.path.h0_max, 0.0)
                     / max(ph.path.h0_max, CONTACT_SCALE))
+            if ph.path.h0_min is not None:
+                b_ = 1.0 if ph.path.planing_wall == "lower" else -1.0
+                h_side = b_ * ld["e_T"] + self.config.params.R - ld["R_cT"]
+                put(f"phase{k}.h0_min", max(ph.path.h0_min - float(np.min(h_side)), 0.0)
+                    / ph.path.h0_min)
             xe = np.asarray(self.phase_solutions[k].final_state, dtype=float)
             for idx, c in ph.end:
                 if c.trim or c.end_trim:
@@ -623,6 +705,11 @@ class ManoeuvreResult(StagedStatus):
         """Transom immersion [m] with the exact contact model along the collocated trajectory
         at times t (states x), the delayed cavity from the collocated past (trim flight before
         t0), as in verify.verify_dive."""
+        return self.loads_exact(t, x)["h0"]
+
+    def loads_exact(self, t, x) -> dict:
+        """The vehicle's load fields (``Loads``: h0, e_T, R_cT, ...) with the exact contact
+        model along the collocated trajectory (see :meth:`h0_exact`)."""
         cfg = self.config
         cv = compiled_vehicle(cfg.params, cfg.samples, EXACT)
         level = self.past_history() or level_flight_history(cfg.speed, cfg.y0)
@@ -636,7 +723,7 @@ class ManoeuvreResult(StagedStatus):
             past[before] = np.asarray(level(s[before]), dtype=float).T
         past = past.reshape(len(t), cfg.samples, 6)
         past[:, 0] = x[:, :6]
-        return cv.evaluate_loads(x[:, :6], x[:, 6:8], past, ages, self.thrust(t))["h0"]
+        return cv.evaluate_loads(x[:, :6], x[:, 6:8], past, ages, self.thrust(t))
 
     def constraint_violation_max(self, points: int = 40) -> float:
         v = self.constraint_violations(points)
@@ -713,10 +800,11 @@ def plan(spec: ManoeuvreSpec, trim_result=None) -> ManoeuvreResult:
     for k, (mesh, bp, n) in enumerate(_meshes(spec)):
         m = [mesh] * len(spec.phases) if multi else mesh
         pk = dive_parameters(cfg, tr, k)
+        pw = any(ph.path.pointwise for ph in spec.phases)
         solver = Solver(problem, m, guess=guess0 if (k == 0 or spec.mesh == "paper") else g,
                         options=options,
                         parameters=pk, bound_points=bp, bound_controls=bp > 0,
-                        bound_path=bp > 0)
+                        bound_path=(PATH_POINTS if pw else True) if bp > 0 else False)
         sol = solver.solve(pk, guess=g)
         stages.append(sol)
         used.append(n)

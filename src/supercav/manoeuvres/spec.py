@@ -99,12 +99,29 @@ class PathLimits:
     """Path constraints of one phase: ``floor`` depth(x) <= f(x) (terrain / an obstacle below),
     ``ceiling`` depth(x) >= g(x) (above), both piecewise linear through (x_m, depth_m) points
     and constant beyond the end points; ``h0_max`` the no-contact limit on the transom
-    immersion h0 (``supercav.vehicle.loads(...).h0``, with the delayed cavity); pitch and
+    immersion h0 (``supercav.vehicle.loads(...).h0``, with the delayed cavity), held through
+    the contact integral state (``contact_limit = "integral"``) or pointwise at the nodes and
+    the bound points (``"pointwise"``: both wall sides, h_b = +-e_T + R - R_cT <= h0_max);
+    ``h0_min`` a pointwise planing limit, the immersion into ``planing_wall`` ("lower": the hull
+    bottom on the lower wall, h_+ = e_T + R - R_cT; "upper": h_-) at least h0_min; pitch and
     angle-of-attack limits are the phase's ``bounds`` (pitch_max, alpha_max)."""
 
     floor: tuple[tuple[float, float], ...] = ()
     ceiling: tuple[tuple[float, float], ...] = ()
     h0_max: float | None = None  # m, transom immersion limit (0: never touch the cavity wall)
+    h0_min: float | None = None  # m, planing: the tail at least this deep in planing_wall
+    contact_limit: str = "integral"  # how h0_max is held: "integral" or "pointwise"
+    planing_wall: str = "lower"  # the wall h0_min refers to: "lower" or "upper"
+
+    def __post_init__(self):
+        V.choice(self.contact_limit, "path.contact_limit", ("integral", "pointwise"))
+        V.choice(self.planing_wall, "path.planing_wall", ("lower", "upper"))
+
+    @property
+    def pointwise(self) -> bool:
+        """Immersion limits as (past-reading) path constraints."""
+        return self.h0_min is not None or (self.h0_max is not None
+                                           and self.contact_limit == "pointwise")
 
 
 @dataclass(frozen=True)
@@ -270,10 +287,12 @@ class PhaseSpec:
     end: tuple[tuple[int, EndCondition], ...]
     bounds: DiveBounds = field(default_factory=DiveBounds)
     path: PathLimits = field(default_factory=PathLimits)
+    duration_min: float = 0.0  # s, the phase lasts at least this long (0: any length > 0)
 
     @property
     def contact(self) -> bool:
-        return self.path.h0_max is not None
+        """The no-contact limit through the contact integral state."""
+        return self.path.h0_max is not None and self.path.contact_limit == "integral"
 
     def end_of(self, idx: int) -> EndCondition | None:
         return dict(self.end).get(idx)
@@ -377,8 +396,8 @@ class ManoeuvreSpec:
                              f"last phase")
 
 
-_PHASE_KEYS = ("end", "bounds", "path")
-_PATH_KEYS = ("floor", "ceiling", "h0_max")
+_PHASE_KEYS = ("end", "bounds", "path", "duration_min_s")
+_PATH_KEYS = ("floor", "ceiling", "h0_max", "h0_min", "contact_limit", "planing_wall")
 _TOP_KEYS = ("name", "objective", "time_weight", "effort_weight", "regularization", "mesh",
              "fine_segments", "vehicle", "start", "solver", "phase", "controls")
 
@@ -413,11 +432,25 @@ def _phase_from_dict(data: Any, k: int, base_bounds: DiveBounds) -> PhaseSpec:
         if key not in _PATH_KEYS:
             raise ValueError(f"unknown key {prefix}path.{key} (allowed: "
                              f"{', '.join(_PATH_KEYS)})")
-    kw = {key: _points(path[key], f"{prefix}path.{key}") for key in path if key != "h0_max"}
+    kw = {key: _points(path[key], f"{prefix}path.{key}") for key in path
+          if key in ("floor", "ceiling")}
     if "h0_max" in path:
         kw["h0_max"] = V.real(path["h0_max"], prefix + "path.h0_max", 0.0, 0.1, "m")
+    if "h0_min" in path:
+        kw["h0_min"] = V.real(path["h0_min"], prefix + "path.h0_min", 0.0, 0.1, "m",
+                              lo_open=True)
+    for key, allowed in (("contact_limit", ("integral", "pointwise")),
+                         ("planing_wall", ("lower", "upper"))):
+        if key in path:
+            kw[key] = V.choice(path[key], prefix + "path." + key, allowed)
+    if "h0_min" in kw and kw.get("h0_max") is not None and kw["h0_max"] < kw["h0_min"]:
+        raise ValueError(f"{prefix}path.h0_max must be >= h0_min = {kw['h0_min']:g} m, got "
+                         f"{kw['h0_max']:g}")
     limits = PathLimits(**kw)
-    return PhaseSpec(end=tuple(sorted(conds)), bounds=bounds, path=limits)
+    dmin = 0.0
+    if "duration_min_s" in data:
+        dmin = V.real(data["duration_min_s"], prefix + "duration_min_s", 0.0, 100.0, "s")
+    return PhaseSpec(end=tuple(sorted(conds)), bounds=bounds, path=limits, duration_min=dmin)
 
 
 def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:

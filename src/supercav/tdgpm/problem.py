@@ -176,7 +176,8 @@ class OptimalControlProblem:
 its arity, like ``p``) gets the same ``past(s)`` accessor as the dynamics, evaluated at the LG
 nodes and, with ``bound_path``, at the bound points between them (``path_reads_past``).
 
-    ``tf`` (and ``t0``) is a number (fixed) or a ``(lo, hi)`` pair (free). Entries of
+    ``tf`` (and ``t0``) is a number (fixed) or a ``(lo, hi)`` pair (free); ``duration`` an
+    optional ``(lo, hi)`` bound on ``tf - t0`` (e.g. a phase's minimum length), one row. Entries of
     ``initial_state`` / ``final_state`` are numbers (fixed), ``None`` (free) or ``(lo, hi)``.
     ``history(s)`` is called with a CasADi symbol ``s`` and must use CasADi-compatible operations
     (a constant list is fine); ``control_history(s)`` likewise for ``past.control(s)``, s < t0.
@@ -209,6 +210,7 @@ nodes and, with ``bound_path``, at the bound points between them (``path_reads_p
     control_scale: Sequence[float] | None = None
     control_history: Callable[..., Any] | None = None
     parameters: Mapping[str, float] | None = None
+    duration: Any = None  # (lo, hi) of tf - t0 (a phase's duration), None: any > 0
     # normalised forms, filled in __post_init__
     t0_bounds: tuple[float, float] = field(init=False, repr=False)
     tf_bounds: tuple[float, float] = field(init=False, repr=False)
@@ -220,6 +222,7 @@ nodes and, with ``bound_path``, at the bound points between them (``path_reads_p
     g_bounds: tuple = field(init=False, repr=False)
     param_names: tuple[str, ...] = field(init=False, repr=False)
     param_defaults: tuple[float, ...] = field(init=False, repr=False)
+    duration_bounds: tuple[float, float] | None = field(init=False, repr=False)
     path_reads_past: bool = field(init=False, repr=False)
 
     # ------------------------------------------------------------------------------ parameters
@@ -427,6 +430,14 @@ nodes and, with ``bound_path``, at the bound points between them (``path_reads_p
         put(self, "_pretrace", {"t": t, "x": x, "u": u, "p": [psym[k] for k in self.param_names],
                                 "dynamics": f_out, "calls": tuple(calls),
                                 "running_cost": L_out, "path_constraints": g_out})
+        if self.duration is None:
+            put(self, "duration_bounds", None)
+        else:
+            db = _interval(self.duration, "duration", False)
+            if not (db[0] >= 0.0 and db[0] < math.inf and db[0] <= db[1]):
+                raise ValueError(f"duration must be a (lo, hi) pair with 0 <= lo <= hi, got "
+                                 f"{self.duration!r}")
+            put(self, "duration_bounds", db)
         bd = self._bounds_for(pdef)
         put(self, "t0_bounds", bd.t0)
         put(self, "tf_bounds", bd.tf)

@@ -249,17 +249,19 @@ class Solver:
     solution's ``timings["build"]``) -- never silently wrong. ``bound_points`` > 0 also imposes
     the state bounds at that many equally spaced points inside every segment (linear rows on the
     state polynomial), so the bounds hold between the nodes too; ``bound_path`` the path
-    constraints at those points as well; ``bound_controls`` bounds the Bernstein coefficients of
-    each segment's control interpolant, so the control bounds hold everywhere in the segment (for
-    a state driven by its rate, x' = u, this bounds the flown rate between the nodes).
+    constraints at those points as well (an integer: at that many points per segment instead,
+    e.g. fewer for path constraints that read the past); ``bound_controls`` bounds the
+    Bernstein coefficients of each segment's control interpolant, so the control bounds hold
+    everywhere in the segment (for a state driven by its rate, x' = u, this bounds the flown
+    rate between the nodes).
     ``jit``: compiled kernels (C, cached on disk; docs/tdgpm.md); None: the environment variable
     SUPERCAV_JIT (default off).
     """
 
     def __init__(self, problem, mesh=20, *, guess=None, options: dict | None = None,
                  scaling: dict | None = None, margin: int = 1, parameters: dict | None = None,
-                 bound_points: int = 0, bound_controls: bool = False, bound_path: bool = False,
-                 jit: bool | None = None):
+                 bound_points: int = 0, bound_controls: bool = False,
+                 bound_path: bool | int = False, jit: bool | None = None):
         if not isinstance(problem, (OptimalControlProblem, MultiPhaseProblem)):
             raise ValueError("ocp must be an OptimalControlProblem or a MultiPhaseProblem")
         if isinstance(margin, bool) or not isinstance(margin, int) or margin < 0:
@@ -502,7 +504,8 @@ def solve(ocp, mesh=20, guess=None, options: dict | None = None,
     bound_points : state bounds also at this many equally spaced points inside every segment.
     bound_controls : the control bounds on the Bernstein coefficients of the control
         interpolant of every segment (so they hold everywhere in it) instead of at the nodes.
-    bound_path : the path constraints also at the ``bound_points`` interior points.
+    bound_path : the path constraints also at the ``bound_points`` interior points (an
+        integer >= 1: at that many equally spaced points per segment).
     jit : compiled kernels (see :class:`Solver`; None: SUPERCAV_JIT, default off); with
         ``mesh="auto"`` every mesh iteration's solver.
 

@@ -226,12 +226,19 @@ class Transcription:
         if isinstance(bound_points, bool) or not isinstance(bound_points, int) or \
                 bound_points < 0:
             raise ValueError(f"bound_points must be an integer >= 0, got {bound_points!r}")
-        for name, v in (("bound_controls", bound_controls), ("bound_path", bound_path)):
-            if not isinstance(v, bool):
-                raise ValueError(f"{name} must be True or False, got {v!r}")
+        if not isinstance(bound_controls, bool):
+            raise ValueError(f"bound_controls must be True or False, got {bound_controls!r}")
+        if not isinstance(bound_path, bool) and not (
+                isinstance(bound_path, int) and bound_path >= 1):
+            raise ValueError(f"bound_path must be True, False or an integer >= 1 (points per "
+                             f"segment), got {bound_path!r}")
         self.bound_points = bound_points
         self.bound_controls = bound_controls
-        self.bound_path = bound_path
+        # the path constraints at path_points interior points per segment: True = the
+        # bound_points, an integer = that many (fewer for costly path constraints)
+        self.path_points = (bound_points if bound_path is True else
+                            0 if bound_path is False else int(bound_path))
+        self.bound_path = self.path_points > 0
         if isinstance(problem, MultiPhaseProblem):
             phases = problem.phases
             meshes = tuple(mesh) if isinstance(mesh, (list, tuple)) else None
@@ -479,9 +486,9 @@ class Transcription:
         quad = Xs[:, N + 1] - Xs[:, 0] - ca.mtimes(Xs[:, :N + 1], ca.DM(s.D.T @ s.w))
         return ca.Function(f"k_quadrature{N}", [ca.vec(Xs), d, p], [quad])
 
-    def _bound_taus(self) -> np.ndarray:
-        """tau of the ``bound_points`` equally spaced interior points of a segment."""
-        K = self.bound_points
+    def _bound_taus(self, K: int | None = None) -> np.ndarray:
+        """tau of the ``bound_points`` (or K) equally spaced interior points of a segment."""
+        K = self.bound_points if K is None else K
         return -1.0 + 2.0 * (np.arange(K) + 0.5) / K
 
     def _bound_kernel(self, N: int) -> ca.Function:
@@ -522,7 +529,7 @@ class Transcription:
         d, p = ca.SX.sym("d", 2 * c), ca.SX.sym("p", self.ocp.n_parameters)
         a = _lin([d[j] for j in range(c)], T)
         b = _lin([d[c + j] for j in range(c)], T)
-        taus = self._bound_taus()
+        taus = self._bound_taus(self.path_points)
         Lx = legendre_basis(taus, N + 1) @ s.C
         Lu = legendre_basis(taus, N) @ s.Cu
         z0 = ca.DM.zeros(self.traces[k].n_z)
@@ -681,8 +688,8 @@ class Transcription:
         """Phases whose duration needs a row T_{k+1} - T_k >= gap (free ends that may cross)."""
         tb = self._time_bounds([q.bounds_at() for q in self.phases])
         return [k for k in range(self.n_phases)
-                if (tb[k][0] < tb[k][1] or tb[k + 1][0] < tb[k + 1][1])
-                and tb[k + 1][0] <= tb[k][1]]
+                if ((tb[k][0] < tb[k][1] or tb[k + 1][0] < tb[k + 1][1])
+                    and tb[k + 1][0] <= tb[k][1]) or self.phases[k].duration_bounds is not None]
 
     def bound_windows(self, windows) -> list:
         """Per segment: the window of its bound points, the segments from the earliest window
@@ -700,7 +707,7 @@ class Transcription:
         per point, grouped by (phase, window shape, history branch)); returns the next row."""
         if windows is None or len(windows) != self.n_lg:
             raise ValueError("build: one window per LG node is required")
-        taus = self._bound_taus()
+        taus = self._bound_taus(self.path_points)
         groups: dict[tuple, list] = {}
         for k, win in enumerate(self.bound_windows(windows)):
             ph = self.segs[k].phase
@@ -809,8 +816,8 @@ class Transcription:
         # path constraints between the nodes (bound_points per segment), grouped by (N, phase);
         # path constraints that read the past: one instance per point, grouped by window shape
         self.path_bound_rows = {}
-        if self.bound_path and self.bound_points:
-            K = self.bound_points
+        if self.bound_path:
+            K = self.path_points
             for (N, ph), ks in groups_c.items():
                 q = self.phases[ph].n_path
                 if not q or self.traces[ph].path_past:
@@ -969,9 +976,13 @@ class Transcription:
                 r = self.node_row[i] + n
                 lbg[r:r + q] = gb[:, 0]
                 ubg[r:r + q] = gb[:, 1]
-        for r in self.time_rows.values():
+        for k, r in self.time_rows.items():
             lbg[r] = TIME_GAP
             ubg[r] = np.inf
+            db = self.phases[k].duration_bounds
+            if db is not None:
+                lbg[r] = max(TIME_GAP, db[0] / self.st)
+                ubg[r] = db[1] / self.st
         for k, r in self.bound_rows.items():
             xb = np.array(bds[self.segs[k].phase].x, dtype=float).reshape(n, 2)
             K = self.bound_points
@@ -981,7 +992,7 @@ class Transcription:
             bd = bds[self.segs[k].phase]
             q = len(bd.g)
             gb = np.array(bd.g, dtype=float).reshape(q, 2)
-            K = self.bound_points
+            K = self.path_points
             lbg[r] = np.tile(gb[:, 0], K)
             ubg[r] = np.tile(gb[:, 1], K)
         idx = self.point_index() if self.control_bound_rows else None

@@ -127,3 +127,17 @@ def test_two_phases_the_constraint_reads_the_earlier_phase():
     assert sol.objective == pytest.approx(_j_delayed(), abs=1e-7)  # IPOPT tol 1e-8
     t = np.linspace(0.0, 2.0, 201)
     assert np.abs(sol.state(t)[:, 0] - _closed_form(t)).max() < 3e-5  # flat J: sqrt(tol)
+
+
+def test_bound_path_point_count():
+    """``bound_path`` = an integer: the path constraints at that many points per segment (the
+    state bounds keep ``bound_points``); the same points give the same optimum as True."""
+    from supercav.tdgpm import Mesh, solve
+
+    mesh = Mesh(breaks=tuple(np.linspace(0.0, 1.0, 5)), nodes=4)
+    same = solve(_phase(0.0, 2.0, [0.0], [0.0]), mesh=mesh, bound_points=12, bound_path=True)
+    count = solve(_phase(0.0, 2.0, [0.0], [0.0]), mesh=mesh, bound_points=2, bound_path=12)
+    assert same.success and count.success
+    assert count.objective == pytest.approx(same.objective, abs=1e-9)
+    with pytest.raises(ValueError, match="bound_path"):
+        solve(_phase(0.0, 2.0, [0.0], [0.0]), mesh=mesh, bound_path=0.5)

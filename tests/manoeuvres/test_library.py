@@ -4,6 +4,7 @@ solved, their end conditions, constraint violations on a fine grid and forward r
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -490,6 +491,16 @@ def test_no_contact_never_touches_the_wall():
     assert ver.max_h0_simulated_m <= 1e-4
     assert res.constraint_violation_max() <= 0.01
     assert a.status == "optimal"
+    # the same limit pointwise (path constraints reading the delayed cavity, no extra state):
+    # the same optimum (measured 1.48725 s both; the limit is inactive at 20 deg/s)
+    pw = replace(spec, phases=(replace(spec.phases[0], path=replace(
+        spec.phases[0].path, contact_limit="pointwise")),))
+    rp = plan(pw)
+    assert rp.stages[-1].n_states == 8 and rp.solver_status == "converged"
+    assert rp.solution.tf == pytest.approx(res.solution.tf, rel=1e-6)
+    for _, t, x in rp._grid(40):
+        assert np.max(rp.h0_exact(t, x)) <= 1e-6
+    assert assess_manoeuvre(rp, verify_dive(rp)).status == "optimal"
 
 
 @pytest.mark.slow

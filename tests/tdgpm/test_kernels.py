@@ -93,3 +93,49 @@ def test_windows_are_local_on_long_meshes():
         assert max(len(w) for w in tr.windows) <= math.ceil(0.05 / (2.0 / K)) + 2
         per_row.append(tr.nlp.jac_g.sparsity_out(1).nnz() / tr.nlp.n_g)
     assert per_row[-1] <= 1.3 * per_row[1]  # (all-segment lookups would grow it ~4x)
+
+
+@pytest.mark.parametrize("nested", [False, True])
+def test_past_reading_path_constraints_derivatives_match_casadi_ad(nested):
+    """Path constraints that read the past (a state-dependent delay, a control delay and, with
+    ``nested``, a delayed time that reads another delayed value) at the nodes and at bound
+    points, across segments and the history: the assembled derivatives equal CasADi's AD."""
+    from supercav.tdgpm import Mesh, OptimalControlProblem, Transcription
+    from supercav.tdgpm.solve import initial_guess
+
+    base = _problem_mixed(False)
+
+    def path(t, x, u, past):
+        z = past(t - 0.3 - 0.1 * ca.cos(x[1]))
+        s = t - 0.2 - 0.1 * past(t - 0.35)[0] ** 2 if nested else t - 0.45
+        return [x[0] * u[1] + u[0], z[0] * x[1] + past(s)[1] ** 2 + past.control(t - 0.3)[0]]
+
+    ocp = OptimalControlProblem(n_states=2, n_controls=2, dynamics=base.dynamics,
+                                history=base.history, control_history=base.control_history,
+                                running_cost=base.running_cost,
+                                terminal_cost=base.terminal_cost, path_constraints=path,
+                                path_bounds=([-2.0, -5.0], [2.0, 5.0]), t0=0.0, tf=(0.8, 3.0),
+                                initial_state=[1.0, 0.0], final_state=[0.0, None])
+    assert ocp.path_reads_past
+    tr = Transcription(ocp, Mesh(breaks=[0, 0.2, 0.5, 0.8, 1.0], nodes=[4, 5, 4, 6]),
+                       bound_points=3, bound_path=True)
+    assert tr.traces[0].path_past and tr.traces[0].nested == nested
+    T, X, U = initial_guess(tr, None)
+    p0 = tr._p(None)
+    Z = tr.lifted_values(T, X, U, p0)
+    nlp = tr.build(tr.windows_for(T, X, U, Z, p0))
+    w = ca.MX.sym("w", tr.n_w)
+    p = ca.MX.sym("p", 0)
+    lam = ca.MX.sym("lam", nlp.n_g)
+    f, g = nlp.f(w, p), nlp.g(w, p)
+    ref = ca.Function("ref", [w, p, lam], [ca.jacobian(g, w),
+                                           ca.triu(ca.hessian(f + ca.dot(lam, g), w)[0])])
+    rng = np.random.default_rng(5)
+    w0 = rng.uniform(0.2, 1.2, tr.n_w)
+    l0 = rng.normal(size=nlp.n_g)
+    jac, hess = (np.asarray(ca.DM(v).full()) for v in ref(w0, [], l0))
+    _g, jac2 = nlp.jac_g(w0, [])
+    hess2 = nlp.hess_lag(w0, [], 1.0, l0)
+    assert len(tr.path_bound_rows) == 4  # every segment's 3 points x 2 rows
+    assert np.abs(np.asarray(ca.DM(jac2).full()) - jac).max() < 1e-11 * (1 + np.abs(jac).max())
+    assert np.abs(np.asarray(ca.DM(hess2).full()) - hess).max() < 1e-10 * (1 + np.abs(hess).max())

@@ -144,7 +144,8 @@ class _Trace:
             g = (as_column(ocp.call_path(tp, xp, up, past, p=pmap), q,
                            "path_constraints") if q else ca.SX(0, 1))
         self.n_calls = len(calls)
-        outs = ca.vertcat(f, L, g)
+        # a delayed value is lifted if an output or another delayed time (nested) reads it
+        outs = ca.vertcat(f, L, g, *[ca.SX(sv) for sv, _z, _c in calls])
         lifted, zu, s_used = [], [], []
         for sv, z, ctl in calls:
             rows = [r for r in range(z.numel()) if ca.depends_on(outs, z[r])]

@@ -448,21 +448,11 @@ def _prelaunch_retry(horizon, p: dict, guess, sol, st: str, its: int):
     horizon.set_limits(None, 1000)
     base = {**horizon.defaults, **{k: v for k, v in p.items() if k.startswith(("bias_",
                                                                               "slope_"))}}
-    cur = horizon.solve(base, guess)
-    its += int(cur.iterations)
-    notes = [f"continuation start {cur.status}"]
+    cur, notes, its_c = horizon.continuation(base, p, guess, 2)
+    its += its_c
+    st = f"{st}; continuation from the nominal start: {notes}"
     if cur.success:
-        for lam in (0.5, 1.0):
-            q = {k: base[k] + lam * (float(v) - base[k]) for k, v in p.items()}
-            nxt = horizon.solve(q, cur)
-            its += int(nxt.iterations)
-            notes.append(f"{lam:g}: {nxt.status}")
-            if not nxt.success:
-                break
-            cur = nxt
-        else:
-            return cur, True, f"{st}; continuation from the nominal start: {', '.join(notes)}", its
-    st = f"{st}; continuation from the nominal start: {', '.join(notes)}"
+        return cur, True, st, its
     for extra in PRELAUNCH_RETRIES:
         horizon.set_limits(None, 1000, extra)
         sol = horizon.solve(p, guess)
@@ -1172,9 +1162,9 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                 # a state jump: from the previous plan's own prediction of now (the measured
                 # past shifted to end there), where the shifted plan is nearly optimal, to the
                 # measured state in continuation steps
+                # (only its state and past: everything else, the correction included, is p's)
                 p_pred = horizon.parameters(pred_state8, horizon.fit_past(
-                    past + (pred_state8[:6] - state8[:6])[None, :]), *corr.coefficients(
-                        g.correction_shrink))
+                    past + (pred_state8[:6] - state8[:6])[None, :]))
                 p_pred = {k: p_pred[k] if k.startswith("x0_") or (k[0] == "c" and k[1].isdigit())
                           else p[k] for k in p}
                 sol_c, st_c, its_c = horizon.continuation(

@@ -29,6 +29,7 @@ from ..vehicle import (
     cavity_section_at_station,
     level_flight_history,
     loads,
+    transom_immersion,
     trim,
 )
 from ..vehicle.compiled import compiled_vehicle
@@ -387,11 +388,10 @@ def _phase_problem(spec: ManoeuvreSpec, k: int, tr, depths, stage: int,
 
     def immersion(t, x, past):
         """[h_+, h_-]: the transom immersion into the lower / upper cavity wall, the
-        expression of the contact force (vehicle.forces: b e_T + R - R_cT, delayed cavity)."""
+        expression of the contact force (vehicle.transom_immersion, delayed cavity)."""
         X, ages, track = delayed_track(cfg, t, x, past)
         sec = cavity_section_at_station(X, track, ages, cfg.params.L, cfg.params)
-        base = cfg.params.R - sec.R_c
-        return [sec.e + base, -sec.e + base]
+        return [transom_immersion(b_, sec.e, sec.R_c, cfg.params) for b_ in (1.0, -1.0)]
 
     if pw_max or pw_min:
         side = 0 if lim.planing_wall == "lower" else 1
@@ -688,7 +688,7 @@ class ManoeuvreResult(StagedStatus):
                     / max(ph.path.h0_max, CONTACT_SCALE))
             if ph.path.h0_min is not None:
                 b_ = 1.0 if ph.path.planing_wall == "lower" else -1.0
-                h_side = b_ * ld["e_T"] + self.config.params.R - ld["R_cT"]
+                h_side = transom_immersion(b_, ld["e_T"], ld["R_cT"], self.config.params)
                 put(f"phase{k}.h0_min", max(ph.path.h0_min - float(np.min(h_side)), 0.0)
                     / ph.path.h0_min)
             xe = np.asarray(self.phase_solutions[k].final_state, dtype=float)
@@ -797,10 +797,10 @@ def plan(spec: ManoeuvreSpec, trim_result=None) -> ManoeuvreResult:
     g: Any = guess0
     stages = []
     used = []
+    pw = any(ph.path.pointwise for ph in spec.phases)
     for k, (mesh, bp, n) in enumerate(_meshes(spec)):
         m = [mesh] * len(spec.phases) if multi else mesh
         pk = dive_parameters(cfg, tr, k)
-        pw = any(ph.path.pointwise for ph in spec.phases)
         solver = Solver(problem, m, guess=guess0 if (k == 0 or spec.mesh == "paper") else g,
                         options=options,
                         parameters=pk, bound_points=bp, bound_controls=bp > 0,

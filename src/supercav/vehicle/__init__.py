@@ -14,7 +14,7 @@ from .cavity import (
     time_to_max,
 )
 from .dynamics import level_flight_history, quasi_steady_past, sample_ages, state_derivative
-from .forces import EXACT, ContactModel, Loads, loads
+from .forces import EXACT, ContactModel, Loads, loads, transom_immersion
 from .params import DEFAULT, VehicleParams, load_params, params_from_dict
 from .presets import PRESETS, resolve_vehicle, trim_comparison
 from .trim import Trim, trim
@@ -23,7 +23,7 @@ __all__ = [
     "DEFAULT", "VehicleParams", "load_params", "params_from_dict",
     "max_radius", "half_length", "time_to_max", "cavity_radius", "cavitator_track",
     "cavitator_velocity", "cavity_at_station", "cavity_section_at_station",
-    "ContactModel", "EXACT", "Loads", "loads",
+    "ContactModel", "EXACT", "Loads", "loads", "transom_immersion",
     "state_derivative", "sample_ages", "quasi_steady_past", "level_flight_history",
     "Trim", "trim",
     "PRESETS", "resolve_vehicle", "trim_comparison",

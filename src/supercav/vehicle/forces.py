@@ -23,7 +23,7 @@ from .cavity import (
 from .params import VehicleParams
 
 __all__ = ["ContactModel", "EXACT", "Loads", "loads", "kirchhoff_normal_coefficient",
-           "wedge_drag_coefficient"]
+           "wedge_drag_coefficient", "transom_immersion"]
 
 
 @dataclass(frozen=True)
@@ -128,6 +128,14 @@ def wedge_drag_coefficient(half_angle, sigma):
     return (1.0 + sigma) * (8.0 / math.pi) * half_angle * half_angle
 
 
+def transom_immersion(b, e_T, R_cT, p: VehicleParams):
+    """Immersion [m] of one side of the hull at the transom into the cavity wall, before the
+    positive part (< 0: a gap; the h of eq. 9): b = +1 the hull bottom into the lower wall (the
+    cavity centre e_T above the axis), b = -1 the top into the upper wall; b e_T + R - R_cT.
+    Floats, arrays or CasADi symbols."""
+    return b * e_T + p.R - R_cT
+
+
 def _to_velocity_frame(Fx, Fy, Th):
     return Fx * ca.cos(Th) + Fy * ca.sin(Th), -Fx * ca.sin(Th) + Fy * ca.cos(Th)
 
@@ -206,7 +214,7 @@ def loads(state, control, past, ages, p: VehicleParams, thrust, contact: Contact
     # b = -1: hull top against the upper wall, force down. Both sides are evaluated, so no sign
     # function of e_T is needed and the loads are smooth through e_T = 0.
     for b in (1.0, -1.0):
-        h_b = contact.pos(b * e_T + p.R - R_cT)
+        h_b = contact.pos(transom_immersion(b, e_T, R_cT, p))
         a_b = contact.pos_angle(b * alpha_T + gamma_c, p)
         alpha_ps.append(a_b)
         # [1 - (dR/(h + dR))^2] = h (h + 2 dR)/(h + dR)^2, exactly 0 at h = 0

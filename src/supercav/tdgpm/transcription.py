@@ -835,7 +835,7 @@ class Transcription:
                                     self._kernel(("gbound", N, ph),
                                                  lambda N=N, ph=ph: self._path_bound_kernel(N, ph)),
                                     np.array(rows_idx).astype(np.int64), np.array(data)))
-            if any(self.traces[self.segs[k].phase].path_past for k in range(len(self.segs))):
+            if any(tr.path_past for tr in self.traces):  # one trace per phase
                 row = self._path_past_blocks(blocks, windows, row, idx, Tidx)
         # control bounds on the interpolant's Bernstein coefficients, grouped by N
         self.control_bound_rows = {}

@@ -250,6 +250,36 @@ def test_path_constraint_violation_is_checked_between_nodes():
     assert vb.violation_where.startswith("path[0]")
 
 
+def test_path_constraints_of_a_delay_problem_are_evaluated_between_nodes():
+    """With delayed calls in the dynamics (a constant delay and a state-dependent one) the
+    between-node path values are the constraint's own, x + u computed here from the solution's
+    polynomials (the delay detection once overwrote them with its Jacobian)."""
+    ocp = OptimalControlProblem(
+        n_states=1, n_controls=1,
+        dynamics=lambda t, x, u, past: [-0.5 * past(t - 0.5)[0]
+                                        - 0.2 * past(t - (1 + x[0] ** 2) / 4)[0] + u[0]],
+        history=lambda s: [1.0], running_cost=lambda t, x, u: x[0] ** 2 + u[0] ** 2,
+        t0=0.0, tf=1.0, initial_state=[1.0],
+        path_constraints=lambda t, x, u: [x[0] + u[0]], path_bounds=([-1.0], [0.4]),
+    )
+    sol = solve(ocp, mesh=Mesh(breaks=[0.0, 0.5, 1.0], nodes=5))
+    assert sol.success
+    ev = ProblemEvaluator(ocp)
+    assert ev.constant_delays == (0.5,)
+    t = np.linspace(0.0, 1.0, 2001)
+    X, U = np.asarray(sol.state(t)).reshape(-1, 1), np.asarray(sol.control(t)).reshape(-1, 1)
+    G = ev.path(t, X, U, sol)
+    assert G.shape == (t.size, 1)
+    np.testing.assert_allclose(G[:, 0], X[:, 0] + U[:, 0], rtol=0, atol=1e-12)
+    # the bound 0.4 is active (held at the nodes): the reported between-node violation is the
+    # overshoot of x + u itself on a dense grid
+    over = float(np.max(X[:, 0] + U[:, 0])) - 0.4
+    assert over > 1e-4
+    worst = max(assess(ocp, sol, ev), key=lambda s: s.violation)
+    assert worst.violation_where.startswith("path[0] > 0.4")
+    assert worst.violation == pytest.approx(over, rel=2e-2)
+
+
 def test_constant_delays_are_found_in_the_dynamics(R):
     assert ProblemEvaluator(R.make_problem_a()).constant_delays == (1.0,)
     assert ProblemEvaluator(R.make_problem_c()).constant_delays == (0.5,)

@@ -125,9 +125,9 @@ class ProblemEvaluator:
             fd = ca.Function("adaptive_delay", [free], [d, ca.jacobian(d, free)])
             val = float(fd(np.zeros(free.numel()))[0])  # at t = 0: exactly tau for t - tau
             const = math.isfinite(val) and val > 0.0
-            for _ in range(3):
-                v, g = fd(rng.uniform(-2.0, 2.0, free.numel()))
-                const = const and bool(np.all(np.array(g) == 0.0)) and (
+            for _ in range(3):  # (not g: that name holds the path constraints)
+                v, dv = fd(rng.uniform(-2.0, 2.0, free.numel()))
+                const = const and bool(np.all(np.array(dv) == 0.0)) and (
                     abs(float(v) - val) <= 1e-12 * (1.0 + abs(val)))
             if const:
                 delays.add(float(f"{val:.12g}"))

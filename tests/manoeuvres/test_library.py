@@ -58,6 +58,10 @@ def _spec(**phase):
     ({"phase": [{"end": {"depth": 1.0}}], "start": {"depth": -3.0}}, "start.depth"),
     ({"phase": [{"end": {"depth": 1.0}}], "solver": {"y0": -3.0}}, "solver.y0"),
     ({"phase": [{"end": {"depth": 1.0}}], "wobble": 1}, "wobble"),
+    ({"phase": [{"end": {"depth": 1.0}}], "mesh": "fine"}, "mesh"),
+    ({"phase": [{"end": {"depth": 1.0}}], "mesh": "auto", "tolerance": 0.5}, "tolerance"),
+    ({"phase": [{"end": {"depth": 1.0}}], "mesh_iterations": 0}, "mesh_iterations"),
+    ({"phase": [{"end": {"depth": 1.0}}, {"end": {"depth": 2.0}}], "mesh": "auto"}, "mesh"),
     # thrust as a control
     ({"phase": [{"end": {"depth": 1.0}}], "controls": {"thrust": {"max_N": 5e3}}},
      "controls.thrust.rate_max_N_s"),
@@ -508,7 +512,9 @@ def test_planing_planes_and_its_status_is_earned():
     """planing.toml touches the wall (planned and replayed) and its status is what the replay
     earns; the replay error is not open-loop growth (docs/manoeuvres.md: measured 9.8 mm
     planned / 0.79 mm replayed, replay 0.49 m off, growth -0.69 /s, status unverified)."""
-    spec, res, ver, _ = _run("planing")
+    spec = replace(load_spec(EXAMPLES / "planing.toml"), mesh="segments")  # the coarse mesh
+    res = plan(spec)
+    ver = verify_dive(res)
     a = assess_manoeuvre(res, ver)
     assert res.solver_status == "converged", res.status
     _check_end(spec, res)
@@ -522,6 +528,32 @@ def test_planing_planes_and_its_status_is_earned():
     if not ok:
         assert a.status == "unverified" and "replay misses" in a.reason
         assert a.exit_code == 1
+
+
+@pytest.mark.slow
+def test_auto_mesh_refines_to_its_tolerance():
+    """mesh = 'auto': the 'segments' stages, then the hp-adaptive mesh from the fine stage until
+    every segment's error estimate is within the tolerance (5 m dive, tolerance 1e-3: measured
+    4 meshes, t_f 1.69386 s against 1.69804 s on the fixed 8 x 5 mesh, the bang-bang rates
+    resolved better). Earned: mesh tolerance met, replay and constraints verified."""
+    d = {"name": "auto5", "start": {"depth": 10.0, "speed": 85.0}, "tolerance": 1e-3,
+         "phase": [{"end": {"depth": 5.0, "path_angle_deg": 0.0, "pitch_deg": 0.0,
+                            "omega_degps": 0.0, "delta_N_deg": "trim", "delta_F_deg": "trim"}}]}
+    seg = plan(spec_from_dict(d))
+    res = plan(spec_from_dict(d | {"mesh": "auto"}))
+    assert len(res.stages) == 3 and res.solver_status == "converged"
+    last = res.stages[-1]
+    assert len(last.mesh_history) >= 2  # it refined
+    assert last.mesh_history[-1].max_error <= 1e-3 < last.mesh_history[0].max_error
+    assert res.nodes_used[-1] == sum(last.mesh.nodes)
+    # the fixed mesh's optimum is feasible for the finer mesh up to its discretisation: the
+    # refined minimum time is not longer, and close
+    assert float(last.tf) <= float(seg.solution.tf) + 1e-6
+    assert float(last.tf) == pytest.approx(float(seg.solution.tf), rel=5e-3)
+    assert res.constraint_violation_max() <= 0.01
+    assert assess_manoeuvre(res, verify_dive(res)).status == "optimal"
+    stages = res.summary()["stages"]
+    assert stages[-1]["segments"] == last.mesh.n_segments and stages[-1]["success"]
 
 
 def _fixed_time_dive(tf, objective="min_effort"):

@@ -303,9 +303,11 @@ class ManoeuvreSpec:
     """A whole manoeuvre. ``base`` carries the start (``y0``, ``speed``), the vehicle and the
     solver settings (``nodes``, ``samples``, ``contact_width``, ``cavity``, ``ipopt``,
     ``acceptance``) as a DiveConfig in the rate formulation; ``mesh`` is "paper" (one global
-    segment of ``nodes[k]`` per phase and stage) or "segments" (``nodes[0]`` global, then
+    segment of ``nodes[k]`` per phase and stage), "segments" (``nodes[0]`` global, then
     ``fine_segments`` x 5 nodes per phase with the bounds also at points inside every
-    segment, library.BOUND_POINTS)."""
+    segment, library.BOUND_POINTS) or "auto" (one phase only: the "segments" stages, then the
+    hp-adaptive mesh of supercav.tdgpm.adaptive from the fine stage, to ``tolerance`` in at
+    most ``mesh_iterations`` solves)."""
 
     name: str
     phases: tuple[PhaseSpec, ...]
@@ -318,6 +320,8 @@ class ManoeuvreSpec:
     regularization: float = 0.0
     mesh: str = "segments"
     fine_segments: int = 8
+    tolerance: float = 5e-3  # mesh = "auto": the adaptive mesh's relative error per segment
+    mesh_iterations: int = 15  # mesh = "auto": at most this many adaptive solves
     thrust: ThrustControl | None = None  # None: the paper's constant trim thrust
     start: StartState | None = None  # None: level trim flight at base.y0, base.speed
 
@@ -326,7 +330,13 @@ class ManoeuvreSpec:
         if not self.phases:
             raise ValueError("phase: at least one [[phase]] is needed")
         V.choice(self.objective, "objective", OBJECTIVES)
-        V.choice(self.mesh, "mesh", ("paper", "segments"))
+        V.choice(self.mesh, "mesh", ("paper", "segments", "auto"))
+        object.__setattr__(self, "tolerance",
+                           V.real(self.tolerance, "tolerance", 1e-6, 0.1, ""))
+        V.integer(self.mesh_iterations, "mesh_iterations", 1, 40)
+        if self.mesh == "auto" and len(self.phases) > 1:
+            raise ValueError(f"mesh = 'auto' needs one phase (the adaptive mesh is single-phase), "
+                             f"got {len(self.phases)}; use mesh = 'segments'")
         tw = V.real(self.time_weight, "time_weight", 0.0, 1.0e6, "")
         ew = V.real(self.effort_weight, "effort_weight", 0.0, 1.0e6, "")
         if self.objective == "min_time":
@@ -399,7 +409,8 @@ class ManoeuvreSpec:
 _PHASE_KEYS = ("end", "bounds", "path", "duration_min_s")
 _PATH_KEYS = ("floor", "ceiling", "h0_max", "h0_min", "contact_limit", "planing_wall")
 _TOP_KEYS = ("name", "objective", "time_weight", "effort_weight", "regularization", "mesh",
-             "fine_segments", "vehicle", "start", "solver", "phase", "controls")
+             "fine_segments", "tolerance", "mesh_iterations", "vehicle", "start", "solver",
+             "phase", "controls")
 
 
 def _phase_from_dict(data: Any, k: int, base_bounds: DiveBounds) -> PhaseSpec:
@@ -509,7 +520,9 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
                          effort_weight=data.get("effort_weight", 0.0),
                          regularization=data.get("regularization", 0.0),
                          mesh=data.get("mesh", "segments"),
-                         fine_segments=data.get("fine_segments", 8), thrust=thrust,
+                         fine_segments=data.get("fine_segments", 8),
+                         tolerance=data.get("tolerance", 5e-3),
+                         mesh_iterations=data.get("mesh_iterations", 15), thrust=thrust,
                          start=start_state)
 
 

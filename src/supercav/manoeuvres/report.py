@@ -61,12 +61,24 @@ def _stage_nodes(result: Any, k: int) -> int:
     return int(nodes[min(k, len(nodes) - 1)])
 
 
+def _stage_label(result: Any, k: int) -> str:
+    """How a reason names stage k: its node count (a manoeuvre's ``nodes_used``, else the
+    config's), the adaptive-mesh stage with its mesh count, or the warm-up solve."""
+    stage = result.stages[k]
+    if getattr(result, "warmup", None) is stage:
+        return "the quasi-steady warm-up solve"
+    used = getattr(result, "nodes_used", None)
+    n = int(used[k]) if used else _stage_nodes(result, k)
+    if getattr(stage, "mesh_history", ()):
+        return f"the adaptive-mesh stage ({n} nodes after {len(stage.mesh_history)} meshes)"
+    return f"stage N = {n}"
+
+
 def _failure_reason(result: Any) -> str:
     k = result.failed_stage
     k = len(result.stages) - 1 if k is None else k
     stage = result.stages[k]
-    label = ("the quasi-steady warm-up solve" if getattr(result, "warmup", None) is stage
-             else f"stage N = {_stage_nodes(result, k)}")
+    label = _stage_label(result, k)
     status = str(stage.status)
     if status == "Maximum_WallTime_Exceeded":
         limit = dict(result.config.ipopt_options).get("ipopt.max_wall_time")

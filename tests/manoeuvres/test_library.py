@@ -509,9 +509,11 @@ def test_no_contact_never_touches_the_wall():
 
 @pytest.mark.slow
 def test_planing_planes_and_its_status_is_earned():
-    """planing.toml touches the wall (planned and replayed) and its status is what the replay
-    earns; the replay error is not open-loop growth (docs/manoeuvres.md: measured 9.8 mm
-    planned / 0.79 mm replayed, replay 0.49 m off, growth -0.69 /s, status unverified)."""
+    """planing.toml on the fixed (coarse) 8 x 5 mesh instead of its adaptive one: it touches the
+    wall (planned and replayed) and its status is what the replay earns; the replay error is
+    not open-loop growth (docs/manoeuvres.md: measured 9.8 mm planned / 0.79 mm replayed, replay
+    0.49 m off, growth -0.69 /s, status unverified; on the shipped mesh = 'auto', ~10 min of
+    CPU, it is optimal, 14.9 mm off)."""
     spec = replace(load_spec(EXAMPLES / "planing.toml"), mesh="segments")  # the coarse mesh
     res = plan(spec)
     ver = verify_dive(res)

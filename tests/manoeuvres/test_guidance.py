@@ -370,6 +370,44 @@ def test_model_correction_shrink_by_confidence():
     assert 0.85 < bs[1] / b[1] < 1.0  # more confident: closer to the estimate
 
 
+def test_model_correction_telescoped_variance_against_monte_carlo():
+    """The one-period prediction error of a plan started from a noisy measurement carries that
+    measurement's error with a minus sign and the next one's with a plus sign: the samples'
+    noise telescopes (e_k - e_{k-1}) / T. Monte Carlo over 400 seeded runs of 40 samples (a
+    constant true error rate, bias-only fit, forgetting 0.9): the spread of the fitted bias is
+    about (1 - lam) of the independent-noise variance the fit's covariance gives (n^2 P), and
+    the telescoped variance (n^2 P / n_eff, n_eff = min(samples, 1 / (1 - lam))) lies within
+    3x of it and not below it, where the independent one overstates it more than 5x."""
+    from supercav.manoeuvres.guidance import _ModelCorrection
+
+    T, sigma, truth = 0.05, 0.01 * _DEG, np.array([0.0, -0.004, 0.0])
+    n = np.sqrt(2.0) * sigma / T  # one sample's noise (a difference of two measurements)
+    noise_rate = np.array([1e-3, n, 1e-3])
+    rng = np.random.default_rng(11)
+    est, var_ind = [], None
+    for _ in range(400):
+        c = _ModelCorrection("bias", 0.9, _DEG, outlier_sigma=None, noise_rate=noise_rate)
+        e = rng.standard_normal(41) * sigma
+        for k in range(1, 41):
+            err = truth.copy()
+            err[1] += (e[k] - e[k - 1]) / T
+            c.update(0.0, err, [0.0, 0.0, 0.0])
+        est.append(c.theta[0, 1])
+        var_ind = c.P[1][0, 0] * n ** 2
+    emp = float(np.var(est))
+    tele = var_ind / min(c.samples, 1.0 / (1.0 - c.lam))
+    assert np.mean(est) == pytest.approx(truth[1], abs=3 * np.sqrt(emp / 400) + 1e-12)
+    assert emp <= tele <= 3.0 * emp
+    assert var_ind > 5.0 * emp
+    # the shrink factors follow: the telescoped one is closer to 1
+    b_ind = c.coefficients(True)[0][1] / c.theta[0, 1]
+    b_tel = c.coefficients("telescoped")[0][1] / c.theta[0, 1]
+    s2 = c.PRIOR[1] ** 2
+    assert b_ind == pytest.approx(s2 / (s2 + var_ind), rel=1e-9)
+    assert b_tel == pytest.approx(s2 / (s2 + tele), rel=1e-9)
+    assert b_ind < b_tel < 1.0
+
+
 def test_state_filter_gain_and_noise_reduction():
     """The loop's scalar Kalman filters: without measurement noise the estimate is the
     measurement; with noise r and process noise q per period the gain converges to the

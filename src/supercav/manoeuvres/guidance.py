@@ -31,12 +31,14 @@ manoeuvre from there and applies the new plan's deflections until the next perio
   measurement noise the planner gets each coefficient shrunk by its confidence
   (``correction_shrink``: a minimum-time planner exploits a noisy point estimate).
 - **A failed solve** (IPOPT not converged, or an exception) does not stop the loop: it is
-  retried as a continuation in the parameters from the previous plan's prediction of now to
-  the measured state (``retry = "continuation"``; a failed pre-launch plan likewise from the
-  nominal start); if that fails too the step is counted as failed, the previous plan keeps
-  being applied (shifted; after its end, the trim deflections are held) and the next step
-  re-solves from the last converged solution (a retry with the model correction off, from a
-  cold start, or none are options: ``retry``).
+  retried in stages from the previous plan's prediction of now and the correction that plan
+  was made with, to the measured state with that lagged correction, then with half and all of
+  the new correction; the last converged stage from the measured state is flown (``retry =
+  "staged"``; a failed pre-launch plan is continued from the nominal start); if none converges
+  the step is counted as failed, the previous plan keeps being applied (shifted; after its end,
+  the trim deflections are held) and the next step re-solves from the last converged solution
+  (a continuation in all the parameters, a retry with the model correction off, from a cold
+  start, or none are options: ``retry``).
 
 The plant is ``flight.simulate`` with the EXACT contact model and a vehicle whose parameters
 differ from the planner's (:class:`GuidanceConfig`: mass, inertia, cavitation number, cavitator
@@ -222,13 +224,16 @@ class GuidanceConfig:
     # violation at most ipopt_tol (None: off)
     acceptable_tol: float | None = None
     acceptable_iter: int = 1
-    # a failed in-flight attempt: "continuation" (default) re-solves as a continuation in the
-    # parameters from the previous plan's own prediction of now (where the shifted plan is
-    # nearly optimal) to the measured state, in retry_continuation steps; "none" holds the
-    # previous plan; "uncorrected" retries once warm from the shift with the model correction
-    # off, "cold" from a cold start (measured, docs/guidance.md: flying an uncorrected plan in
-    # the mismatched plant spoils the state). When the retry fails too, the previous plan is held
-    retry: str = "continuation"
+    # a failed in-flight attempt: "staged" (default) re-solves from the previous plan's own
+    # prediction of now with the correction that plan was made with (where the shifted plan is
+    # nearly optimal), then at the measured state with that lagged correction, with half and
+    # with all of the new correction, and flies the last of the measured-state stages that
+    # converged; "continuation" re-solves as a continuation in all the parameters from that
+    # prediction to the measured state, in retry_continuation steps; "none" holds the previous
+    # plan; "uncorrected" retries once warm from the shift with the model correction off, "cold"
+    # from a cold start (measured, docs/guidance.md: flying an uncorrected plan in the
+    # mismatched plant spoils the state). When the retry fails too, the previous plan is held
+    retry: str = "staged"
     # J = t_f + rate_weight x integral of the squared normalised deflection rates (0: none)
     rate_weight: float = 0.0
     # the planner uses the model correction shrunk by its confidence (b * s^2 / (s^2 + var),
@@ -237,6 +242,10 @@ class GuidanceConfig:
     correction_shrink: bool = True
     # steps of the in-flight continuation retry (retry = "continuation")
     retry_continuation: int = 2
+    # the shrink's variance divided by the effective number of samples, min(samples,
+    # 1 / (1 - correction_forgetting)): the measurement noise of consecutive one-period
+    # prediction errors telescopes (docs/guidance.md "Planning on a confident correction")
+    shrink_telescoped: bool = True
 
     def __post_init__(self):
         _finite(self.period, "period", 0.005, 1.0)
@@ -319,12 +328,15 @@ class GuidanceConfig:
             raise ValueError(f"acceptable_iter: must be an integer in [1, 100], "
                              f"got {self.acceptable_iter!r}")
         _finite(self.rate_weight, "rate_weight", 0.0, 1.0)
+        if not isinstance(self.shrink_telescoped, bool):
+            raise ValueError(f"shrink_telescoped: must be true or false, "
+                             f"got {self.shrink_telescoped!r}")
         if not isinstance(self.correction_shrink, bool):
             raise ValueError(f"correction_shrink: must be true or false, "
                              f"got {self.correction_shrink!r}")
-        if self.retry not in ("uncorrected", "cold", "none", "continuation"):
-            raise ValueError(f"retry: must be 'uncorrected', 'cold', 'continuation' or "
-                             f"'none', got {self.retry!r}")
+        if self.retry not in ("uncorrected", "cold", "none", "continuation", "staged"):
+            raise ValueError(f"retry: must be 'uncorrected', 'cold', 'continuation', 'staged' "
+                             f"or 'none', got {self.retry!r}")
         if isinstance(self.retry_continuation, bool) or \
                 not isinstance(self.retry_continuation, int) or \
                 not 1 <= self.retry_continuation <= 20:
@@ -623,6 +635,33 @@ class RecedingHorizon:
             out.append(f"{k}/{steps} {sol.status}")
         return sol, ", ".join(out), its
 
+    def staged(self, plist, guess, cpu_end: float | None = None):
+        """Solve at each parameter mapping of ``plist`` in turn, each from the last solution
+        (the first from ``guess``); stops at the first failure. Returns (the solutions, a note
+        when the CPU budget ended it, the total IPOPT iterations). ``cpu_end`` as in
+        :meth:`continuation`."""
+        limits = dict(getattr(self, "_limits", None) or {})
+        sols, its, note, g = [], 0, "", guess
+        for pk in plist:
+            if cpu_end is not None:
+                left = math.floor((cpu_end - time.process_time()) * 100) / 100
+                if left < 0.02:
+                    note = "; step CPU budget spent"
+                    break
+                cap = limits.get("ipopt.max_cpu_time")
+                self._limits = {**limits, "ipopt.max_cpu_time":
+                                left if cap is None else min(left, cap)}
+            try:
+                sol = self.solve(dict(pk), g)
+            finally:
+                self._limits = limits
+            sols.append(sol)
+            its += int(sol.iterations)
+            if not sol.success:
+                break
+            g = sol
+        return sols, note, its
+
     # the past as Chebyshev coefficients -------------------------------------------------
     def fit_points(self) -> np.ndarray:
         """Local times s in [-H, 0] at which the past is sampled for the fit."""
@@ -805,7 +844,7 @@ class _ModelCorrection:
         self.samples += 1
         return True
 
-    def coefficients(self, shrink: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    def coefficients(self, shrink: bool | str = False) -> tuple[np.ndarray, np.ndarray]:
         """(biases b (3), slopes a per rad of alpha (3)) for :meth:`RecedingHorizon.parameters`.
         ``shrink``: each coefficient times s^2 / (s^2 + var), s = PRIOR of its output, var its
         estimate's variance (one sample's noise variance from the configured measurement noise
@@ -814,6 +853,11 @@ class _ModelCorrection:
         if shrink and np.any(self.noise_rate > 0) and self.samples:
             s2 = self.noise_rate ** 2  # per output: one sample's noise variance
             var = np.stack([np.diag(self.P[z]) for z in range(3)], axis=1) * s2[None, :]
+            if shrink == "telescoped":
+                # the samples' noise telescopes (the error of one period's measurement enters
+                # that sample +, the next one -): over n_eff samples the estimate's variance
+                # is the independent-noise one / n_eff (docs/guidance.md)
+                var = var / max(1.0, min(float(self.samples), 1.0 / (1.0 - self.lam)))
             th = th * (self.PRIOR ** 2)[None, :] / ((self.PRIOR ** 2)[None, :] + var)
         b = th[0]
         a = th[1] / self.scale if self.mode == "affine" else np.zeros(3)
@@ -1005,6 +1049,17 @@ def _end_errors(x_end, u_end, target, rate_max: float = float("nan")) -> dict:
             "max_rate_degps": rate_max}
 
 
+def _state_key(k: str) -> bool:
+    """A horizon parameter of the state now or of the past (``x0_*``, ``c*_*``, the alpha
+    excess)."""
+    return k.startswith("x0_") or (k[0] == "c" and k[1].isdigit()) or k == "alpha_excess"
+
+
+def _correction_key(k: str) -> bool:
+    """A horizon parameter of the model correction (``bias_*``, ``slope_*``)."""
+    return k.startswith(("bias_", "slope_"))
+
+
 def _initial_state(dive: DiveConfig, trim_result, g: GuidanceConfig) -> np.ndarray:
     return np.array([0.0, dive.y0 - g.offset_depth_m, dive.speed + g.offset_speed_mps, 0.0,
                      float(getattr(trim_result, "pitch", 0.0)) + g.offset_pitch_deg * _DEG, 0.0])
@@ -1120,7 +1175,8 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                              * alpha_mean for k in ("bias_V", "bias_Theta", "bias_omega")])
             corr.update(alpha_mean, err, used)
         p = horizon.parameters(state8, horizon.fit_past(past),
-                               *corr.coefficients(g.correction_shrink))
+                               *corr.coefficients("telescoped" if g.correction_shrink and
+                                                  g.shrink_telescoped else g.correction_shrink))
         pred_state8 = None
         if pred_now is not None:
             pred_state8 = horizon.clip_state(np.concatenate([pred_now[:6], u_cmd]))
@@ -1158,6 +1214,34 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                     ok = bool(sol.success)
                     st = f"{st}; cold retry: {sol.status}"
                     its += int(sol.iterations)
+            elif not ok and retry == "staged" and pred_state8 is not None and plan_params:
+                # the staged retry (docs/guidance.md "When a solve fails"): from the applied
+                # plan's own prediction of now and the correction that plan was made with (where
+                # the shifted plan is nearly optimal), to the measured state with that
+                # correction, then to half and all of the new correction; the last converged
+                # stage from the MEASURED state is flown (a plan on a lagging correction)
+                p_pred = horizon.parameters(pred_state8, horizon.fit_past(
+                    past + (pred_state8[:6] - state8[:6])[None, :]))
+                is_state, is_corr = _state_key, _correction_key
+                p_old = {k: plan_params[k] if is_corr(k) else p[k] for k in p}
+                p_half = {k: 0.5 * (plan_params[k] + p[k]) if is_corr(k) else p[k] for k in p}
+                stages = [({k: p_pred[k] if is_state(k) else p_old[k] for k in p}, "predicted"),
+                          (p_old, "measured, lagged correction"),
+                          (p_half, "measured, half the new correction"), (p, "measured")]
+                sols, st_c, its_c = horizon.staged([q for q, _ in stages], guess,
+                                                   None if g.max_step_cpu_s is None
+                                                   else cpu0 + g.max_step_cpu_s)
+                its += its_c
+                st = f"{st}; staged retry: " + ", ".join(
+                    f"{stages[i][1]} {s_.status}" for i, s_ in enumerate(sols)) + st_c
+                good = [i for i, s_ in enumerate(sols) if s_.success and i >= 1]
+                if good:  # the last stage from the measured state that converged
+                    i = good[-1]
+                    sol, ok, p_used = sols[i], True, stages[i][0]
+                    if i < len(stages) - 1:
+                        st = f"{st}; flown: {stages[i][1]}"
+                elif sols:
+                    sol = sols[-1]
             elif not ok and retry == "continuation" and pred_state8 is not None:
                 # a state jump: from the previous plan's own prediction of now (the measured
                 # past shifted to end there), where the shifted plan is nearly optimal, to the

@@ -219,12 +219,13 @@ def test_mismatch_case_reaches_the_end_state_near_the_plants_own_optimum(nominal
 @pytest.mark.parametrize("seed", [1, 2])
 def test_disturbance_and_noise_case(nominal20, seed):
     """Issue 9's second acceptance case: the mismatch case plus a 200 N upward pulse for 0.2 s
-    at 1.5 s and seeded measurement noise (seeds 1 and 2; seed 3 misses, docs/guidance.md,
-    "Disturbance and noise"). Asserted: no exception, the loop flies to an end, every
-    failed step is recorded with the action taken, the same seed gives the same noise (first
-    measured state), "reached" only within the tolerances, and issue 9's end thresholds (0.1 m,
-    0.2 deg, deflections at trim within 0.05 deg). The time is not asserted: the noisy runs
-    take 1.18-1.23 x the plant's own optimum (docs/guidance.md, "Disturbance and noise")."""
+    at 1.5 s and seeded measurement noise (seeds 1 and 2; of seeds 1-6 with one BLAS thread,
+    3, 5 and 6 miss, docs/guidance.md, "Results"). Asserted: no exception, the loop flies to an
+    end, every failed step is recorded with the action taken, the same seed gives the same
+    noise (first measured state), "reached" only within the tolerances, and issue 9's end
+    thresholds (0.1 m, 0.2 deg, deflections at trim within 0.05 deg). The time is not
+    asserted: the noisy runs take 1.18-1.23 x the plant's own optimum (docs/guidance.md,
+    "Results")."""
     dive, nom = nominal20
     g = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3,
                        disturbances=(ForcePulse(1.5, 0.2, 200.0),), noise_depth_m=0.001,

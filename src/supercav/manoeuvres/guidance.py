@@ -31,14 +31,12 @@ manoeuvre from there and applies the new plan's deflections until the next perio
   measurement noise the planner gets each coefficient shrunk by its confidence
   (``correction_shrink``: a minimum-time planner exploits a noisy point estimate).
 - **A failed solve** (IPOPT not converged, or an exception) does not stop the loop: it is
-  retried in stages from the previous plan's prediction of now and the correction that plan
-  was made with, to the measured state with that lagged correction, then with half and all of
-  the new correction; the last converged stage from the measured state is flown (``retry =
-  "staged"``; a failed pre-launch plan is continued from the nominal start); if none converges
-  the step is counted as failed, the previous plan keeps being applied (shifted; after its end,
-  the trim deflections are held) and the next step re-solves from the last converged solution
-  (a continuation in all the parameters, a retry with the model correction off, from a cold
-  start, or none are options: ``retry``).
+  retried as a continuation in the parameters from the previous plan's prediction of now to
+  the measured state (``retry = "continuation"``; a failed pre-launch plan likewise from the
+  nominal start); if that fails too the step is counted as failed, the previous plan keeps
+  being applied (shifted; after its end, the trim deflections are held) and the next step
+  re-solves from the last converged solution (a staged retry with a lagged correction, a retry
+  with the model correction off, from a cold start, or none are options: ``retry``).
 
 The plant is ``flight.simulate`` with the EXACT contact model and a vehicle whose parameters
 differ from the planner's (:class:`GuidanceConfig`: mass, inertia, cavitation number, cavitator
@@ -224,16 +222,17 @@ class GuidanceConfig:
     # violation at most ipopt_tol (None: off)
     acceptable_tol: float | None = None
     acceptable_iter: int = 1
-    # a failed in-flight attempt: "staged" (default) re-solves from the previous plan's own
-    # prediction of now with the correction that plan was made with (where the shifted plan is
-    # nearly optimal), then at the measured state with that lagged correction, with half and
-    # with all of the new correction, and flies the last of the measured-state stages that
-    # converged; "continuation" re-solves as a continuation in all the parameters from that
-    # prediction to the measured state, in retry_continuation steps; "none" holds the previous
+    # a failed in-flight attempt: "continuation" (default) re-solves as a continuation in all
+    # the parameters from the previous plan's own prediction of now (where the shifted plan is
+    # nearly optimal) to the measured state, in retry_continuation steps; "staged" re-solves
+    # from that prediction with the correction that plan was made with, then at the measured
+    # state with that lagged correction, with half and with all of the new correction, and
+    # flies the last of the measured-state stages that converged (measured, not the default:
+    # docs/guidance.md "When a solve fails"); "none" holds the previous
     # plan; "uncorrected" retries once warm from the shift with the model correction off, "cold"
     # from a cold start (measured, docs/guidance.md: flying an uncorrected plan in the
     # mismatched plant spoils the state). When the retry fails too, the previous plan is held
-    retry: str = "staged"
+    retry: str = "continuation"
     # J = t_f + rate_weight x integral of the squared normalised deflection rates (0: none)
     rate_weight: float = 0.0
     # the planner uses the model correction shrunk by its confidence (b * s^2 / (s^2 + var),
@@ -244,8 +243,9 @@ class GuidanceConfig:
     retry_continuation: int = 2
     # the shrink's variance divided by the effective number of samples, min(samples,
     # 1 / (1 - correction_forgetting)): the measurement noise of consecutive one-period
-    # prediction errors telescopes (docs/guidance.md "Planning on a confident correction")
-    shrink_telescoped: bool = True
+    # prediction errors telescopes (measured, not the default: docs/guidance.md "Planning on a
+    # confident correction")
+    shrink_telescoped: bool = False
 
     def __post_init__(self):
         _finite(self.period, "period", 0.005, 1.0)

@@ -257,6 +257,41 @@ def test_disturbance_and_noise_case(nominal20, seed):
     assert s["deflection_error_deg"] < 0.05
 
 
+@pytest.mark.slow
+def test_staged_retry_flies_plans_from_the_measured_state(nominal20):
+    """retry = "staged" (docs/guidance.md, "When a solve fails") on the acceptance case with the
+    200 N pulse, no noise: a failed step is re-solved from the plan's own prediction with the
+    lagged correction, then from the measured state; a flown staged plan starts at the
+    measured state (not at the prediction) and its correction lies between the lagged one and
+    the new one; a failed staged retry holds the previous plan. The end state is not asserted:
+    with one BLAS thread this case ends 0.11 mm / -0.041 deg off, with two 0.26 m off
+    (docs/guidance.md: the staged retry is an option, not the default)."""
+    dive, nom = nominal20
+    g = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3, retry="staged",
+                       disturbances=(ForcePulse(1.5, 0.2, 200.0),))
+    rec: list = []
+    r = run_guidance(dive, g, nominal=nom, record=rec)
+    s = r.summary()
+    staged = [(k, st) for k, st in enumerate(r.steps) if "staged retry" in st.status]
+    assert staged  # some steps failed and were retried
+    for k, st in staged:
+        if not st.success:
+            assert st.action == "held previous plan"
+            continue
+        sol, meas = rec[k]["solution"], rec[k]["x_meas"]
+        x0 = np.asarray(sol.initial_state, dtype=float)
+        assert x0[1] == pytest.approx(meas[1], abs=1e-9)  # depth: the measured state
+        assert x0[4] == pytest.approx(meas[4], abs=1e-9)  # pitch
+        new = rec[k]["parameters"]
+        # the correction the flown plan before it was solved with (the lagged one)
+        prev = next(rec[j]["solution"] for j in range(k - 1, -1, -1) if r.steps[j].success)
+        used = sol._extra["parameters"]
+        for key in ("bias_omega", "slope_omega"):
+            lo, hi = sorted((prev._extra["parameters"][key], new[key]))
+            assert lo - 1e-12 <= used[key] <= hi + 1e-12
+    assert s["status"] in ("reached", "missed") and r.t[-1] == pytest.approx(s["final_time_s"])
+
+
 def test_model_correction_recovers_an_affine_error():
     """The recursive least squares of the loop's model correction, fed the prediction errors
     of an exactly affine model error z' = b + a alpha_F, recovers b and a."""

@@ -219,12 +219,13 @@ def test_mismatch_case_reaches_the_end_state_near_the_plants_own_optimum(nominal
 @pytest.mark.parametrize("seed", [1, 2])
 def test_disturbance_and_noise_case(nominal20, seed):
     """Issue 9's second acceptance case: the mismatch case plus a 200 N upward pulse for 0.2 s
-    at 1.5 s and seeded measurement noise (seeds 1 and 2; seed 3 misses, docs/guidance.md,
-    "Disturbance and noise"). Asserted: no exception, the loop flies to an end, every
-    failed step is recorded with the action taken, the same seed gives the same noise (first
-    measured state), "reached" only within the tolerances, and issue 9's end thresholds (0.1 m,
-    0.2 deg, deflections at trim within 0.05 deg). The time is not asserted: the noisy runs
-    take 1.18-1.23 x the plant's own optimum (docs/guidance.md, "Disturbance and noise")."""
+    at 1.5 s and seeded measurement noise (seeds 1 and 2; of seeds 1-6 with one BLAS thread,
+    3, 5 and 6 miss, docs/guidance.md, "Results"). Asserted: no exception, the loop flies to an
+    end, every failed step is recorded with the action taken, the same seed gives the same
+    noise (first measured state), "reached" only within the tolerances, and issue 9's end
+    thresholds (0.1 m, 0.2 deg, deflections at trim within 0.05 deg). The time is not
+    asserted: the noisy runs take 1.18-1.23 x the plant's own optimum (docs/guidance.md,
+    "Results")."""
     dive, nom = nominal20
     g = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3,
                        disturbances=(ForcePulse(1.5, 0.2, 200.0),), noise_depth_m=0.001,
@@ -254,6 +255,41 @@ def test_disturbance_and_noise_case(nominal20, seed):
     assert abs(s["depth_error_m"]) < 0.1
     assert abs(s["pitch_error_deg"]) < 0.2
     assert s["deflection_error_deg"] < 0.05
+
+
+@pytest.mark.slow
+def test_staged_retry_flies_plans_from_the_measured_state(nominal20):
+    """retry = "staged" (docs/guidance.md, "When a solve fails") on the acceptance case with the
+    200 N pulse, no noise: a failed step is re-solved from the plan's own prediction with the
+    lagged correction, then from the measured state; a flown staged plan starts at the
+    measured state (not at the prediction) and its correction lies between the lagged one and
+    the new one; a failed staged retry holds the previous plan. The end state is not asserted:
+    with one BLAS thread this case ends 0.11 mm / -0.041 deg off, with two 0.26 m off
+    (docs/guidance.md: the staged retry is an option, not the default)."""
+    dive, nom = nominal20
+    g = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3, retry="staged",
+                       disturbances=(ForcePulse(1.5, 0.2, 200.0),))
+    rec: list = []
+    r = run_guidance(dive, g, nominal=nom, record=rec)
+    s = r.summary()
+    staged = [(k, st) for k, st in enumerate(r.steps) if "staged retry" in st.status]
+    assert staged  # some steps failed and were retried
+    for k, st in staged:
+        if not st.success:
+            assert st.action == "held previous plan"
+            continue
+        sol, meas = rec[k]["solution"], rec[k]["x_meas"]
+        x0 = np.asarray(sol.initial_state, dtype=float)
+        assert x0[1] == pytest.approx(meas[1], abs=1e-9)  # depth: the measured state
+        assert x0[4] == pytest.approx(meas[4], abs=1e-9)  # pitch
+        new = rec[k]["parameters"]
+        # the correction the flown plan before it was solved with (the lagged one)
+        prev = next(rec[j]["solution"] for j in range(k - 1, -1, -1) if r.steps[j].success)
+        used = sol._extra["parameters"]
+        for key in ("bias_omega", "slope_omega"):
+            lo, hi = sorted((prev._extra["parameters"][key], new[key]))
+            assert lo - 1e-12 <= used[key] <= hi + 1e-12
+    assert s["status"] in ("reached", "missed") and r.t[-1] == pytest.approx(s["final_time_s"])
 
 
 def test_model_correction_recovers_an_affine_error():
@@ -368,6 +404,44 @@ def test_model_correction_shrink_by_confidence():
     b, _a = c.coefficients(False)
     bs, _as = c.coefficients(True)
     assert 0.85 < bs[1] / b[1] < 1.0  # more confident: closer to the estimate
+
+
+def test_model_correction_telescoped_variance_against_monte_carlo():
+    """The one-period prediction error of a plan started from a noisy measurement carries that
+    measurement's error with a minus sign and the next one's with a plus sign: the samples'
+    noise telescopes (e_k - e_{k-1}) / T. Monte Carlo over 400 seeded runs of 40 samples (a
+    constant true error rate, bias-only fit, forgetting 0.9): the spread of the fitted bias is
+    about (1 - lam) of the independent-noise variance the fit's covariance gives (n^2 P), and
+    the telescoped variance (n^2 P / n_eff, n_eff = min(samples, 1 / (1 - lam))) lies within
+    3x of it and not below it, where the independent one overstates it more than 5x."""
+    from supercav.manoeuvres.guidance import _ModelCorrection
+
+    T, sigma, truth = 0.05, 0.01 * _DEG, np.array([0.0, -0.004, 0.0])
+    n = np.sqrt(2.0) * sigma / T  # one sample's noise (a difference of two measurements)
+    noise_rate = np.array([1e-3, n, 1e-3])
+    rng = np.random.default_rng(11)
+    est, var_ind = [], None
+    for _ in range(400):
+        c = _ModelCorrection("bias", 0.9, _DEG, outlier_sigma=None, noise_rate=noise_rate)
+        e = rng.standard_normal(41) * sigma
+        for k in range(1, 41):
+            err = truth.copy()
+            err[1] += (e[k] - e[k - 1]) / T
+            c.update(0.0, err, [0.0, 0.0, 0.0])
+        est.append(c.theta[0, 1])
+        var_ind = c.P[1][0, 0] * n ** 2
+    emp = float(np.var(est))
+    tele = var_ind / min(c.samples, 1.0 / (1.0 - c.lam))
+    assert np.mean(est) == pytest.approx(truth[1], abs=3 * np.sqrt(emp / 400) + 1e-12)
+    assert emp <= tele <= 3.0 * emp
+    assert var_ind > 5.0 * emp
+    # the shrink factors follow: the telescoped one is closer to 1
+    b_ind = c.coefficients(True)[0][1] / c.theta[0, 1]
+    b_tel = c.coefficients("telescoped")[0][1] / c.theta[0, 1]
+    s2 = c.PRIOR[1] ** 2
+    assert b_ind == pytest.approx(s2 / (s2 + var_ind), rel=1e-9)
+    assert b_tel == pytest.approx(s2 / (s2 + tele), rel=1e-9)
+    assert b_ind < b_tel < 1.0
 
 
 def test_state_filter_gain_and_noise_reduction():

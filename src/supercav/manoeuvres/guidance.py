@@ -458,8 +458,7 @@ def _prelaunch_retry(horizon, p: dict, guess, sol, st: str, its: int):
     measured state and past; then ``PRELAUNCH_RETRIES`` from ``guess``. Returns (sol, ok,
     status, iterations)."""
     horizon.set_limits(None, 1000)
-    base = {**horizon.defaults, **{k: v for k, v in p.items() if k.startswith(("bias_",
-                                                                              "slope_"))}}
+    base = {**horizon.defaults, **{k: v for k, v in p.items() if _correction_key(k)}}
     cur, notes, its_c = horizon.continuation(base, p, guess, 2)
     its += its_c
     st = f"{st}; continuation from the nominal start: {notes}"
@@ -591,6 +590,23 @@ class RecedingHorizon:
         self.nodes = int(sum(self.mesh.nodes))
         self.max_degree = int(max(np.atleast_1d(self.mesh.nodes)))
 
+    def _solve_until(self, pk: dict, guess, cpu_end: float | None):
+        """One solve at ``pk`` from ``guess``; with ``cpu_end`` (the process time by which it
+        must end) capped at what is left, in whole 10 ms, and not started (None) with under
+        20 ms left."""
+        limits = dict(getattr(self, "_limits", None) or {})
+        if cpu_end is not None:
+            left = math.floor((cpu_end - time.process_time()) * 100) / 100
+            if left < 0.02:
+                return None
+            cap = limits.get("ipopt.max_cpu_time")
+            self._limits = {**limits, "ipopt.max_cpu_time":
+                            left if cap is None else min(left, cap)}
+        try:
+            return self.solve(pk, guess)
+        finally:
+            self._limits = limits
+
     def continuation(self, p_from: dict, p_to: dict, guess, steps: int,
                      cpu_end: float | None = None):
         """Solve at p_from from ``guess``, then at p_from + k/steps (p_to - p_from) for
@@ -599,22 +615,7 @@ class RecedingHorizon:
         process time by which the whole continuation must end (each solve is capped at what
         is left, in whole 10 ms; none is started with under 20 ms left)."""
         its, out = 0, []
-        limits = dict(getattr(self, "_limits", None) or {})
-
-        def run(pk, g):
-            if cpu_end is not None:
-                left = math.floor((cpu_end - time.process_time()) * 100) / 100
-                if left < 0.02:
-                    return None
-                cap = limits.get("ipopt.max_cpu_time")
-                self._limits = {**limits, "ipopt.max_cpu_time":
-                                left if cap is None else min(left, cap)}
-            try:
-                return self.solve(pk, g)
-            finally:
-                self._limits = limits
-
-        sol = run(dict(p_from), guess)
+        sol = self._solve_until(dict(p_from), guess, cpu_end)
         if sol is None:
             return None, "step CPU budget spent", 0
         its += int(sol.iterations)
@@ -625,7 +626,7 @@ class RecedingHorizon:
             lam = k / steps
             pk = {key: float(p_from[key]) + lam * (float(p_to[key]) - float(p_from[key]))
                   for key in p_to}
-            nxt = run(pk, sol)
+            nxt = self._solve_until(pk, sol, cpu_end)
             if nxt is None:
                 out.append("step CPU budget spent")
                 sol = dataclasses.replace(sol, success=False)
@@ -640,21 +641,12 @@ class RecedingHorizon:
         (the first from ``guess``); stops at the first failure. Returns (the solutions, a note
         when the CPU budget ended it, the total IPOPT iterations). ``cpu_end`` as in
         :meth:`continuation`."""
-        limits = dict(getattr(self, "_limits", None) or {})
         sols, its, note, g = [], 0, "", guess
         for pk in plist:
-            if cpu_end is not None:
-                left = math.floor((cpu_end - time.process_time()) * 100) / 100
-                if left < 0.02:
-                    note = "; step CPU budget spent"
-                    break
-                cap = limits.get("ipopt.max_cpu_time")
-                self._limits = {**limits, "ipopt.max_cpu_time":
-                                left if cap is None else min(left, cap)}
-            try:
-                sol = self.solve(dict(pk), g)
-            finally:
-                self._limits = limits
+            sol = self._solve_until(dict(pk), g, cpu_end)
+            if sol is None:
+                note = "; step CPU budget spent"
+                break
             sols.append(sol)
             its += int(sol.iterations)
             if not sol.success:
@@ -1050,9 +1042,16 @@ def _end_errors(x_end, u_end, target, rate_max: float = float("nan")) -> dict:
 
 
 def _state_key(k: str) -> bool:
-    """A horizon parameter of the state now or of the past (``x0_*``, ``c*_*``, the alpha
-    excess)."""
-    return k.startswith("x0_") or (k[0] == "c" and k[1].isdigit()) or k == "alpha_excess"
+    """A horizon parameter of the state now or of the past (``x0_*``, ``c*_*``)."""
+    return k.startswith("x0_") or (k[0] == "c" and k[1].isdigit())
+
+
+def _predicted_parameters(horizon, pred_state8, state8, past) -> dict:
+    """The horizon's parameters at the applied plan's own prediction of now (``pred_state8``):
+    the measured past shifted by the same amount to end there, no model correction (the
+    retries take theirs from the step's parameters)."""
+    return horizon.parameters(pred_state8, horizon.fit_past(
+        past + (pred_state8[:6] - state8[:6])[None, :]))
 
 
 def _correction_key(k: str) -> bool:
@@ -1220,12 +1219,12 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                 # the shifted plan is nearly optimal), to the measured state with that
                 # correction, then to half and all of the new correction; the last converged
                 # stage from the MEASURED state is flown (a plan on a lagging correction)
-                p_pred = horizon.parameters(pred_state8, horizon.fit_past(
-                    past + (pred_state8[:6] - state8[:6])[None, :]))
-                is_state, is_corr = _state_key, _correction_key
+                p_pred = _predicted_parameters(horizon, pred_state8, state8, past)
+                is_corr = _correction_key
                 p_old = {k: plan_params[k] if is_corr(k) else p[k] for k in p}
                 p_half = {k: 0.5 * (plan_params[k] + p[k]) if is_corr(k) else p[k] for k in p}
-                stages = [({k: p_pred[k] if is_state(k) else p_old[k] for k in p}, "predicted"),
+                stages = [({k: p_pred[k] if _state_key(k) or k == "alpha_excess" else p_old[k]
+                            for k in p}, "predicted"),
                           (p_old, "measured, lagged correction"),
                           (p_half, "measured, half the new correction"), (p, "measured")]
                 sols, st_c, its_c = horizon.staged([q for q, _ in stages], guess,
@@ -1247,10 +1246,8 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                 # past shifted to end there), where the shifted plan is nearly optimal, to the
                 # measured state in continuation steps
                 # (only its state and past: everything else, the correction included, is p's)
-                p_pred = horizon.parameters(pred_state8, horizon.fit_past(
-                    past + (pred_state8[:6] - state8[:6])[None, :]))
-                p_pred = {k: p_pred[k] if k.startswith("x0_") or (k[0] == "c" and k[1].isdigit())
-                          else p[k] for k in p}
+                p_pred = _predicted_parameters(horizon, pred_state8, state8, past)
+                p_pred = {k: p_pred[k] if _state_key(k) else p[k] for k in p}
                 sol_c, st_c, its_c = horizon.continuation(
                     p_pred, p, guess, g.retry_continuation,
                     None if g.max_step_cpu_s is None else cpu0 + g.max_step_cpu_s)

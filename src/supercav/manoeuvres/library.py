@@ -812,22 +812,23 @@ def plan(spec: ManoeuvreSpec, trim_result=None) -> ManoeuvreResult:
             break
         g = sol
     if spec.mesh == "auto" and stages[-1].success:
-        sol = _adaptive_stage(spec, problem, tr, stages[-1], options, pw)
+        sol = _adaptive_stage(spec, problem, pk, stages[-1], options, pw)
         stages.append(sol)
         used.append(int(sum(sol.mesh.nodes)))
     return ManoeuvreResult(spec=spec, trim=tr, stages=tuple(stages), nodes_used=tuple(used),
                            end_trims=te)
 
 
-def _adaptive_stage(spec: ManoeuvreSpec, problem, tr, fine, options, pointwise: bool):
+def _adaptive_stage(spec: ManoeuvreSpec, problem, parameters: dict, fine, options,
+                    pointwise: bool):
     """mesh = "auto": the hp-adaptive mesh (supercav.tdgpm.adaptive) from the fine stage's
-    mesh and solution, with the fine stage's between-node bounds (BOUND_POINTS, the control
+    mesh, solution and parameters, with its between-node bounds (BOUND_POINTS, the control
     bounds on the Bernstein coefficients, the path constraints at PATH_POINTS / BOUND_POINTS
     points), to ``spec.tolerance`` in at most ``spec.mesh_iterations`` solves. Its success
     needs IPOPT's convergence AND the mesh tolerance met (else Mesh_Tolerance_Not_Met)."""
     cfg = spec.base
     return solve(problem, mesh="auto", tolerance=spec.tolerance, guess=fine, options=options,
-                 parameters=dive_parameters(cfg, tr, 1), initial_mesh=fine.mesh,
+                 parameters=parameters, initial_mesh=fine.mesh,
                  bound_points=BOUND_POINTS, bound_controls=True,
                  bound_path=PATH_POINTS if pointwise else True,
                  max_iterations=spec.mesh_iterations, jit=True if cfg.jit else None)

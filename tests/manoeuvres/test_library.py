@@ -556,6 +556,13 @@ def test_auto_mesh_refines_to_its_tolerance():
     assert assess_manoeuvre(res, verify_dive(res)).status == "optimal"
     stages = res.summary()["stages"]
     assert stages[-1]["segments"] == last.mesh.n_segments and stages[-1]["success"]
+    # one mesh only: the tolerance is not met, and the status says so (not "IPOPT did not
+    # converge": IPOPT converged on that mesh)
+    one = plan(spec_from_dict(d | {"mesh": "auto", "mesh_iterations": 1}))
+    a1 = assess_manoeuvre(one)
+    assert one.stages[-1].status == "Mesh_Tolerance_Not_Met" and a1.status == "failed"
+    assert "did not meet its tolerance" in a1.reason and "IPOPT converged" in a1.reason
+    assert a1.exit_code == 1
 
 
 def _fixed_time_dive(tf, objective="min_effort"):

@@ -5,7 +5,8 @@ replay (``supercav.manoeuvres.verify``) meets the :class:`ReplayThresholds` (iss
 
 - "acceptable": IPOPT stopped at ``Solved_To_Acceptable_Level`` (replay within the thresholds);
 - "unverified": the solver converged but the replay was not run, failed, or misses a threshold;
-- "failed": IPOPT did not converge (including the wall-clock limit ``ipopt.max_wall_time``).
+- "failed": IPOPT did not converge (including the wall-clock limit ``ipopt.max_wall_time``),
+  or the adaptive mesh did not meet its tolerance.
 
 Only "optimal" has exit code 0; each status comes with one line saying why.
 """
@@ -85,6 +86,13 @@ def _failure_reason(result: Any) -> str:
         return (f"IPOPT reached the wall-clock limit ipopt.max_wall_time = {limit:g} s in "
                 f"{label} after {stage.iterations} iterations (raise it in [ipopt] or use a "
                 f"coarser mesh)")
+    history = getattr(stage, "mesh_history", ())
+    if status == "Mesh_Tolerance_Not_Met" and history:
+        h = history[-1]  # IPOPT converged on the last mesh; the mesh did not meet the tolerance
+        return (f"the adaptive mesh did not meet its tolerance in {label}: IPOPT converged on "
+                f"the last mesh, but its error estimate is {h.max_error:.2g} and its "
+                f"between-node violation {h.max_violation_rel:.2g} (relative; loosen the "
+                f"tolerance or allow more meshes)")
     retry = (" (and again with mu_strategy adaptive)"
              if k in getattr(result, "retried", ()) else "")
     return (f"IPOPT did not converge: {status} in {label} after {stage.iterations} "

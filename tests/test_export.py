@@ -120,7 +120,7 @@ def test_check_target(tmp_path):
     foreign = tmp_path / "foreign"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("mine")
-    with pytest.raises(ValueError, match="not a supercav output set"):
+    with pytest.raises(ValueError, match="not part of the supercav output set"):
         check_target(foreign)
     assert check_target(tmp_path / "a" / "b" / "new") == tmp_path / "a" / "b" / "new"
     assert (tmp_path / "a" / "b").is_dir() and not (tmp_path / "a" / "b" / "new").exists()

@@ -265,7 +265,8 @@ def test_driver_killed_and_resumed_gives_every_case_once(client, tmp_path, capsy
         assert (out / "results" / name).read_bytes() == data
     rows = {r["case_id"]: r for r in sweep.read_results(out).to_pylist()}
     bad = rows["c0012"]
-    assert bad["status"] == "failed" and "IPOPT" in bad["message"]
+    assert bad["status"] == "failed" and "refused before solving" in bad["message"]
+    assert "cannot be reached" in bad["message"]  # named before any solve (issue 18)
     assert bad["depth"] == 40.0 and math.isnan(bad["final_time_s"])
     assert all("IPOPT converged" in r["message"] for k, r in rows.items() if k != "c0012")
 

@@ -30,7 +30,9 @@ continue from its end (the handed-over buffer is copied, never modified).
 
 from __future__ import annotations
 
+import contextlib
 import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -40,6 +42,7 @@ from scipy.integrate import DOP853, RK23, RK45
 from scipy.optimize import brentq
 
 __all__ = [
+    "TimeLimitExceeded", "time_limit",
     "METHODS",
     "Delays",
     "InitialHistory",
@@ -501,6 +504,38 @@ def _event_meta(ev: Callable) -> tuple[bool, float]:
     return bool(getattr(ev, "terminal", False)), float(getattr(ev, "direction", 0.0))
 
 
+class TimeLimitExceeded(RuntimeError):
+    """A wall-clock limit set by :func:`time_limit` ran out inside :func:`solve_dde`."""
+
+
+_LIMITS: list[tuple[float, str]] = []  # (monotonic deadline, message), innermost last
+
+
+@contextlib.contextmanager
+def time_limit(seconds: float, what: str = "the integration", name: str = ""):
+    """Bound every :func:`solve_dde` call inside the ``with`` block by one wall-clock budget of
+    ``seconds``: past it the integrator raises :class:`TimeLimitExceeded` naming ``what`` and
+    the setting ``name`` (checked once per step, so a step in progress finishes first)."""
+    seconds = float(seconds)
+    if not seconds > 0:
+        raise ValueError(f"seconds: must be > 0, got {seconds}")
+    where = f" ({name})" if name else ""
+    _LIMITS.append((time.monotonic() + seconds,
+                    f"{what} exceeded its time limit of {seconds:g} s{where}"))
+    try:
+        yield
+    finally:
+        _LIMITS.pop()
+
+
+def _check_deadline() -> None:
+    if _LIMITS:
+        now = time.monotonic()
+        for deadline, message in _LIMITS:
+            if now > deadline:
+                raise TimeLimitExceeded(message)
+
+
 def solve_dde(
     fun: Callable[[float, np.ndarray, Callable], Any],
     t_span: tuple[float, float],
@@ -633,6 +668,7 @@ def solve_dde(
                 first = None if last_step is None else min(last_step, solver_max, t_stop - t)
                 solver = METHODS[method](f, t, y, t_stop, max_step=solver_max, rtol=rtol,
                                          atol=atol, first_step=first)
+            _check_deadline()
             msg = solver.step()
             if solver.status == "failed":
                 status, message = -1, f"integrator failed at t={solver.t:.6g}: {msg}"

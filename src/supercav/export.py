@@ -34,7 +34,8 @@ from typing import Any
 from .io import pid_alive as _pid_alive
 from .io import write_csv_atomic, write_json_atomic, write_text_atomic
 
-__all__ = ["check_target", "write_set", "read_set", "verify_set", "clean_stale", "sha256_file",
+__all__ = ["check_target", "foreign_entries", "OutputLock", "write_set", "read_set",
+           "verify_set", "clean_stale", "sha256_file",
            "is_good_set", "write_text_atomic", "write_json_atomic", "write_csv_atomic"]
 
 RESULT = "result.json"
@@ -78,20 +79,54 @@ def clean_stale(target: str | os.PathLike[str]) -> list[Path]:
     return removed
 
 
-def check_target(target: str | os.PathLike[str]) -> Path:
-    """Before any work: ``target`` can receive a set. Raises ValueError naming ``--out`` when it
-    is a file, a non-empty directory without a result.json (not a supercav set: its files would
-    be replaced), or its parent cannot be created or written. Creates the parent directories,
-    never ``target`` itself."""
+def foreign_entries(target: str | os.PathLike[str]) -> list[str]:
+    """The entries of an existing ``target`` folder that are not provably part of the supercav
+    set there: everything, if it has no result.json naming a ``run_id`` and the SHA-256 of its
+    files; else every name the record does not list, and every listed file whose content no
+    longer has the recorded hash (a user edited it). Sorted; [] for a set that is ours alone."""
     target = Path(target)
-    if target.exists() and not target.is_dir():
-        raise ValueError(f"--out must be a directory, {str(target)!r} is a file")
-    if target.is_dir():
-        names = sorted(p.name for p in target.iterdir())
-        if names and RESULT not in names:
-            raise ValueError(f"--out {str(target)!r} holds files that are not a supercav output "
-                             f"set (no {RESULT}; e.g. {names[0]!r}); the set replaces the whole "
-                             "directory: choose a new or empty one")
+    names = sorted(p.name for p in target.iterdir())
+    record = read_set(target)
+    if (not isinstance(record, dict) or not record.get("run_id")
+            or not isinstance(record.get("sha256"), dict)):
+        return names
+    listed = {str(k) for k in record["sha256"]} | {RESULT}
+    foreign = [n for n in names if n not in listed]
+    for name, digest in record["sha256"].items():
+        path = target / str(name)
+        if path.is_file() and not path.is_symlink():
+            if sha256_file(path) != digest:
+                foreign.append(f"{name} (changed since it was written)")
+        elif path.exists() or path.is_symlink():
+            foreign.append(str(name))
+    return sorted(foreign)
+
+
+def check_target(target: str | os.PathLike[str], *, force: bool = False,
+                 option: str = "--out") -> Path:
+    """Before any work: ``target`` can receive a set. Raises ValueError naming ``option`` when it
+    is a file, an existing folder holding anything that is not provably part of the supercav
+    set there (:func:`foreign_entries`; the set replaces the whole folder, so a user's file would
+    be lost) unless ``force``, or its parent cannot be created or written. Creates the parent
+    directories, never ``target`` itself."""
+    target = Path(target)
+    try:
+        exists = target.exists() or target.is_symlink()
+        if exists and (target.is_symlink() or not target.is_dir()):
+            raise ValueError(f"{option} must be a directory, {str(target)!r} is a "
+                             f"{'link' if target.is_symlink() else 'file'}")
+        if exists and not force:
+            foreign = foreign_entries(target)
+            if foreign:
+                more = f" and {len(foreign) - 1} more" if len(foreign) > 1 else ""
+                raise ValueError(
+                    f"{option} {str(target)!r} holds {foreign[0]!r}{more}, which is not part of "
+                    f"the supercav output set there (its {RESULT} lists every file of the set); "
+                    "the new set would replace the whole folder: move it away, choose another "
+                    f"{option}, or pass --force to replace the folder anyway")
+    except OSError as exc:
+        raise ValueError(f"{option} {str(target)!r} cannot be read: "
+                         f"{exc.strerror or exc}") from None
     parent = target.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
@@ -99,11 +134,55 @@ def check_target(target: str | os.PathLike[str]) -> Path:
                                  dir=parent)
         os.rmdir(probe)
     except OSError as exc:
-        raise ValueError(f"--out {str(target)!r} is not writable: cannot create files in "
+        raise ValueError(f"{option} {str(target)!r} is not writable: cannot create files in "
                          f"{str(parent)!r} ({exc.strerror or exc})") from None
     if target.is_dir() and not os.access(target, os.W_OK | os.X_OK):
-        raise ValueError(f"--out {str(target)!r} is not writable")
+        raise ValueError(f"{option} {str(target)!r} is not writable")
     return target
+
+
+class OutputLock:
+    """An exclusive lock on an output folder for the life of one run: a second run that asks for
+    the same folder gets ValueError naming the first one's pid. The lock is ``flock`` on
+    ``.<name>-supercav.lock`` beside the folder, so it ends with the process however it ends;
+    the small lock file stays."""
+
+    def __init__(self, target: str | os.PathLike[str], option: str = "--out") -> None:
+        import fcntl
+
+        target = Path(target)
+        self.path = target.parent / f".{target.name}-supercav.lock"
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise ValueError(f"{option} {str(target)!r} is not writable: cannot create "
+                             f"{str(self.path)!r} ({exc.strerror or exc})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            try:
+                other = os.read(fd, 32).decode("ascii", "replace").strip() or "unknown"
+            finally:
+                os.close(fd)
+            raise ValueError(f"{option} {str(target)!r} is in use by another supercav run "
+                             f"(pid {other}); wait for it to end or choose another "
+                             f"{option}") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self._fd = fd
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the last descriptor releases the flock
+            self._fd = None
+
+    def __enter__(self) -> OutputLock:
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        self.release()
+        return False
 
 
 def _exchange(a: Path, b: Path) -> bool:
@@ -138,15 +217,19 @@ def _fsync_dir(path: Path) -> None:
 
 
 def write_set(target: str | os.PathLike[str], files: Mapping[str, Callable[[Path], Any]],
-              record: dict[str, Any], *, critical: Callable[[], Any] | None = None
-              ) -> dict[str, Any]:
+              record: dict[str, Any], *, critical: Callable[[], Any] | None = None,
+              force: bool = False) -> dict[str, Any]:
     """Write ``files`` (name -> writer(path)) and ``record`` as ``result.json`` into ``target``
     as one atomic set. A writer that raises ValueError/FloatingPointError/OverflowError (e.g. a
     NaN iterate that cannot be plotted) leaves its file out, named in ``file_problems``; any
     other exception (an interrupt, a full disk) removes the temporary set and leaves ``target``
     as it was. ``critical`` is an optional context-manager factory held around the final
-    rename (the CLI defers SIGINT/SIGTERM there). Returns the record as written."""
+    rename (the CLI defers SIGINT/SIGTERM there). An existing ``target`` holding anything that
+    is not part of its supercav set is never replaced (ValueError, :func:`check_target`) unless
+    ``force``. Returns the record as written."""
     target = Path(target)
+    if target.exists() or target.is_symlink():
+        check_target(target, force=force)
     parent = target.parent
     parent.mkdir(parents=True, exist_ok=True)
     clean_stale(target)

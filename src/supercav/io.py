@@ -24,7 +24,8 @@ from glob import escape as glob_escape
 from pathlib import Path
 from typing import Any
 
-__all__ = ["write_text_atomic", "write_json_atomic", "write_csv_atomic"]
+__all__ = ["write_bytes_atomic", "save_figure_atomic", "write_text_atomic", "write_json_atomic",
+           "write_csv_atomic"]
 
 
 def pid_alive(pid: int) -> bool:
@@ -62,13 +63,12 @@ def _clean_stale(directory: Path, name: str) -> None:
             pass
 
 
-def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` atomically; return the destination as a Path.
-
-    Raises ValueError if ``text`` is not a str or the destination's directory does not exist.
-    """
-    if not isinstance(text, str):
-        raise ValueError(f"text must be a str, got {type(text).__name__}")
+def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically with the usual mode (0666 less the umask); return
+    the destination as a Path. Raises ValueError if the destination's directory does not
+    exist."""
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise ValueError(f"data must be bytes, got {type(data).__name__}")
     dest = Path(path)
     directory = dest.parent if str(dest.parent) else Path(".")
     if not directory.is_dir():
@@ -80,8 +80,8 @@ def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
         mask = os.umask(0o022)
         os.umask(mask)
         os.fchmod(fd, 0o666 & ~mask)  # the usual mode of a new file (mkstemp gives 0600)
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as handle:
-            handle.write(text)
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp_name, dest)
@@ -93,6 +93,24 @@ def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
             pass
         raise
     return dest
+
+
+def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically; return the destination as a Path.
+
+    Raises ValueError if ``text`` is not a str or the destination's directory does not exist.
+    """
+    if not isinstance(text, str):
+        raise ValueError(f"text must be a str, got {type(text).__name__}")
+    return write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def save_figure_atomic(path: str | os.PathLike[str], figure: Any, *, dpi: int = 120,
+                       fmt: str = "png") -> Path:
+    """Render a Matplotlib figure completely in memory, then write it atomically (usual mode)."""
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format=fmt, dpi=dpi)
+    return write_bytes_atomic(path, buffer.getvalue())
 
 
 def write_json_atomic(path: str | os.PathLike[str], obj: Any, *, indent: int | None = 2) -> Path:

@@ -441,6 +441,9 @@ def _solve_case(cache: dict[str, dict], case: dict) -> dict[str, Any]:
     """
     import numpy as np
 
+    from .dde import TimeLimitExceeded, time_limit
+    from .manoeuvres.checks import check_dive_physics
+    from .manoeuvres.config import check_trim
     from .manoeuvres.dive import DivePlanner
     from .manoeuvres.snapshot import transom_immersion
     from .manoeuvres.verify import verify_dive
@@ -460,6 +463,12 @@ def _solve_case(cache: dict[str, dict], case: dict) -> dict[str, Any]:
         return row
     row["trim_delta_N_deg"] = tr.delta_N / _DEG
     row["trim_delta_F_deg"] = tr.delta_F / _DEG
+    try:  # what `supercav dive` refuses up front is a row that says why, not a solve
+        check_dive_physics(cfg)
+        check_trim(cfg, tr)
+    except ValueError as exc:
+        row["message"] = f"refused before solving: {' '.join(str(exc).split())}"
+        return row
     result = planner.solve(depth=cfg.depth, speed=cfg.speed, bounds=cfg.bounds)
     stages = list(result.stages)
     row["iterations"] = int(sum(s.iterations for s in stages))
@@ -479,7 +488,13 @@ def _solve_case(cache: dict[str, dict], case: dict) -> dict[str, Any]:
         row["planed"] = bool(np.max(h) > 0.0)
         if case["verify"]:
             tic = time.perf_counter()
-            verification = verify_dive(result, local=False)
+            try:
+                with time_limit(cfg.acceptance.max_wall_s, "the replay check",
+                                "acceptance.max_wall_s"):
+                    verification = verify_dive(result, local=False)
+            except TimeLimitExceeded as exc:
+                row["status"], row["message"] = "unverified", str(exc)
+                return row
             row["verify_s"] = time.perf_counter() - tic
             row["depth_error_m"] = verification.depth_error_m
             row["pitch_error_deg"] = verification.pitch_error_deg

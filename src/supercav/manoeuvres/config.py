@@ -130,6 +130,11 @@ class ReplayThresholds:
                              doc="|theta_sim(tf) - theta(tf)|, replay pitch miss")
     speed_rel: float = _spec(0.005, "-", 0.0, 1.0, lo_open=True,
                              doc="|V_sim(tf) - V(tf)| / V(tf), relative replay speed miss")
+    # s: the replay of a 100 m dive takes ~20 s on the loaded 2-core machine; a replay that
+    # cannot finish (a given past that contradicts its own speed ran > 15 min) stops here
+    max_wall_s: float = _spec(300.0, "s", 0.0, 3600.0, lo_open=True,
+                              doc="wall-clock limit of the forward replay check; past it the "
+                                  "status is 'unverified' with the limit named")
 
     def __post_init__(self):
         for f in fields(self):
@@ -266,20 +271,63 @@ class DiveConfig:
 _FIELDS = {f.name: f for f in fields(DiveConfig)}
 
 
+# IPOPT options a file or a caller may set: numerical ones only (tolerances, limits, barrier,
+# line search, scaling, warm start, linear-solver numerics). Options that name a file to write
+# or read (output_file, option_file_name, the derivative-test and HSL library paths) and the
+# print options are refused: they write outside --out, read any file or flood the terminal
+# (print_level = 12 printed 54 MB for one small dive); print_level itself is accepted in 0-5,
+# IPOPT's iteration table, for anyone who wants to watch the solve.
+IPOPT_ALLOWED = frozenset("""
+    tol max_iter max_wall_time max_cpu_time dual_inf_tol constr_viol_tol compl_inf_tol
+    acceptable_tol acceptable_iter acceptable_dual_inf_tol acceptable_constr_viol_tol
+    acceptable_compl_inf_tol acceptable_obj_change_tol diverging_iterates_tol s_max
+    mu_strategy mu_oracle mu_init mu_min mu_max mu_target mu_linear_decrease_factor
+    mu_superlinear_decrease_power adaptive_mu_globalization barrier_tol_factor
+    bound_push bound_frac slack_bound_push slack_bound_frac bound_relax_factor
+    honor_original_bounds bound_mult_init_val bound_mult_init_method constr_mult_init_max
+    nlp_scaling_method nlp_scaling_max_gradient nlp_scaling_min_value obj_scaling_factor
+    hessian_approximation limited_memory_max_history limited_memory_update_type
+    hessian_constant jac_c_constant jac_d_constant fixed_variable_treatment
+    line_search_method alpha_for_y recalc_y recalc_y_feas_tol max_soc corrector_type
+    accept_every_trial_step accept_after_max_steps watchdog_shortened_iter_trigger
+    watchdog_trial_iter_max tiny_step_tol tiny_step_y_tol nu_init theta_max_fact
+    theta_min_fact kappa_d expect_infeasible_problem start_with_resto
+    required_infeasibility_reduction max_resto_iter evaluate_orig_obj_at_resto_trial
+    warm_start_init_point warm_start_bound_push warm_start_bound_frac
+    warm_start_slack_bound_push warm_start_slack_bound_frac warm_start_mult_bound_push
+    linear_solver mumps_pivtol mumps_pivtolmax mumps_mem_percent mumps_permuting_scaling
+    mumps_pivot_order mumps_scaling linear_system_scaling neg_curv_test_tol
+    perturb_always_cd max_hessian_perturbation min_hessian_perturbation print_level
+""".split())
+IPOPT_PRINT_LEVEL_MAX = 5
+
+
 def _ipopt_options(options: Any) -> tuple[tuple[str, Any], ...]:
     """Sorted (name, value) pairs with ``ipopt.max_wall_time`` defaulted to WALL_TIME_DEFAULT_S.
 
-    Names are strings, values strings or finite numbers (never booleans: IPOPT has none). Whether
-    IPOPT knows the name and type is checked by the CLI with a tiny solver build before solving.
+    Names are ``ipopt.NAME`` with NAME in IPOPT_ALLOWED (numerical options only), values strings
+    or finite numbers (never booleans: IPOPT has none). Whether IPOPT knows the value and type
+    is checked by the CLI with a tiny solver build before solving (check_ipopt_options).
     """
     items = dict(options.items() if isinstance(options, dict) else options)
     for k, v in items.items():
         if not isinstance(k, str) or not k:
             raise ValueError(f"ipopt option names must be strings, got {k!r}")
+        name = k.removeprefix("ipopt.")
+        if not k.startswith("ipopt.") or name not in IPOPT_ALLOWED:
+            raise ValueError(
+                f"ipopt.{name} is not an accepted IPOPT option: only numerical options are "
+                "(tolerances, iteration and time limits, barrier, line search, scaling, warm "
+                "start, linear solver; docs/config.md); options that write or read files or "
+                "print are refused")
         if isinstance(v, bool) or not isinstance(v, (str, int, float)):
-            raise ValueError(f"ipopt option {k} must be a string or a number, got {v!r}")
+            raise ValueError(f"ipopt.{name} must be a string or a number, got {v!r}")
         if isinstance(v, float) and not math.isfinite(v):
-            raise ValueError(f"ipopt option {k} must be finite, got {v!r}")
+            raise ValueError(f"ipopt.{name} must be finite, got {v!r}")
+        if name == "print_level" and not (isinstance(v, int)
+                                          and 0 <= v <= IPOPT_PRINT_LEVEL_MAX):
+            raise ValueError(f"ipopt.print_level must be an integer in "
+                             f"[0, {IPOPT_PRINT_LEVEL_MAX}], got {v!r}")
     items.setdefault("ipopt.max_wall_time", WALL_TIME_DEFAULT_S)
     return tuple(sorted(items.items()))
 

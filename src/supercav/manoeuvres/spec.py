@@ -514,7 +514,7 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
         if key != "thrust":
             raise ValueError(f"unknown key controls.{key} (allowed: thrust)")
     thrust = _thrust_from_dict(controls["thrust"]) if "thrust" in controls else None
-    return ManoeuvreSpec(name=nm, phases=ph, base=base,
+    spec = ManoeuvreSpec(name=nm, phases=ph, base=base,
                          objective=data.get("objective", "min_time"),
                          time_weight=data.get("time_weight", 1.0),
                          effort_weight=data.get("effort_weight", 0.0),
@@ -524,13 +524,20 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
                          tolerance=data.get("tolerance", 5e-3),
                          mesh_iterations=data.get("mesh_iterations", 15), thrust=thrust,
                          start=start_state)
+    from .checks import check_spec_physics
+
+    check_spec_physics(spec)  # what cannot be flown is refused before any solve
+    return spec
 
 
-def load_spec(path: str | Path) -> ManoeuvreSpec:
-    """Read a manoeuvre spec TOML file (see :func:`spec_from_dict`)."""
+def load_spec(path: str | Path, data: bytes | None = None) -> ManoeuvreSpec:
+    """Read a manoeuvre spec TOML file (see :func:`spec_from_dict`); ``data``: its bytes as
+    already read (the CLI reads a file once, records that text and plans what it read)."""
     try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
+        if data is None:
+            with open(path, "rb") as fh:
+                data = fh.read()
+        data = tomllib.loads(data.decode("utf-8"))
     except OSError as exc:
         raise ValueError(f"cannot read spec file {path}: {exc.strerror}") from None
     except UnicodeDecodeError:

@@ -1,0 +1,5 @@
+import sys
+
+from supercav.cli import main
+
+sys.exit(main())

@@ -1,0 +1,250 @@
+"""``supercav dive``: the paper's minimum-time dive (or any depth and speed) by TDGPM."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from typing import Any
+
+from . import output
+from .common import PROG, CliError, ascii_int, number, read_input
+from .supervisor import RUN, check_signal, set_phase, supervised
+from .trim import SPEED_MAX
+
+HELP = "minimum-time diving manoeuvre (paper sec. 4) by TDGPM"
+DIVE_OUT = "out/dive"  # default output directory of `supercav dive`
+_FIGURES = (("trajectory.png", "trajectory_figure"), ("pitch.png", "pitch_figure"),
+            ("cavitator.png", "cavitator_figure"), ("fins.png", "fin_figure"),
+            ("cavity.png", "cavity_figure"))
+
+
+def node_list(text: str) -> tuple[int, ...]:
+    """argparse type: comma-separated node counts, each an integer in [2, MAX_NODES]."""
+    from supercav.manoeuvres.config import MAX_NODES
+
+    try:
+        nodes = tuple(ascii_int(p) for p in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"must be comma-separated integers in [2, {MAX_NODES}] (e.g. 5,20), got {text!r}"
+        ) from None
+    if any(n < 2 for n in nodes):
+        raise argparse.ArgumentTypeError(
+            f"each node count must be an integer in [2, {MAX_NODES}] (>= 2), got {text}")
+    return nodes
+
+
+def sample_count(text: str) -> int:
+    """argparse type: an integer in [3, MAX_SAMPLES] (samples of the delay window)."""
+    from supercav.manoeuvres.config import MAX_SAMPLES
+
+    try:
+        value = ascii_int(text)
+    except ValueError:
+        value = 0
+    if not 3 <= value <= MAX_SAMPLES:
+        raise argparse.ArgumentTypeError(
+            f"must be an integer in [3, {MAX_SAMPLES}] (>= 3), got {text!r}")
+    return value
+
+
+def setup(p: argparse.ArgumentParser) -> None:
+    from supercav.manoeuvres.config import MAX_DEPTH_M, MIN_DEPTH_M, DiveConfig
+
+    d = DiveConfig()
+    p.add_argument("--depth", metavar="M", default=None,
+                   type=number(MIN_DEPTH_M, MAX_DEPTH_M, "m"),
+                   help=f"depth change [m] (default {d.depth:g}, paper sec. 4)")
+    p.add_argument("--speed", metavar="M/S", default=None,
+                   type=number(0.0, SPEED_MAX, "m/s", lo_open=True),
+                   help=f"start (trim) speed [m/s] (default {d.speed:g}, paper sec. 4)")
+    p.add_argument("--nodes", metavar="N1,N2,...", default=None, type=node_list,
+                   help="LG nodes of each solve stage, each warm-started from the previous "
+                        f"(default {','.join(map(str, d.nodes))}, paper sec. 4)")
+    p.add_argument("--samples", metavar="M", default=None,
+                   type=sample_count,
+                   help="samples of the delay window [t - 2L/V, t] (default "
+                        f"{d.samples}, integer >= 3)")
+    p.add_argument("--formulation", choices=["rate", "box"], default=None,
+                   help="'rate': deflections are states and their rates the controls; 'box': "
+                        f"deflections are the controls (default {d.formulation})")
+    p.add_argument("--cavity", choices=["delayed", "quasi-steady"], default=None,
+                   help="'delayed' (time-delay cavity, paper sec. 2.2) or 'quasi-steady' (no "
+                        f"memory) (default {d.cavity})")
+    p.add_argument("--vehicle", metavar="NAME|FILE.toml",
+                   help="vehicle preset (paper, dk2003) or TOML file overriding vehicle "
+                        "parameters (keys of VehicleParams; default: paper Table 1)")
+    p.add_argument("--mesh", choices=["paper", "auto"], default=None,
+                   help="'paper': the --nodes stages on one global segment each (paper sec. 4); "
+                        "'auto': the first stage, then the hp-adaptive mesh with the state "
+                        f"bounds held between the nodes too (default {d.mesh}; "
+                        "docs/reproduction.md)")
+    p.add_argument("--tolerance", metavar="TOL", default=None,
+                   type=number(0.0, 0.1, "", lo_open=True),
+                   help=f"--mesh auto only: relative error per segment (default {d.tolerance:g})")
+    p.add_argument("--jit", action="store_true", default=None,
+                   help="compiled kernels: C by the system compiler, cached under "
+                        "~/.cache/supercav/kernels (the first use compiles for ~20 s; later "
+                        "solves are about 2x faster; same optimum; default off, or the "
+                        "environment variable SUPERCAV_JIT=1)")
+    p.add_argument("--config", metavar="FILE.toml",
+                   help="dive configuration TOML (DiveConfig keys, [bounds] with NAME_deg for "
+                        "angles, [ipopt] numerical options); explicit options above override it "
+                        "(default: none)")
+    output.add_options(p, DIVE_OUT, "result.json, trajectory.csv and the PNG figures")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object instead of the table (default: table)")
+    p.add_argument("--no-verify", action="store_true",
+                   help="skip the forward-simulation check of the solution; the status is then "
+                        "'unverified' and the exit code 1 (default: verify)")
+    p.add_argument("--overwrite-failed", action="store_true",
+                   help="let a non-optimal result replace an optimal set in --out (default: it "
+                        "is written beside it, in DIR.<status>)")
+
+
+def dive_config(args: argparse.Namespace, inputs: dict[str, bytes]) -> Any:
+    """DiveConfig: defaults, then --config FILE, then --vehicle, then explicit options."""
+    import tomllib
+
+    from supercav.manoeuvres.config import DiveConfig, config_from_dict
+
+    cfg = DiveConfig()
+    if args.config is not None:
+        try:
+            data = read_input(args.config, "--config")
+            inputs["config"] = data
+            table = tomllib.loads(data.decode("utf-8"))
+            cfg = config_from_dict(table)
+        except UnicodeDecodeError:
+            raise CliError(f"--config: {args.config} is not UTF-8 text (a TOML file)") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise CliError(f"--config: {args.config} is not valid TOML: {exc}") from None
+        except ValueError as exc:
+            raise CliError(f"--config: {exc}") from None
+    if args.vehicle is not None:
+        from .common import load_vehicle
+
+        try:
+            if args.vehicle.endswith(".toml"):
+                inputs["vehicle"] = read_input(args.vehicle, "--vehicle")
+            cfg = dataclasses.replace(cfg, params=load_vehicle(args.vehicle))
+        except ValueError as exc:
+            raise CliError(f"--vehicle: {exc}") from None
+    for key in ("depth", "speed", "nodes", "samples", "formulation", "cavity", "mesh",
+                "tolerance", "jit"):
+        value = getattr(args, key, None)
+        if value is not None:
+            try:
+                cfg = dataclasses.replace(cfg, **{key: value})
+            except ValueError as exc:
+                raise CliError(f"--{key}: {exc}") from None
+    if args.tolerance is not None and cfg.mesh != "auto":
+        raise CliError("--tolerance applies to the adaptive mesh only: add --mesh auto (or "
+                       "mesh = \"auto\" in --config), or leave --tolerance out")
+    return cfg
+
+
+def check_dive(cfg: Any) -> Any:
+    """Every check that needs the trim or IPOPT, before any solve. Returns the trim."""
+    from supercav.manoeuvres.checks import check_dive_physics
+    from supercav.manoeuvres.config import check_ipopt_options, check_trim
+    from supercav.vehicle.trim import trim
+
+    try:
+        check_ipopt_options(cfg.ipopt_options)
+    except ValueError as exc:
+        raise CliError(f"--config [ipopt]: {exc}") from None
+    try:
+        check_dive_physics(cfg)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    tr = trim(cfg.params, speed=cfg.speed)
+    try:
+        check_trim(cfg, tr)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    return tr
+
+
+def run(args: argparse.Namespace) -> int:
+    inputs: dict[str, bytes] = {}
+    cfg = dive_config(args, inputs)
+    tr = check_dive(cfg)
+    out, lock = output.claim(args.out, args.force)
+    with lock:
+        if args.check:
+            print(f"{PROG}: inputs OK (dive of {cfg.depth:g} m at {cfg.speed:g} m/s, --out "
+                  f"{out})")
+            return 0
+        limit = (cfg.acceptance.max_wall_s + 60.0, "acceptance.max_wall_s + 60 s")
+        return supervised(lambda: _work(args, cfg, tr, out, inputs),
+                          limits={"verifying": limit})
+
+
+def files_of(result: Any) -> dict[str, Any]:
+    """The set's files other than result.json: name -> writer(path)."""
+    from supercav import plots
+    from supercav.io import write_csv_atomic
+    from supercav.manoeuvres.report import trajectory_table
+
+    files: dict[str, Any] = {
+        "trajectory.csv": lambda path: write_csv_atomic(path, *trajectory_table(result))}
+    for name, attr in _FIGURES:
+        make = getattr(plots, attr)
+        files[name] = output.figure_writer(lambda make=make: make(result))
+    return files
+
+
+def verify_and_assess(result, assess, verify: bool = True):
+    """The forward replay of a converged result (unless ``verify`` is False), bounded in wall
+    time by ``acceptance.max_wall_s``, and its earned status by ``assess`` (report.assess or
+    library.assess_manoeuvre): (verification or None, assessment). A replay that raises or
+    runs out of time is a reason in the assessment, never a crash."""
+    from supercav.dde import TimeLimitExceeded, time_limit
+    from supercav.manoeuvres.verify import verify_dive
+
+    check_signal()
+    set_phase("verifying")
+    verification, replay_error = None, None
+    if result.success and verify:
+        seconds = result.config.acceptance.max_wall_s
+        try:
+            with time_limit(seconds, "the replay check", "acceptance.max_wall_s"):
+                verification = verify_dive(result)
+        except TimeLimitExceeded as exc:
+            replay_error = str(exc)
+        except (ValueError, ArithmeticError) as exc:
+            replay_error = " ".join(str(exc).split())
+    check_signal()
+    return verification, assess(result, verification, replay_error=replay_error)
+
+
+def _work(args: argparse.Namespace, cfg: Any, tr: Any, out: Any, inputs) -> int:
+    """Solve, verify, assess and write one dive (runs in the supervised child)."""
+    from supercav.export import is_good_set
+    from supercav.manoeuvres.dive import solve_dive
+    from supercav.manoeuvres.report import assess, dive_record, summary_lines
+
+    set_phase("solving")
+    result = solve_dive(cfg, tr)
+    verification, assessment = verify_and_assess(result, assess, not args.no_verify)
+    record = output.with_provenance(dive_record(result, verification, assessment),
+                                    RUN.get("argv", []), inputs)
+    dest = out
+    if not assessment.optimal and is_good_set(out) and not args.overwrite_failed:
+        dest = out.with_name(f"{out.name}.{assessment.status}")  # never replace a good result
+    record["out"] = str(dest)
+    record = output.write(dest, files_of(result), record, args.force)
+    if args.json:
+        print(json.dumps(record))
+    else:
+        print("\n".join(summary_lines(record)))
+        print(f"  files                  {dest}/: {', '.join(record['files'])}")
+    if not assessment.optimal:
+        kept = (f" (the optimal set in {out} is kept; --overwrite-failed replaces it)"
+                if dest != out else "")
+        print(f"{PROG}: {assessment.status}: {assessment.reason}; results in {dest}{kept}",
+              file=sys.stderr)
+    return assessment.exit_code

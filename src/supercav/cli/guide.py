@@ -1,0 +1,209 @@
+"""``supercav guide``: closed-loop receding-horizon guidance of the dive in a perturbed plant
+(supercav.manoeuvres.guidance); exit 0 reached, 1 missed or failed, 2 bad input. The flight runs
+under the supervisor (interruptible, bounded in time) and its outputs are one atomic set."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import tomllib
+from typing import Any
+
+from . import output
+from .common import PROG, CliError, integer, json_safe, number, print_table, read_input, warn
+from .supervisor import RUN, set_phase, supervised
+
+HELP = "closed-loop receding-horizon guidance of the dive in a perturbed plant"
+GUIDE_MAX_WALL_S = 3600.0  # s of wall clock a flight may take (a noisy 20 m flight: 20-300 s)
+MAX_PULSES = 100
+MAX_PULSE_FORCE_N = 1.0e4  # N; 45 times the paper vehicle's weight (223 N)
+MAX_PULSE_DURATION_S = 20.0
+# largest measurement-noise standard deviations: 10 x the documented noise and more
+NOISE_LIMITS = {"noise_depth_m": (1.0, "m"), "noise_speed_mps": (5.0, "m/s"),
+                "noise_angle_deg": (5.0, "deg"), "noise_rate_degps": (50.0, "deg/s")}
+
+
+def setup(p: argparse.ArgumentParser) -> None:
+    from supercav.manoeuvres.config import MAX_DEPTH_M, MIN_DEPTH_M
+
+    p.add_argument("--depth", metavar="M", default=20.0,
+                   type=number(MIN_DEPTH_M, MAX_DEPTH_M, "m"),
+                   help="depth change [m] (default 20)")
+    p.add_argument("--mismatch", metavar="K=V,...", default=None,
+                   help="plant parameter errors, relative (+5%% or 0.05): mass, inertia, sigma, "
+                        "cavitator_drag, fin_lift (default none)")
+    p.add_argument("--offset", metavar="K=V,...", default=None,
+                   help="initial offsets: depth (m, deeper), pitch (deg), speed (m/s) "
+                        "(default none)")
+    p.add_argument("--period", metavar="S", default=None,
+                   type=number(0.005, 1.0, "s"), help="control period [s] (default 0.05)")
+    p.add_argument("--nodes", metavar="N", default=None, type=integer(2, 20),
+                   help="LG nodes in each of the horizon's 4 graded segments (default 4,4,5,6)")
+    p.add_argument("--seed", metavar="N", default=None, type=integer(0, 2**31 - 1),
+                   help="seed of the measurement noise (default 1)")
+    p.add_argument("--cavity", choices=["delayed", "quasi-steady"], default=None,
+                   help="cavity model of the planner in the loop (default delayed)")
+    p.add_argument("--config", metavar="FILE.toml",
+                   help="guidance TOML (GuidanceConfig keys, [mismatch], [offset], "
+                        "[[disturbance]] start_s duration_s force_y_N); options above override")
+    output.add_options(p, "out/guide", "result.json, trajectory.csv and the figures")
+    p.add_argument("--json", action="store_true", help="print one JSON object (default: table)")
+
+
+def assignments(text: str, keys, option: str, relative: bool) -> dict[str, float]:
+    """``K=V,...`` with every item a known key given once (a repeated key or an empty item is
+    refused: which one was meant is not for us to guess)."""
+    from supercav.manoeuvres import guidance as gd
+
+    items = [s.strip() for s in str(text).split(",")]
+    if not any(items) or any(not s for s in items):
+        raise CliError(f"{option} must be K=V items separated by commas (keys: "
+                       f"{', '.join(keys)}), got {text!r}")
+    seen = set()
+    for item in items:
+        key, sep, _ = item.partition("=")
+        key = key.strip()
+        if not sep:
+            raise CliError(f"{option}: {item!r} has no '=' (write K=V; keys: "
+                           f"{', '.join(keys)})")
+        if key in seen:
+            raise CliError(f"{option}: the key {key!r} is given twice")
+        seen.add(key)
+    try:
+        return gd.parse_assignments(text, keys, option, relative)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+
+
+def guidance_config(args: argparse.Namespace, inputs: dict[str, bytes]):
+    from supercav.manoeuvres import guidance as gd
+
+    g = gd.GuidanceConfig()
+    if args.config:
+        data = read_input(args.config, "--config")
+        inputs["config"] = data
+        try:
+            table = tomllib.loads(data.decode("utf-8"))
+        except UnicodeDecodeError:
+            raise CliError(f"--config: {args.config} is not UTF-8 text (a TOML file)") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise CliError(f"--config: {args.config} is not valid TOML: {exc}") from None
+        pulses = table.get("disturbance")
+        if isinstance(pulses, list) and len(pulses) > MAX_PULSES:
+            raise CliError(f"--config: {len(pulses)} [[disturbance]] pulses; at most "
+                           f"{MAX_PULSES}")
+        try:
+            g = gd.guidance_config_from_dict(table, g)
+        except ValueError as exc:
+            raise CliError(f"--config: {exc}") from None
+    kw: dict[str, Any] = {}
+    if args.mismatch is not None:
+        kw.update(assignments(args.mismatch, gd.MISMATCH_KEYS, "--mismatch", True))
+    if args.offset is not None:
+        for k, v in assignments(args.offset, gd.OFFSET_KEYS, "--offset", False).items():
+            kw[gd.OFFSET_KEYS[k][0]] = v
+    for name in ("period", "seed", "nodes"):
+        if getattr(args, name) is not None:
+            kw[name] = getattr(args, name)
+    if args.cavity is not None:
+        kw["cavity"] = args.cavity
+    try:
+        g = gd.guidance_config_from_dict(kw, g)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    check_physics(g)
+    return g
+
+
+def check_physics(g) -> None:
+    """Pulses and noise a vehicle could meet (ForcePulse and GuidanceConfig check only that
+    they are finite)."""
+    for j, p in enumerate(g.disturbances):
+        for name, v, hi, unit in (("force_y_N", p.force_y_N, MAX_PULSE_FORCE_N, "N"),
+                                  ("force_x_N", p.force_x_N, MAX_PULSE_FORCE_N, "N"),
+                                  ("duration_s", p.duration_s, MAX_PULSE_DURATION_S, "s")):
+            if abs(v) > hi:
+                raise CliError(f"disturbance[{j}].{name} must be in [-{hi:g}, {hi:g}] {unit}, "
+                               f"got {v:g}")
+        if p.start_s > 100.0:
+            raise CliError(f"disturbance[{j}].start_s = {p.start_s:g} s lies after any flight "
+                           "(bounds.tf_max is at most 100 s): it would never act")
+    for name, (hi, unit) in NOISE_LIMITS.items():
+        v = getattr(g, name)
+        if v > hi:
+            raise CliError(f"{name} must be in [0, {hi:g}] {unit}, got {v:g}")
+
+
+def run(args: argparse.Namespace) -> int:
+    from supercav.manoeuvres.checks import check_dive_physics
+    from supercav.manoeuvres.dive import DiveConfig
+
+    inputs: dict[str, bytes] = {}
+    g = guidance_config(args, inputs)
+    dive = DiveConfig(depth=args.depth)
+    try:
+        check_dive_physics(dive)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    late = [p for p in g.disturbances if p.start_s > dive.bounds.tf_max]
+    if late:
+        warn(f"{len(late)} disturbance pulse(s) start after bounds.tf_max = "
+             f"{dive.bounds.tf_max:g} s, past the end of any flight: they never act")
+    out, lock = output.claim(args.out, args.force)
+    with lock:
+        if args.check:
+            print(f"{PROG}: inputs OK (guidance of a {dive.depth:g} m dive, --out {out})")
+            return 0
+        return supervised(lambda: _work(args, dive, g, out, inputs),
+                          limits={"flying": (GUIDE_MAX_WALL_S,
+                                             "supercav.cli.guide.GUIDE_MAX_WALL_S")})
+
+
+def _work(args, dive, g, out, inputs) -> int:
+    from supercav import plots
+    from supercav.io import write_csv_atomic
+    from supercav.manoeuvres import guidance as gd
+    from supercav.manoeuvres.report import config_record
+
+    set_phase("flying")
+    result = gd.run_guidance(dive, g)
+    record = json_safe(result.summary())
+    record["guidance_config"] = json_safe(_config_record(g))
+    record["dive_config"] = json_safe(config_record(dive))
+    record = output.with_provenance(record, RUN.get("argv", []), inputs)
+    if not args.json:
+        print_table(f"guide: {record['status']}", {
+            k: record[k] for k in ("final_time_s", "nominal_time_s", "depth_error_m",
+                                   "pitch_error_deg", "deflection_error_deg",
+                                   "max_immersion_m", "steps", "failed_steps")})
+        print_table("open loop (nominal plan in the same plant)", record["open_loop"])
+        print_table("per-step solve time [s]", record["step_solve_s"])
+        print(record["message"])
+    files = {"trajectory.csv": lambda path: write_csv_atomic(path, *result.trajectory_table()),
+             "guidance.png": output.figure_writer(lambda: plots.guidance_figure(result), 110),
+             "solve_times.png": output.figure_writer(
+                 lambda: plots.guidance_solve_time_figure(result), 110)}
+    record["out"] = str(out)
+    record = output.write(out, files, record, args.force)
+    if args.json:
+        print(json.dumps(record))
+    else:
+        print(f"  files  {out}/: {', '.join(record['files'])}")
+    return 0 if record["status"] == "reached" else 1
+
+
+def _config_record(g) -> dict[str, Any]:
+    """The GuidanceConfig in full: every field, the pulses as tables, degrees labelled."""
+    rec = {}
+    for f in dataclasses.fields(g):
+        v = getattr(g, f.name)
+        if f.name == "disturbances":
+            v = [dataclasses.asdict(p) for p in v]
+        elif isinstance(v, tuple):
+            v = list(v)
+        elif isinstance(v, float) and not math.isfinite(v):
+            v = None
+        rec[f.name] = v
+    return rec

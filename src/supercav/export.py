@@ -89,7 +89,7 @@ def foreign_entries(target: str | os.PathLike[str]) -> list[str]:
     record = read_set(target)
     if (not isinstance(record, dict) or not record.get("run_id")
             or not isinstance(record.get("sha256"), dict)):
-        return names
+        return sorted(names, key=lambda n: (n == RESULT, n))  # a user's file named first
     listed = {str(k) for k in record["sha256"]} | {RESULT}
     foreign = [n for n in names if n not in listed]
     for name, digest in record["sha256"].items():

@@ -447,9 +447,16 @@ def _solve_case(cache: dict[str, dict], case: dict) -> dict[str, Any]:
     from .manoeuvres.dive import DivePlanner
     from .manoeuvres.snapshot import transom_immersion
     from .manoeuvres.verify import verify_dive
+    from .vehicle.trim import trim
 
     row = _empty_row(case)
     cfg = build_config(case["config"])
+    try:  # what `supercav dive` refuses up front is a row that says why, not a solve
+        check_dive_physics(cfg)
+        check_trim(cfg, trim(cfg.params, speed=cfg.speed))
+    except ValueError as exc:
+        row["message"] = f"refused before solving: {' '.join(str(exc).split())}"
+        return row
     entry = cache.setdefault(_structure_key(case["config"]), {})
     build_s = 0.0
     if "planner" not in entry:
@@ -463,12 +470,6 @@ def _solve_case(cache: dict[str, dict], case: dict) -> dict[str, Any]:
         return row
     row["trim_delta_N_deg"] = tr.delta_N / _DEG
     row["trim_delta_F_deg"] = tr.delta_F / _DEG
-    try:  # what `supercav dive` refuses up front is a row that says why, not a solve
-        check_dive_physics(cfg)
-        check_trim(cfg, tr)
-    except ValueError as exc:
-        row["message"] = f"refused before solving: {' '.join(str(exc).split())}"
-        return row
     result = planner.solve(depth=cfg.depth, speed=cfg.speed, bounds=cfg.bounds)
     stages = list(result.stages)
     row["iterations"] = int(sum(s.iterations for s in stages))

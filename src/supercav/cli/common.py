@@ -215,8 +215,9 @@ def provenance(argv: list[str], inputs: dict[str, bytes] | None = None) -> dict[
 
 def safe_name(name: str) -> str:
     """``name`` as one harmless path component (a spec's name in ``out/plan/<name>``): letters,
-    digits, '.', '_' and '-', no leading dot, at most 100 characters."""
-    cleaned = re.sub(r"[^A-Za-z0-9._-]+", "_", str(name)).lstrip(".")[:100]
+    digits, '_' and '-' (every other run of characters, dots and slashes included, becomes one
+    '_'), at most 100 characters."""
+    cleaned = re.sub(r"[^A-Za-z0-9_-]+", "_", str(name)).strip("_")[:100]
     return cleaned or "manoeuvre"
 
 

@@ -43,6 +43,9 @@ def setup(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="FILE.csv",
                    help="write the trajectory (t, states, controls, contact loads) as CSV")
     p.add_argument("--json", action="store_true", help="print one JSON summary object")
+    p.add_argument("--check", action="store_true",
+                   help="check every input and --out, print 'inputs OK', exit 0 without "
+                        "simulating or writing")
 
 
 def check_out_file(text: str) -> Path:
@@ -79,6 +82,9 @@ def run(args: argparse.Namespace) -> int:
         params = load_vehicle(args.vehicle)
     except ValueError as exc:
         raise CliError(f"--vehicle: {exc}") from None
+    if args.check:
+        print(f"{PROG}: inputs OK (simulation of {args.duration:g} s at {args.speed:g} m/s)")
+        return 0
     return supervised(lambda: _work(args, params, out),
                       limits={"simulating": (SIMULATE_MAX_WALL_S,
                                              "supercav.cli.simulate.SIMULATE_MAX_WALL_S")})

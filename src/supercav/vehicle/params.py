@@ -70,14 +70,38 @@ class VehicleParams:
 
     def __post_init__(self) -> None:
         for name in ("R", "R_N", "L", "l_MC", "l_F", "d_F", "m", "I_z", "rho", "sigma", "kappa",
+                     "C_x0", "fin_chord", "g", "fin_cd0", "C_w", "fin_n", "fin_wedge_half_angle"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"{name} must be a finite number, got {v!r}")
+        for name in ("R", "R_N", "L", "l_MC", "l_F", "d_F", "m", "I_z", "rho", "sigma", "kappa",
                      "C_x0", "fin_chord"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            if v <= 0:
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-        for name in ("g", "fin_cd0", "C_w"):
+        for name in ("fin_cd0", "C_w"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            if v < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        # the physical envelope (issue 18: g = 0, I_z = 1e-12, L = 1e6, m = 1e-300 or
+        # kappa = 1e6 were accepted and failed after minutes, or "solved" a weightless vehicle):
+        # generous ranges around every supercavitating vehicle in the literature
+        # (model-notes: 0.1-10 m long, 1 kg - 10 t) and Earth's gravity; rho only capped (a
+        # vanishing rho is the analytic gravity-and-thrust test of the dynamics)
+        for name, lo, hi, unit in (("L", 0.1, 20.0, "m"), ("R", 0.001, 2.0, "m"),
+                                   ("m", 0.1, 1.0e5, "kg"), ("rho", 0.0, 1100.0, "kg/m^3"),
+                                   ("g", 9.7, 9.9, "m/s^2"), ("kappa", 0.1, 2.0, "-"),
+                                   ("C_x0", 0.1, 2.0, "-"), ("d_F", 0.0, 2.0, "m"),
+                                   ("fin_chord", 0.0, 2.0, "m"), ("C_w", 0.0, 0.1, "-"),
+                                   ("fin_cd0", 0.0, 2.0, "-")):
+            v = getattr(self, name)
+            if not lo <= v <= hi:
+                raise ValueError(f"{name} must be in [{lo:g}, {hi:g}] {unit}, got {v!r}")
+        # pitch inertia between a point mass at L/100 and all the mass at the ends (m L^2 / 4)
+        lo, hi = self.m * (self.L / 100.0) ** 2, self.m * self.L**2 / 4.0
+        if not lo <= self.I_z <= hi:
+            raise ValueError(f"I_z must be in [m (L/100)^2, m L^2 / 4] = [{lo:.3g}, {hi:.3g}] "
+                             f"kg m^2 for m = {self.m:g} kg, L = {self.L:g} m, got {self.I_z!r}")
         if self.R_N >= self.R:
             raise ValueError(f"R_N must be in (0, R={self.R}) m, got {self.R_N}")
         if self.l_MC >= self.L:

@@ -650,15 +650,26 @@ def _prepare_out(out: Path, spec: SweepSpec, resume: bool) -> pa.Table | None:
 # ------------------------------------------------------------------------------------------
 # Driver
 # ------------------------------------------------------------------------------------------
-def local_cluster(n_workers: int = 2):
+def local_cluster(n_workers: int = 2, quiet: bool = False):
     """A LocalCluster of ``n_workers`` single-threaded worker processes, with the scheduler set
-    to give up on a task after the first worker death (the sweep retries it once itself)."""
+    to give up on a task after the first worker death (the sweep retries it once itself).
+    ``quiet``: the cluster logs nothing below CRITICAL and its worker processes ignore SIGINT
+    (a terminal's Ctrl-C reaches the driver, which closes the cluster; the CLI's choice)."""
+    import logging
+    import signal
+
     import dask
     from distributed import LocalCluster
 
-    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
-        return LocalCluster(n_workers=n_workers, processes=True, threads_per_worker=1,
-                            dashboard_address=None)
+    kw = {"silence_logs": logging.CRITICAL} if quiet else {}
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if quiet else None
+    try:  # processes spawned while SIGINT is ignored keep ignoring it
+        with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+            return LocalCluster(n_workers=n_workers, processes=True, threads_per_worker=1,
+                                dashboard_address=None, **kw)
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGINT, old)
 
 
 class _Progress:

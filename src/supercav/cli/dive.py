@@ -223,11 +223,11 @@ def verify_and_assess(result, assess, verify: bool = True):
 
 def _work(args: argparse.Namespace, cfg: Any, tr: Any, out: Any, inputs) -> int:
     """Solve, verify, assess and write one dive (runs in the supervised child)."""
+    set_phase("solving")
     from supercav.export import is_good_set
     from supercav.manoeuvres.dive import solve_dive
     from supercav.manoeuvres.report import assess, dive_record, summary_lines
 
-    set_phase("solving")
     result = solve_dive(cfg, tr)
     verification, assessment = verify_and_assess(result, assess, not args.no_verify)
     record = output.with_provenance(dive_record(result, verification, assessment),

@@ -162,12 +162,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _work(args, dive, g, out, inputs) -> int:
+    set_phase("flying")
     from supercav import plots
     from supercav.io import write_csv_atomic
     from supercav.manoeuvres import guidance as gd
     from supercav.manoeuvres.report import config_record
 
-    set_phase("flying")
     result = gd.run_guidance(dive, g)
     record = json_safe(result.summary())
     record["guidance_config"] = json_safe(_config_record(g))

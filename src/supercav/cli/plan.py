@@ -83,13 +83,13 @@ def files_of(result) -> dict:
 
 
 def _work(args, spec, text: bytes, tr, out) -> int:
+    set_phase("solving")
     import hashlib
 
     from supercav.export import is_good_set
     from supercav.manoeuvres.library import assess_manoeuvre, plan
     from supercav.manoeuvres.report import dive_record, summary_lines
 
-    set_phase("solving")
     result = plan(spec, tr)
     verification, assessment = verify_and_assess(result, assess_manoeuvre)
     record = dive_record(result, verification, assessment)

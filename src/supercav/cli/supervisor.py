@@ -57,6 +57,8 @@ def set_phase(phase: str) -> None:
 
 
 def _on_signal(signum: int, frame: Any) -> None:
+    if RUN["signal"] is None and RUN.get("err_fd") is not None:
+        _silence_fd2()  # a child: what C++ code prints about the interrupt goes nowhere
     RUN["signal"] = signum
     if RUN["critical"]:
         RUN["deferred"] = signum  # inside the final rename: act right after it
@@ -166,6 +168,15 @@ def guarded(work) -> int:
         return 128 + int(exc.signum)
 
 
+def _silence_fd2() -> None:
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 2)
+        os.close(devnull)
+    except OSError:
+        pass
+
+
 class _Stderr:
     """The child's standard error: written through at once (progress bars), less the lines
     CasADi prints when an interrupt lands inside it."""
@@ -174,8 +185,14 @@ class _Stderr:
         self._stream = stream
 
     def write(self, text: str) -> int:
+        if RUN["signal"] is not None:  # after an interrupt: our own line only
+            if not (text.startswith(f"{PROG}: ") or text == "\n"):
+                return len(text)
+            if RUN.get("err_fd") is not None and self._stream is sys.__stderr__:
+                os.write(RUN["err_fd"], text.encode())  # fd 2 itself is silenced
+                return len(text)
         if "KeyboardInterrupt" in text or ("Interrupt" in text and "WARNING" in text):
-            return len(text)
+            return len(text)  # CasADi's note of the exception the interrupt raised inside it
         return self._stream.write(text)
 
     def flush(self) -> None:
@@ -201,9 +218,14 @@ def _child(work, conn, shared) -> None:
     except (OSError, AttributeError):
         pass
     RUN.update(phase="starting", signal=None, critical=False, deferred=None, shared=shared)
+    out, err = io.StringIO(), io.StringIO()
+    try:
+        sys.stderr.fileno()
+        RUN["err_fd"] = os.dup(2)  # where our own interrupt line goes once fd 2 is silenced
+    except (AttributeError, OSError, ValueError):
+        RUN["err_fd"] = None
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _on_signal)
-    out, err = io.StringIO(), io.StringIO()
     try:  # a real stream (a terminal, a file, a pipe) is written at once; an in-memory one
         sys.stderr.fileno()  # (a caller's redirect) only exists in this process: sent back
         live = sys.stderr
@@ -227,9 +249,12 @@ def _phase_limit(limits: dict[str, tuple[float, str]] | None, phase: str):
     return None if not limits else limits.get(phase)
 
 
-def supervised(work, limits: dict[str, tuple[float, str]] | None = None) -> int:
+def supervised(work, limits: dict[str, tuple[float, str]] | None = None,
+               grace: float = GRACE_S) -> int:
     """Run ``work`` in a forked child (see the module docstring); in-process where fork is not
-    available. ``limits``: phase -> (seconds, the setting's name) of the phases it bounds."""
+    available. ``limits``: phase -> (seconds, the setting's name) of the phases it bounds;
+    ``grace``: seconds the child has after a signal to stop by itself (a sweep closes its
+    cluster)."""
     import multiprocessing
 
     try:
@@ -263,7 +288,7 @@ def supervised(work, limits: dict[str, tuple[float, str]] | None = None) -> int:
                     killed_at = time.monotonic()
                     os.kill(proc.pid, RUN["signal"])  # the same signal: stops in Python code
                 elif (PHASES[shared.value] != "writing"
-                      and time.monotonic() - killed_at > GRACE_S):
+                      and time.monotonic() - killed_at > grace):
                     proc.kill()  # stuck in C++: nothing written yet
                     break
                 continue

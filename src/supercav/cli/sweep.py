@@ -160,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
         if args.check:
             print(f"{PROG}: inputs OK (sweep of {n} cases, --out {out})")
             return 0
-        return supervised(lambda: _work(args, spec, data, out, workers))
+        return supervised(lambda: _work(args, spec, data, out, workers), grace=15.0)
 
 
 def probe_scheduler(address: str) -> None:
@@ -224,28 +224,32 @@ def _quiet_dask() -> None:
 
 
 def _work(args, spec, data: bytes, out: Path, workers: int) -> int:
+    from distributed import Client
+
     from supercav import sweep
     from supercav.io import write_json_atomic
 
     from .common import provenance
 
     _quiet_dask()
-    client = None
     set_phase("solving")
+    own = None
     if args.scheduler is not None:
-        from distributed import Client
-
         try:
             client = Client(args.scheduler, timeout="10s")
         except (OSError, TimeoutError) as exc:
             raise RuntimeError(f"--scheduler: cannot connect to {args.scheduler!r}: "
                                f"{exc}") from None
+    else:
+        own = sweep.local_cluster(workers, quiet=True)
+        client = Client(own)
     try:
         table = sweep.run(spec, client=client, out=out, resume=args.resume,
                           progress=not args.json, workers=workers)
     finally:
-        if client is not None:
-            client.close()
+        client.close()
+        if own is not None:
+            own.close()
     set_phase("writing")
     names = _save_maps(table, out, [n for n, _ in spec.axes])
     rows = table.to_pylist()

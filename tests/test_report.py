@@ -111,7 +111,8 @@ FALSE_OPTIMAL = [
     # (config TOML, vehicle TOML, CLI options, words of the reason) - issue 8's measurements
     ("depth = 20.0\ncontact_width = 0.01\n", None, [], ["depth by", "local check misses"]),
     ("depth = 40.0\ncontact_width = 0.01\n", None, [], ["depth by", "local check misses"]),
-    ("depth = 20.0\n", None, ["--nodes", "5"], ["depth by"]),  # issue: 0.61 m
+    # paper mode, one N = 5 stage (issue: 0.61 m; the default 'segments' mesh refines it)
+    ("depth = 20.0\nmesh = \"paper\"\n", None, ["--nodes", "5"], ["depth by"]),
     ("depth = 20.0\nspeed = 70.0\n", None, [], ["depth by", "open-loop plan is unstable"]),
     ("depth = 10.0\n", "m = 1.0\n", [], []),  # the 1 kg vehicle (issue: 0.28 m / 0.41 deg)
     # Solved_To_Acceptable_Level was printed as "optimal"

@@ -30,6 +30,22 @@ depth = [5.0, 10.0, 15.0]
 speed = [80.0, 85.0, 90.0, 95.0]
 """
 
+# the same grid in paper mode (one global segment per stage): for the runs that test the
+# driver, not the optimum (verify = false: every row is "unverified" in either mode)
+GRID_PAPER = GRID.replace("nodes = [4, 8]", 'nodes = [4, 8]\nmesh = "paper"')
+
+# a sweep over a manoeuvre spec: climb.toml from two start depths to three end depths, on a
+# small fine mesh (4 x 5 nodes)
+CLIMB = Path(__file__).resolve().parents[1] / "examples" / "manoeuvres" / "climb.toml"
+SPEC_SWEEP = f"""
+[base]
+spec = "{CLIMB}"
+fine_segments = 4
+[axes]
+"start.depth" = [20.0, 30.0]
+"phase[0].end.depth" = [-4.0, -6.0, -8.0]
+"""
+
 # an impossible dive: 40 m in at most 1 s with |pitch| <= 1 deg
 IMPOSSIBLE = """
 [[cases]]
@@ -228,7 +244,7 @@ def test_existing_results_need_resume_and_the_same_sweep(grid_run, tmp_path, cap
 
 @pytest.mark.slow
 def test_driver_killed_and_resumed_gives_every_case_once(client, tmp_path, capsys):
-    text = GRID + "[sweep]\nverify = false\n" + IMPOSSIBLE
+    text = GRID_PAPER + "[sweep]\nverify = false\n" + IMPOSSIBLE
     path = _write(tmp_path, text)
     out = tmp_path / "out"
     env = dict(os.environ, PYTHONPATH=SRC)
@@ -272,7 +288,7 @@ def test_driver_killed_and_resumed_gives_every_case_once(client, tmp_path, capsy
 
 @pytest.mark.slow
 def test_worker_killed_mid_case_is_retried_once(client, tmp_path):
-    text = GRID.replace("[axes]", "[sweep]\nverify = false\n[axes]")
+    text = GRID_PAPER.replace("[axes]", "[sweep]\nverify = false\n[axes]")
     killed = []
 
     def kill_a_busy_worker(row, done, total):
@@ -293,6 +309,80 @@ def test_worker_killed_mid_case_is_retried_once(client, tmp_path):
     assert any(r["attempts"] == 2 for r in rows)
     assert all(r["status"] == "unverified" and "IPOPT converged" in r["message"]
                for r in rows)
+
+
+# ------------------------------------------------------------------------------------------
+# Sweeps over a manoeuvre spec ([base] spec = FILE)
+# ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("axis, words", [
+    ('"phase[0].end.depht" = [-5.0]', "phase[0].end.depht"),
+    ('"phase[1].end.depth" = [-5.0]', "phase[1].end.depth"),
+    ('"start.colour" = [1.0]', "start.colour"),
+    ('"phase[0].bounds.delta_N_max_deg" = [50.0]', "delta_N_max_deg"),
+])
+def test_spec_sweep_with_an_unknown_or_bad_key_exits_2_naming_it(tmp_path, capsys, axis,
+                                                                  words):
+    text = f'[base]\nspec = "{CLIMB}"\n[axes]\n{axis}\n'
+    out = tmp_path / "out"
+    assert main(["sweep", str(_write(tmp_path, text)), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words in err
+    assert not out.exists()
+
+
+def test_spec_sweep_cases_are_the_spec_with_the_keys_set():
+    spec = sweep.spec_from_dict({"base": {"spec": str(CLIMB), "fine_segments": 4},
+                                 "axes": {"start": {"depth": [20.0, 30.0]},
+                                          "phase[0].end.depth": [-4.0, -6.0, -8.0]}})
+    cases = spec.case_list()
+    assert len(cases) == 6 and spec.columns == ["start.depth", "phase[0].end.depth"]
+    data = cases[4].spec["data"]  # (30 m, -6 m): the axes' product in order
+    assert cases[4].values == {"start.depth": 30.0, "phase[0].end.depth": -6.0}
+    assert data["start"]["depth"] == 30.0 and data["phase"][0]["end"]["depth"] == -6.0
+    assert data["fine_segments"] == 4 and data["phase"][0]["end"]["delta_N_deg"] == "trim"
+
+
+def _single_plans(texts):
+    """``plan(load_spec(file)).summary()`` of each spec text, in a fresh process with one BLAS
+    thread like the workers (see _single_runs)."""
+    code = ("import json, sys, pathlib, tempfile\n"
+            "from supercav.manoeuvres.library import plan\n"
+            "from supercav.manoeuvres.spec import load_spec\n"
+            "out = []\n"
+            "for text in json.loads(sys.argv[1]):\n"
+            "    p = pathlib.Path(tempfile.mkdtemp()) / 'climb.toml'\n"
+            "    p.write_text(text)\n"
+            "    out.append(plan(load_spec(p)).summary())\n"
+            "print(json.dumps(out))\n")
+    env = dict(os.environ, PYTHONPATH=SRC, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
+               MKL_NUM_THREADS="1")
+    done = subprocess.run([sys.executable, "-c", code, json.dumps(texts)], env=env,
+                          capture_output=True, text=True, check=True, timeout=900)
+    return json.loads(done.stdout)
+
+
+@pytest.mark.slow
+def test_spec_sweep_rows_equal_single_plans_of_the_same_specs(client, tmp_path):
+    table = sweep.run(_write(tmp_path, SPEC_SWEEP), client=client, out=tmp_path / "out")
+    rows = table.to_pylist()
+    assert [(r["start.depth"], r["phase[0].end.depth"]) for r in rows] == \
+        [(a, b) for a in (20.0, 30.0) for b in (-4.0, -6.0, -8.0)]
+    base = CLIMB.read_text()
+    assert "depth = 20.0" in base and "depth = -10.0" in base
+    texts = ["fine_segments = 4\n" + base.replace("depth = 20.0", f"depth = {a}")
+             .replace("depth = -10.0", f"depth = {b}")
+             for a, b in ((r["start.depth"], r["phase[0].end.depth"]) for r in rows)]
+    for r, s in zip(rows, _single_plans(texts), strict=True):
+        assert s["status"] == "converged" and r["status"] == "optimal", r["message"]
+        for k in ("final_time_s", "horizontal_distance_m", "max_pitch_deg"):
+            assert r[k] == pytest.approx(s[k], rel=1e-8), k
+        assert r["constraint_violation_max"] == pytest.approx(s["constraint_violation_max"],
+                                                              rel=1e-6, abs=1e-9)
+        assert r["depth_error_m"] < 0.1 and r["iterations"] > 0
+    # deeper end, longer climb (an independent sanity check of the keys reaching the spec)
+    for a in (20.0, 30.0):
+        t = [r["final_time_s"] for r in rows if r["start.depth"] == a]
+        assert t[0] < t[1] < t[2]
 
 
 @pytest.mark.parametrize("argv, words", [

@@ -29,12 +29,12 @@ def trim_result():
 
 @pytest.fixture(scope="module")
 def dive10(trim_result):
-    return solve_dive(DiveConfig(depth=10.0), trim_result)
+    return solve_dive(DiveConfig(depth=10.0, mesh="paper"), trim_result)
 
 
 @pytest.fixture(scope="module")
 def dive20(trim_result):
-    return solve_dive(DiveConfig(depth=20.0), trim_result)
+    return solve_dive(DiveConfig(depth=20.0, mesh="paper"), trim_result)
 
 
 # ---------------------------------------------------------------------------------- config
@@ -115,7 +115,7 @@ def test_quasi_steady_cavity_without_contact(trim_result, dive10):
     # through the fin immersion: the memoryless optimum is nearly the same dive and, replayed in
     # the delay model, still meets the acceptance bars (docs/reproduction.md section 5: measured
     # t_f 2.3271 s against 2.3272 s, replay miss 1.3 mm against 2.2 mm)
-    q = solve_dive(DiveConfig(depth=10.0, cavity="quasi-steady"), trim_result)
+    q = solve_dive(DiveConfig(depth=10.0, cavity="quasi-steady", mesh="paper"), trim_result)
     assert q.success
     assert abs(q.solution.tf - dive10.solution.tf) / dive10.solution.tf < 5e-3
     vq = verify_dive(q, local=False)
@@ -127,7 +127,7 @@ def test_literal_straight_line_guess_reaches_the_same_optimum(trim_result, dive1
     # the literal straight line between the end states (Theta = theta = 0 while y falls) fails
     # directly (restoration failure, docs/reproduction.md section 8); through the quasi-steady
     # warm-up it reaches the optimum of the glide guess
-    r = solve_dive(DiveConfig(depth=10.0, guess="straight"), trim_result)
+    r = solve_dive(DiveConfig(depth=10.0, guess="straight", mesh="paper"), trim_result)
     assert r.success and r.warmup is not None and r.warmup.success
     assert r.solution.tf == pytest.approx(dive10.solution.tf, rel=1e-6)
 
@@ -138,10 +138,10 @@ def test_planner_resolves_match_fresh_builds_at_depths():
     from supercav.manoeuvres.dive import DiveConfig, DivePlanner, solve_dive
 
     tight = (("ipopt.tol", 1e-12),)
-    planner = DivePlanner(DiveConfig(ipopt_options=tight))
+    planner = DivePlanner(DiveConfig(ipopt_options=tight, mesh="paper"))
     for depth in (5.0, 15.0, 30.0):
         r = planner.solve(depth=depth)
-        f = solve_dive(DiveConfig(depth=depth, ipopt_options=tight))
+        f = solve_dive(DiveConfig(depth=depth, ipopt_options=tight, mesh="paper"))
         assert r.success and f.success
         assert all(s.timings["build"] == 0.0 for s in r.stages)
         assert r.solution.tf == pytest.approx(f.solution.tf, rel=1e-8)
@@ -162,7 +162,7 @@ def test_adaptive_mesh_keeps_the_deflections_within_their_bounds_between_the_nod
     from supercav.manoeuvres.report import assess
     from supercav.manoeuvres.verify import verify_dive
 
-    paper = solve_dive(DiveConfig())
+    paper = solve_dive(DiveConfig(mesh="paper"))
     auto = solve_dive(DiveConfig(mesh="auto"))
     assert auto.solver_status == "converged" and auto.solution.mesh_history
     assert auto.bound_violation() <= 0.01
@@ -181,9 +181,69 @@ def test_planner_retries_a_failed_stage_and_matches_a_fresh_build():
     solve_dive of that case to 1e-8 (the sweep's rows depend on it)."""
     from supercav.manoeuvres.dive import DiveConfig, DivePlanner, solve_dive
 
-    r = DivePlanner(DiveConfig()).solve(depth=30.0, speed=95.0)
-    f = solve_dive(DiveConfig(depth=30.0, speed=95.0))
+    r = DivePlanner(DiveConfig(mesh="paper")).solve(depth=30.0, speed=95.0)
+    f = solve_dive(DiveConfig(depth=30.0, speed=95.0, mesh="paper"))
     assert r.success and f.success
     assert r.retried == (0,) and f.retried == ()
     assert r.summary()["stages"][0]["retried"] is True
     assert r.solution.tf == pytest.approx(f.solution.tf, rel=1e-8)
+
+
+# ------------------------------------------------- the earned status: bounds between the nodes
+@pytest.fixture(scope="module")
+def default10(trim_result):
+    """The default dive (mesh = 'segments': N = 5, then 8 x 5 with every bound held between
+    the nodes) and its replay."""
+    r = solve_dive(DiveConfig(depth=10.0), trim_result)
+    return r, verify_dive(r, local=False)
+
+
+def _fine_grid_violation(result, points=97):
+    """Independent of constraint_violations: every bound of DiveBounds on a grid of ``points``
+    per segment (not the check's 40), the rates from finite differences of the deflections."""
+    sol, b = result.solution, result.config.bounds
+    t = np.concatenate([np.linspace(a, c, points)[1:-1]
+                        for a, c in zip(sol.breaks[:-1], sol.breaks[1:], strict=True)])
+    x = np.asarray(sol.state(t))
+    d = np.asarray(result.controls(t))
+    rate = np.diff(d, axis=0) / np.diff(t)[:, None]
+    same = np.diff(np.searchsorted(sol.breaks, t)) == 0  # differences inside one segment
+    rate = rate[same]
+    worst = {"delta_N": np.max(np.abs(d[:, 0])) / b.delta_N_max - 1,
+             "delta_F": np.max(np.abs(d[:, 1])) / b.delta_F_max - 1,
+             "rate_N": np.max(np.abs(rate[:, 0])) / b.rate_N_max - 1,
+             "rate_F": np.max(np.abs(rate[:, 1])) / b.rate_F_max - 1,
+             "alpha": np.max(np.abs(x[:, 4] - x[:, 3])) / b.alpha_max - 1,
+             "omega": np.max(np.abs(x[:, 5])) / b.omega_max - 1}
+    return {k: max(float(v), 0.0) for k, v in worst.items()}
+
+
+def test_default_dive_holds_every_bound_between_the_nodes_and_is_optimal(default10, dive10):
+    from supercav.manoeuvres.report import assess
+
+    r, v = default10
+    assert r.nodes_used == (5, 40) and r.config.mesh == "segments"
+    assert r.solver_status == "converged"
+    fine = _fine_grid_violation(r)
+    assert max(fine.values()) <= 0.01, fine  # 1 % of each bound, on a grid of its own
+    assert r.bound_violation() <= 0.01
+    a = assess(r, v)
+    assert a.status == "optimal" and a.exit_code == 0, a.reason
+    assert a.checks["constraint_violation_max"]["ok"]
+    # holding the bounds costs a little time against the paper mode's overshooting polynomial
+    assert dive10.solution.tf < r.solution.tf < dive10.solution.tf * 1.01
+
+
+def test_paper_mode_is_acceptable_and_names_the_bound_it_exceeds(dive10):
+    from supercav.manoeuvres.report import assess
+
+    v = verify_dive(dive10, local=False)
+    fine = _fine_grid_violation(dive10)
+    worst = max(fine, key=fine.get)
+    assert fine[worst] > 0.01  # the N = 20 polynomial overshoots between the nodes
+    a = assess(dive10, v)
+    assert a.status == "acceptable" and a.exit_code == 1
+    assert "held at the nodes only" in a.reason and "mesh = 'paper'" in a.reason
+    named = a.checks["constraint_violation_max"]["worst"]
+    assert named in a.reason and named in fine
+    assert fine[named] > 0.01  # the bound it names is exceeded on the independent grid too

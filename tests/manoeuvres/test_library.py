@@ -270,7 +270,7 @@ def test_start_from_the_waypoint_state_and_past_is_the_s_manoeuvre_tail():
 
 @pytest.mark.parametrize("depth", [10.0, pytest.param(20.0, marks=pytest.mark.slow)])
 def test_dive_spec_equals_solve_dive(depth):
-    cfg = DiveConfig(depth=depth)
+    cfg = DiveConfig(depth=depth, mesh="paper")
     ref = solve_dive(cfg)
     res = plan(dive_spec(cfg))
     assert ref.solver_status == res.solver_status == "converged"

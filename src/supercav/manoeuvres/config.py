@@ -29,7 +29,7 @@ _DEG = math.pi / 180.0
 _FORMULATIONS = ("rate", "box")
 _CAVITIES = ("delayed", "quasi-steady")
 _GUESSES = ("glide", "straight")
-_MESHES = ("paper", "auto")
+_MESHES = ("paper", "segments", "auto")
 
 # Largest LG node count of one stage. Measured with the kernel engine on the 2-core machine (the
 # default dive with --nodes 5,N: build + both solves, CPU seconds on one core, peak RSS of the
@@ -183,9 +183,11 @@ class DiveConfig:
                        doc="'glide' (straight glide with its path angle) or "
                                         "'straight' (the state-space line, via a quasi-steady "
                                         "warm-up solve)")
-    mesh: str = _spec("paper", "", choices=_MESHES,
+    mesh: str = _spec("segments", "", choices=_MESHES,
                       doc="'paper': the stages of `nodes` (one global segment each, paper sec. "
-                          "4); 'auto': the first stage, then the hp-adaptive mesh to "
+                          "4; the bounds held at the nodes only); 'segments': `nodes[0]`, then "
+                          "8 x 5 nodes with every bound held between the nodes too; "
+                          "'auto': the first stage, then the hp-adaptive mesh to "
                           "`tolerance` with the state bounds, alpha and the deflection rates also "
                           "held between the nodes")
     tolerance: float = _spec(5.0e-3, "-", 0.0, 0.1, lo_open=True,

@@ -29,13 +29,13 @@ import numpy as np
 from ..tdgpm import Mesh, OptimalControlProblem, Solution, Solver, solve
 from ..vehicle import (
     ContactModel,
-    level_flight_history,
-    quasi_steady_past,
-    sample_ages,
-    state_derivative,
     trim,
 )
+from ..vehicle.model import SUPERCAVITATING
+from ..vehicle.states import DEFLECTIONS, VEHICLE_STATES, State
 from .config import DiveBounds, DiveConfig, config_from_dict, load_config
+from .planner import holds_between_nodes, solver_bounds, stage_meshes
+from .rows import alpha_row, box_violations, state_scale, vehicle_bounds
 
 __all__ = [
     "DiveBounds",
@@ -52,6 +52,8 @@ __all__ = [
 ]
 
 _DEG = math.pi / 180.0
+#: the vehicle model the manoeuvres fly (supercav.vehicle.model; a second model is one module)
+MODEL = SUPERCAVITATING
 
 
 #: runtime parameters of the dive NLP (re-solved without rebuilding, see DivePlanner): SI / rad
@@ -76,14 +78,14 @@ def delayed_track(config: DiveConfig, t, x, past):
     cavitator's past states at them (paper section 3.2) from ``past(s)``, or the memoryless
     straight line with ``cavity = "quasi-steady"``."""
     pv, m = config.params, config.samples
-    X = [x[k] for k in range(6)]
-    ages = sample_ages(X[2], pv, m)
+    X = [x[k] for k in range(VEHICLE_STATES)]
+    ages = MODEL.sample_ages(X[State.V], pv, m)
     if config.cavity == "quasi-steady":
-        return X, ages, quasi_steady_past(X, ages, pv)
+        return X, ages, MODEL.quasi_steady_past(X, ages, pv)
     track = [X]
     for a in ages[1:]:
         xp = past(t - a)
-        track.append([xp[k] for k in range(6)])
+        track.append([xp[k] for k in range(VEHICLE_STATES)])
     return X, ages, track
 
 
@@ -94,14 +96,14 @@ def _dive_functions(config: DiveConfig):
     rate = config.formulation == "rate"
 
     def history(s, p):
-        h = level_flight_history(p["speed"], config.y0)(s)
+        h = MODEL.level_history(p["speed"], config.y0)(s)
         return h + [p["delta_N_trim"] + 0.0 * s, p["delta_F_trim"] + 0.0 * s] if rate else h
 
     def dynamics(t, x, u, past, p):
         X, ages, track = delayed_track(config, t, x, past)
-        control = [x[6], x[7]] if rate else [u[0], u[1]]
+        control = [x[State.DELTA_N], x[State.DELTA_F]] if rate else [u[0], u[1]]
         contact = ContactModel(p["contact_width"])
-        f = state_derivative(X, control, track, ages, pv, p["thrust"], contact)
+        f = MODEL.derivative(X, control, track, ages, pv, p["thrust"], contact)
         return f + [u[0], u[1]] if rate else f
 
     return dynamics, history
@@ -119,12 +121,8 @@ def dive_problem(config: DiveConfig, trim_result=None, stage: int = -1) -> Optim
 
     def state_bounds(p):
         yf = y0 - p["depth"]
-        lo = [None, yf - 0.5 * p["depth"], b.speed_min, -b.pitch_max, -b.pitch_max, -b.omega_max]
-        hi = [None, y0 + 0.5 * p["depth"], b.speed_max, b.pitch_max, b.pitch_max, b.omega_max]
-        if rate:
-            lo += [-p["delta_N_max"], -p["delta_F_max"]]
-            hi += [p["delta_N_max"], p["delta_F_max"]]
-        return lo, hi
+        return vehicle_bounds(b, yf - 0.5 * p["depth"], y0 + 0.5 * p["depth"],
+                              (p["delta_N_max"], p["delta_F_max"]) if rate else None)
 
     def initial_state(p):
         x0 = [0.0, y0, p["speed"], 0.0, 0.0, 0.0]
@@ -139,9 +137,8 @@ def dive_problem(config: DiveConfig, trim_result=None, stage: int = -1) -> Optim
             return [-p["rate_N_max"], -p["rate_F_max"]], [p["rate_N_max"], p["rate_F_max"]]
         return [-p["delta_N_max"], -p["delta_F_max"]], [p["delta_N_max"], p["delta_F_max"]]
 
-    scale = [max(config.speed * 3.0, 1.0), max(config.depth, 1.0), config.speed, 0.05, 0.05, 0.5]
+    scale = state_scale(config.speed, config.depth, b if rate else None)
     if rate:
-        scale += [b.delta_N_max, b.delta_F_max]
         u_scale = [b.rate_N_max, b.rate_F_max]
     else:
         u_scale = [b.delta_N_max, b.delta_F_max]
@@ -157,7 +154,7 @@ def dive_problem(config: DiveConfig, trim_result=None, stage: int = -1) -> Optim
         final_state=final_state,
         state_bounds=state_bounds,
         control_bounds=control_bounds,
-        path_constraints=lambda t, x, u, p: [x[4] - x[3]],  # angle of attack theta - Theta
+        path_constraints=lambda t, x, u, p: [alpha_row(x)],  # angle of attack theta - Theta
         path_bounds=([-b.alpha_max], [b.alpha_max]),
         state_scale=scale,
         control_scale=u_scale,
@@ -185,15 +182,15 @@ def initial_guess(config: DiveConfig, trim_result) -> dict:
     s = t / tf
     gamma = -math.atan2(config.depth, config.speed * tf)
     x = np.zeros((t.size, config.n_states))
-    x[:, 0] = config.speed * t
-    x[:, 1] = config.y0 - config.depth * s
-    x[:, 2] = config.speed
+    x[:, State.X] = config.speed * t
+    x[:, State.Y] = config.y0 - config.depth * s
+    x[:, State.V] = config.speed
     if config.guess == "glide":
-        x[:, 3] = gamma
-        x[:, 4] = gamma
+        x[:, State.GAMMA] = gamma
+        x[:, State.PITCH] = gamma
     if config.formulation == "rate":
-        x[:, 6] = trim_result.delta_N
-        x[:, 7] = trim_result.delta_F
+        x[:, State.DELTA_N] = trim_result.delta_N
+        x[:, State.DELTA_F] = trim_result.delta_F
         u = np.zeros((t.size, 2))
     else:
         u = np.tile([trim_result.delta_N, trim_result.delta_F], (t.size, 1))
@@ -248,9 +245,9 @@ class StagedStatus:
         xs = np.asarray(sol.state(np.linspace(sol.t0, sol.tf, points)))
         return {
             "final_time_s": float(sol.tf),
-            "horizontal_distance_m": float(x[-1, 0] - x[0, 0]),
-            "max_pitch_deg": float(np.max(np.abs(xs[:, 4])) / _DEG),
-            "final_speed_mps": float(x[-1, 2]),
+            "horizontal_distance_m": float(x[-1, State.X] - x[0, State.X]),
+            "max_pitch_deg": float(np.max(np.abs(xs[:, State.PITCH])) / _DEG),
+            "final_speed_mps": float(x[-1, State.V]),
             "status": self.solver_status,
             "return_status": self.status,
         }
@@ -271,12 +268,23 @@ class DiveResult(StagedStatus):
     def solution(self) -> Solution:
         return self.stages[-1]
 
+    @property
+    def nodes_used(self) -> tuple[int, ...]:
+        """Total LG nodes of each stage."""
+        return tuple(int(sum(s.mesh.nodes)) for s in self.stages)
+
+    @property
+    def bounds_between_nodes(self) -> bool:
+        """Whether the mesh mode holds the bounds between the nodes (planner.holds_between_nodes;
+        False in paper mode: at the nodes only)."""
+        return holds_between_nodes(self.config.mesh)
+
     def controls(self, t):
         """Deflections (delta_N, delta_F) [rad] of the final stage at times t (array (len, 2))."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         sol = self.solution
         if self.config.formulation == "rate":
-            return np.asarray(sol.state(t))[:, 6:8]
+            return np.asarray(sol.state(t))[:, DEFLECTIONS]
         return np.asarray(sol.control(t))
 
     def summary(self) -> dict:
@@ -301,26 +309,17 @@ class DiveResult(StagedStatus):
         only, and its N = 20 polynomial overshoots (docs/reproduction.md); mesh = 'auto' holds
         the states and alpha also at AUTO_BOUND_POINTS points per segment and the controls
         everywhere."""
+        v = self.constraint_violations(points)
+        return max(v.values()) if v else 0.0
+
+    def constraint_violations(self, points: int = 40) -> dict[str, float]:
+        """Largest violation of each bound (``rows.box_violations``) between the nodes of the
+        final stage (``points`` per segment; the controls one-sided up to each segment's
+        ends), relative to the bound (0: none)."""
         sol = self.solution
-        cfg, b = self.config, self.config.bounds
         x = np.asarray(sol.state(segment_grid(sol.breaks, points)))
-        limits = [(2, b.speed_min, b.speed_max), (3, -b.pitch_max, b.pitch_max),
-                  (4, -b.pitch_max, b.pitch_max), (5, -b.omega_max, b.omega_max)]
-        if cfg.formulation == "rate":
-            limits += [(6, -b.delta_N_max, b.delta_N_max), (7, -b.delta_F_max, b.delta_F_max)]
-        cols = [(x[:, i], lo, hi) for i, lo, hi in limits]
-        cols.append((x[:, 4] - x[:, 3], -b.alpha_max, b.alpha_max))
         u = np.asarray(sol.control(segment_grid(sol.breaks, points, one_sided=True)))
-        if cfg.formulation == "box":
-            cols += [(u[:, 0], -b.delta_N_max, b.delta_N_max),
-                     (u[:, 1], -b.delta_F_max, b.delta_F_max)]
-        else:
-            cols += [(u[:, 0], -b.rate_N_max, b.rate_N_max),
-                     (u[:, 1], -b.rate_F_max, b.rate_F_max)]
-        worst = 0.0
-        for v, lo, hi in cols:
-            worst = max(worst, float(np.max(lo - v)) / abs(lo), float(np.max(v - hi)) / abs(hi))
-        return max(worst, 0.0)
+        return box_violations(x, u, self.config.bounds, self.config.formulation == "rate")
 
 
 _PARAMETRIC_BOUNDS = ("delta_N_max", "delta_F_max", "rate_N_max", "rate_F_max")
@@ -364,10 +363,10 @@ class DivePlanner:
         jit = True if cfg.jit else None  # None: the environment variable SUPERCAV_JIT decides
         self.solvers = []
         # mesh = "auto": only the first stage is a fixed mesh; the adaptive loop follows it
-        for k, n in enumerate(cfg.nodes if cfg.mesh == "paper" else cfg.nodes[:1]):
+        for k, stage in enumerate(stage_meshes(cfg.mesh, cfg.nodes, auto_fine=False)):
             pk = dive_parameters(cfg, tr, k)
-            self.solvers.append(Solver(self.problem, n, guess=guess, options=options,
-                                       parameters=pk, jit=jit))
+            self.solvers.append(Solver(self.problem, stage.mesh, guess=guess, options=options,
+                                       parameters=pk, jit=jit, **solver_bounds(stage)))
         self._warmup = None
         if cfg.guess == "straight" and cfg.cavity == "delayed":
             q = replace(cfg, cavity="quasi-steady")

@@ -23,7 +23,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..tdgpm import Mesh, MultiPhaseProblem, OptimalControlProblem, Solver, solve
+from ..tdgpm import MultiPhaseProblem, OptimalControlProblem, Solver, solve
 from ..vehicle import (
     ContactModel,
     cavity_section_at_station,
@@ -35,7 +35,19 @@ from ..vehicle import (
 from ..vehicle.compiled import compiled_vehicle
 from ..vehicle.dynamics import derivative_from_loads
 from ..vehicle.forces import EXACT
+from ..vehicle.states import DEFLECTIONS, VEHICLE_STATES, Control, State
 from .dive import StagedStatus, _dive_functions, delayed_track, dive_parameters, segment_grid
+from .planner import (
+    BOUND_POINTS,
+    FINE_NODES,
+    FINE_SEGMENTS,
+    PATH_POINTS,
+    holds_between_nodes,
+    solver_bounds,
+    stage_meshes,
+)
+from .report import CONSTRAINT_TOLERANCE
+from .rows import alpha_row, box_violations, state_scale, vehicle_bounds
 from .spec import THRUST, ManoeuvreSpec
 
 __all__ = ["build_problem", "plan", "ManoeuvreResult", "plain_guess", "assess_manoeuvre",
@@ -43,19 +55,6 @@ __all__ = ["build_problem", "plan", "ManoeuvreResult", "plain_guess", "assess_ma
            "FINE_SEGMENTS", "FINE_NODES", "BOUND_POINTS", "PATH_POINTS", "CONSTRAINT_TOLERANCE"]
 
 _DEG = math.pi / 180.0
-# mesh = "segments": the fine stage has spec.fine_segments (default FINE_SEGMENTS) x FINE_NODES
-# per phase, the bounds and path
-# constraints also at BOUND_POINTS points inside every segment (the dive's 'auto' first mesh)
-FINE_SEGMENTS = 8
-FINE_NODES = 5
-BOUND_POINTS = 20
-# pointwise immersion limits (path constraints that read the delayed cavity) at PATH_POINTS
-# points inside every segment instead: their Hessian is dense in the points of the delay window
-# (measured at 3 phases x 8 x 5 nodes: the Lagrangian Hessian 0.05 s without, 0.91 s with 20
-# points per segment); ours
-PATH_POINTS = 5
-# largest constraint_violation_max (relative) of an "optimal" manoeuvre (issue 11: 1 % of the limit)
-CONSTRAINT_TOLERANCE = 0.01
 # smoothing width [m of x] of the kinks of a piecewise-linear floor / ceiling inside the NLP
 _KINK_WIDTH = 0.05
 # no-contact limit h0 <= h0_max: a 9th state z' = (max(0, h0_raw - h0_max) / CONTACT_SCALE)^2,
@@ -74,7 +73,7 @@ def _groups(spec: ManoeuvreSpec) -> list[list[int]]:
     out, cur = [], []
     for k, ph in enumerate(spec.phases):
         cur.append(k)
-        if ph.end_of(1) is not None:
+        if ph.end_of(State.Y) is not None:
             out.append(cur)
             cur = []
     if cur:
@@ -90,7 +89,7 @@ def _end_depths(spec: ManoeuvreSpec) -> list[float]:
     d = [0.0] * (len(spec.phases) + 1)
     for grp in _groups(spec):
         a = d[grp[0]]
-        c = spec.phases[grp[-1]].end_of(1)
+        c = spec.phases[grp[-1]].end_of(State.Y)
         b = a if c is None else 0.5 * (c.lo + c.hi)
         total = sum(taus[k] for k in grp)
         run = 0.0
@@ -118,12 +117,12 @@ def _rule_durations(spec: ManoeuvreSpec) -> list[float]:
     out = [0.0] * len(spec.phases)
     x_prev, d_prev = 0.0, 0.0
     for grp in _groups(spec):
-        c = spec.phases[grp[-1]].end_of(1)
+        c = spec.phases[grp[-1]].end_of(State.Y)
         d_end = d_prev if c is None else 0.5 * (c.lo + c.hi)
         share = 2.0 * math.sqrt(max(abs(d_end - d_prev), 1.0) / 7.4) / len(grp)
         for k in grp:
             ph = spec.phases[k]
-            cx = ph.end_of(0)
+            cx = ph.end_of(State.X)
             if cx is not None:
                 x_end = 0.5 * (cx.lo + cx.hi)
                 out[k] = max((x_end - x_prev) / spec.base.speed, 0.3)
@@ -162,7 +161,7 @@ def _has_contact(spec: ManoeuvreSpec) -> bool:
 def n_states(spec: ManoeuvreSpec) -> int:
     """States of the spec's problem: the dive's 8, the thrust (index THRUST = 8) with
     ``[controls] thrust``, then the contact integral z with a no-contact limit."""
-    return 8 + (spec.thrust is not None) + _has_contact(spec)
+    return (State.DELTA_F + 1) + (spec.thrust is not None) + _has_contact(spec)
 
 
 def end_trims(spec: ManoeuvreSpec) -> dict:
@@ -170,7 +169,7 @@ def end_trims(spec: ManoeuvreSpec) -> dict:
     out = {}
     for k, ph in enumerate(spec.phases):
         if any(c.end_trim for _, c in ph.end):
-            v = ph.end_of(2).lo
+            v = ph.end_of(State.V).lo
             tk = trim(spec.base.params, speed=v)
             if not getattr(tk, "success", True):
                 raise ValueError(f"phase[{k}].end.speed: trim at {v:g} m/s did not converge "
@@ -182,7 +181,7 @@ def end_trims(spec: ManoeuvreSpec) -> dict:
 def _trim_value(c, idx: int, tr, tr_end) -> float:
     """The value of a 'trim' / 'end_trim' end condition of state idx (deflection or thrust)."""
     t = tr if c.trim else tr_end
-    return float({6: t.delta_N, 7: t.delta_F, THRUST: t.thrust}[idx])
+    return float({State.DELTA_N: t.delta_N, State.DELTA_F: t.delta_F, THRUST: t.thrust}[idx])
 
 
 def check_start(spec: ManoeuvreSpec, tr) -> None:
@@ -290,7 +289,7 @@ def _functions(spec: ManoeuvreSpec, k: int):
             return list(past0(s)) + [dn + 0.0 * s, df + 0.0 * s]
 
     if not thr and not contact:
-        return dyn, hist, 8
+        return dyn, hist, State.DELTA_F + 1
     lim = spec.phases[k].path.h0_max if spec.phases[k].contact else None
     pv = cfg.params
 
@@ -305,7 +304,8 @@ def _functions(spec: ManoeuvreSpec, k: int):
     def dynamics(t, x, u, past, p):
         X, ages, track = delayed_track(cfg, t, x, past)
         T = x[THRUST] if thr else p["thrust"]
-        ld = loads(X, [x[6], x[7]], track, ages, pv, T, ContactModel(p["contact_width"]))
+        ld = loads(X, [x[State.DELTA_N], x[State.DELTA_F]], track, ages, pv, T,
+                   ContactModel(p["contact_width"]))
         f = derivative_from_loads(X, ld, pv) + [u[0], u[1]]
         if thr:
             f.append(u[2])
@@ -332,20 +332,17 @@ def _phase_problem(spec: ManoeuvreSpec, k: int, tr, depths, stage: int,
     ya, yb = y0 - depths[grp[0]], y0 - depths[grp[-1] + 1]
     span = max(abs(ya - yb), _MIN_SPAN)
     y_lo, y_hi = min(ya, yb) - 0.5 * span, max(ya, yb) + 0.5 * span
-    lo = [None, y_lo, b.speed_min, -b.pitch_max, -b.pitch_max, -b.omega_max,
-          -b.delta_N_max, -b.delta_F_max]
-    hi = [None, y_hi, b.speed_max, b.pitch_max, b.pitch_max, b.omega_max,
-          b.delta_N_max, b.delta_F_max]
+    lo, hi = vehicle_bounds(b, y_lo, y_hi, (b.delta_N_max, b.delta_F_max))
 
     final: list[Any] = [None] * n
     for idx, c in ph.end:
         if c.trim or c.end_trim:
             final[idx] = _trim_value(c, idx, tr, tr_end)
             continue
-        lo_v, hi_v = (y0 - c.hi, y0 - c.lo) if idx == 1 else (c.lo, c.hi)
+        lo_v, hi_v = (y0 - c.hi, y0 - c.lo) if idx == State.Y else (c.lo, c.hi)
         final[idx] = lo_v if lo_v == hi_v else (lo_v, hi_v)
     if k == 0:
-        initial: list[Any] = start_values(spec, tr)[:8]
+        initial: list[Any] = start_values(spec, tr)[:State.DELTA_F + 1]
     else:
         initial = [None] * n
     extra_scale = []
@@ -379,11 +376,11 @@ def _phase_problem(spec: ManoeuvreSpec, k: int, tr, depths, stage: int,
     pw_min = lim.h0_min is not None
 
     def rows(t, x):
-        g = [x[4] - x[3]]
+        g = [alpha_row(x)]
         if floor is not None:
-            g.append(floor(x[0]) - (y0 - x[1]))
+            g.append(floor(x[State.X]) - (y0 - x[State.Y]))
         if ceiling is not None:
-            g.append((y0 - x[1]) - ceiling(x[0]))
+            g.append((y0 - x[State.Y]) - ceiling(x[State.X]))
         return g
 
     def immersion(t, x, past):
@@ -437,8 +434,7 @@ def _phase_problem(spec: ManoeuvreSpec, k: int, tr, depths, stage: int,
         def terminal(t0_, xa, tf_, xb, p):
             return tw * tf_
     dmax = max(max(abs(d) for d in depths), 1.0)
-    scale = [max(cfg.speed * 3.0, 1.0), dmax, cfg.speed, 0.05, 0.05, 0.5,
-             b.delta_N_max, b.delta_F_max] + extra_scale
+    scale = state_scale(cfg.speed, dmax, b) + extra_scale
     return OptimalControlProblem(
         n_states=n, n_controls=len(u_lo), dynamics=dynamics, history=history,
         running_cost=running, terminal_cost=terminal, t0=t0, tf=tf,
@@ -489,22 +485,22 @@ def plain_guess(spec: ManoeuvreSpec, tr) -> dict:
         dd = depths[k + 1] - depths[k]
         gamma = slope[k]
         x = np.zeros((t.size, n))
-        x[:, 0] = cfg.speed * (t + T[k])
-        x[:, 1] = cfg.y0 - depths[k] - dd * s
-        x[:, 2] = cfg.speed
-        x[:, 3] = gamma
-        x[:, 4] = gamma
-        x[:, 6] = tr.delta_N
-        x[:, 7] = tr.delta_F
+        x[:, State.X] = cfg.speed * (t + T[k])
+        x[:, State.Y] = cfg.y0 - depths[k] - dd * s
+        x[:, State.V] = cfg.speed
+        x[:, State.GAMMA] = gamma
+        x[:, State.PITCH] = gamma
+        x[:, State.DELTA_N] = tr.delta_N
+        x[:, State.DELTA_F] = tr.delta_F
         if thr:
             ph = spec.phases[k]
-            cv, cf = ph.end_of(2), ph.end_of(THRUST)
+            cv, cf = ph.end_of(State.V), ph.end_of(THRUST)
             v_b = v_a if cv is None else 0.5 * (cv.lo + cv.hi)
             f_b = f_a
             if cf is not None:
                 f_b = (_trim_value(cf, THRUST, tr, te.get(k)) if (cf.trim or cf.end_trim)
                        else 0.5 * (cf.lo + cf.hi))
-            x[:, 2] = v_a + (v_b - v_a) * s
+            x[:, State.V] = v_a + (v_b - v_a) * s
             x[:, THRUST] = f_a + (f_b - f_a) * s
             v_a, f_a = v_b, f_b
         ts.append(t + T[k])
@@ -573,7 +569,7 @@ class ManoeuvreResult(StagedStatus):
 
     def controls(self, t):
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        return np.asarray(self.stages[-1].state(t))[:, 6:8]
+        return np.asarray(self.stages[-1].state(t))[:, DEFLECTIONS]
 
     def past_history(self):
         """The past before t = 0 as a vectorised s -> (6, len(s)) array (verify_dive and the
@@ -583,6 +579,11 @@ class ManoeuvreResult(StagedStatus):
     @property
     def thrust_controlled(self) -> bool:
         return self.spec.thrust is not None
+
+    @property
+    def bounds_between_nodes(self) -> bool:
+        """Whether the spec's mesh holds the bounds between the nodes (not paper mode)."""
+        return holds_between_nodes(self.spec.mesh)
 
     def thrust(self, t) -> np.ndarray:
         """Thrust [N] at times t: the planned thrust state with ``[controls] thrust``, else the
@@ -647,37 +648,25 @@ class ManoeuvreResult(StagedStatus):
         for k, t, x in self._grid(points):
             ph = self.spec.phases[k]
             b = ph.bounds
-            for name, v, lim in (("speed_min", b.speed_min - x[:, 2], b.speed_min),
-                                 ("speed_max", x[:, 2] - b.speed_max, b.speed_max),
-                                 ("path_angle", np.abs(x[:, 3]) - b.pitch_max, b.pitch_max),
-                                 ("pitch", np.abs(x[:, 4]) - b.pitch_max, b.pitch_max),
-                                 ("omega", np.abs(x[:, 5]) - b.omega_max, b.omega_max),
-                                 ("delta_N", np.abs(x[:, 6]) - b.delta_N_max, b.delta_N_max),
-                                 ("delta_F", np.abs(x[:, 7]) - b.delta_F_max, b.delta_F_max),
-                                 ("alpha", np.abs(x[:, 4] - x[:, 3]) - b.alpha_max,
-                                  b.alpha_max)):
-                put(f"phase{k}.{name}", max(np.max(v), 0.0) / abs(lim))
-            # the rates (controls): the flown deflection / thrust rates, each segment's
-            # interpolant up to both of its ends (one-sided at the breaks)
+            # the box bounds and the rates (controls: the flown deflection / thrust rates, each
+            # segment's interpolant up to both of its ends, one-sided at the breaks)
             sol = self.phase_solutions[k]
             u = np.asarray(sol.control(segment_grid(sol.breaks, points, one_sided=True)),
                            dtype=float)
             th = self.spec.thrust
-            rates = [("rate_N", u[:, 0], b.rate_N_max), ("rate_F", u[:, 1], b.rate_F_max)]
-            if th is not None:
-                rates.append(("thrust_rate", u[:, 2], th.rate_max_N_s))
-            for name, v, lim in rates:
-                put(f"phase{k}.{name}", max(np.max(np.abs(v)) - lim, 0.0) / abs(lim))
+            extra = [("thrust_rate", u[:, Control.THRUST_RATE], th.rate_max_N_s)] if th else []
+            for name, v in box_violations(x, u, b, True, extra).items():
+                put(f"phase{k}.{name}", v)
             if th is not None:
                 scale = max(th.max_N, 1.0)
                 put(f"phase{k}.thrust_min", max(np.max(th.min_N - x[:, THRUST]), 0.0) / scale)
                 put(f"phase{k}.thrust_max", max(np.max(x[:, THRUST] - th.max_N), 0.0) / scale)
-            d = y0 - x[:, 1]
+            d = y0 - x[:, State.Y]
             for name, pts, sign in (("floor", ph.path.floor, 1.0),
                                     ("ceiling", ph.path.ceiling, -1.0)):
                 if not pts:
                     continue
-                lim = _pwl(pts, 0.0)(x[:, 0])
+                lim = _pwl(pts, 0.0)(x[:, State.X])
                 v = sign * (d - lim)
                 put(f"phase{k}.{name}", np.max(np.maximum(v, 0.0) / np.maximum(np.abs(lim),
                                                                                 1.0)))
@@ -697,7 +686,7 @@ class ManoeuvreResult(StagedStatus):
                     lo = hi = _trim_value(c, idx, self.trim, self.end_trims.get(k))
                 else:
                     lo, hi = c.lo, c.hi
-                v = (y0 - xe[1]) if idx == 1 else xe[idx]
+                v = (y0 - xe[State.Y]) if idx == State.Y else xe[idx]
                 put(f"phase{k}.end{idx}", max(lo - v, v - hi, 0.0) / max(abs(lo), abs(hi), 1.0))
         return out
 
@@ -715,15 +704,17 @@ class ManoeuvreResult(StagedStatus):
         level = self.past_history() or level_flight_history(cfg.speed, cfg.y0)
         sol = self.stages[-1]
         t0 = float(sol.t0)
-        ages = cv.ages(x[:, 2])
+        ages = cv.ages(x[:, State.V])
         s = (np.asarray(t)[:, None] - ages).ravel()
-        past = np.asarray(sol.state(np.maximum(s, t0)), dtype=float).reshape(s.size, -1)[:, :6]
+        past = np.asarray(sol.state(np.maximum(s, t0)), dtype=float).reshape(
+            s.size, -1)[:, :VEHICLE_STATES]
         before = s < t0
         if before.any():
             past[before] = np.asarray(level(s[before]), dtype=float).T
-        past = past.reshape(len(t), cfg.samples, 6)
-        past[:, 0] = x[:, :6]
-        return cv.evaluate_loads(x[:, :6], x[:, 6:8], past, ages, self.thrust(t))
+        past = past.reshape(len(t), cfg.samples, VEHICLE_STATES)
+        past[:, 0] = x[:, :VEHICLE_STATES]
+        return cv.evaluate_loads(x[:, :VEHICLE_STATES], x[:, DEFLECTIONS], past, ages,
+                                 self.thrust(t))
 
     def constraint_violation_max(self, points: int = 40) -> float:
         v = self.constraint_violations(points)
@@ -734,14 +725,14 @@ class ManoeuvreResult(StagedStatus):
         y0 = self.config.y0
         for sol in self.phase_solutions:
             xe = np.asarray(sol.final_state, dtype=float)
+            end = {"x_m": float(xe[State.X]), "depth_m": float(y0 - xe[State.Y]),
+                   "speed_mps": float(xe[State.V])}
+            for key, idx in (("path_angle_deg", State.GAMMA), ("pitch_deg", State.PITCH),
+                             ("omega_degps", State.OMEGA), ("delta_N_deg", State.DELTA_N),
+                             ("delta_F_deg", State.DELTA_F)):
+                end[key] = float(xe[idx] / _DEG)
             out.append({"final_time_s": float(sol.tf), "duration_s": float(sol.tf - sol.t0),
-                        "end_state": {"x_m": float(xe[0]), "depth_m": float(y0 - xe[1]),
-                                      "speed_mps": float(xe[2]),
-                                      "path_angle_deg": float(xe[3] / _DEG),
-                                      "pitch_deg": float(xe[4] / _DEG),
-                                      "omega_degps": float(xe[5] / _DEG),
-                                      "delta_N_deg": float(xe[6] / _DEG),
-                                      "delta_F_deg": float(xe[7] / _DEG)}})
+                        "end_state": end})
             if self.thrust_controlled:
                 out[-1]["end_state"]["thrust_N"] = float(xe[THRUST])
         return out
@@ -768,18 +759,6 @@ class ManoeuvreResult(StagedStatus):
         }
 
 
-def _meshes(spec: ManoeuvreSpec) -> list[tuple[Any, int, int]]:
-    """(mesh per phase, bound points, total nodes per phase) of each stage."""
-    n_ph = len(spec.phases)
-    cfg = spec.base
-    if spec.mesh == "paper":
-        return [(n, 0, n) for n in cfg.nodes]
-    fine = Mesh(breaks=tuple(np.linspace(0.0, 1.0, spec.fine_segments + 1)), nodes=FINE_NODES)
-    del n_ph
-    return [(cfg.nodes[0], 0, cfg.nodes[0]),
-            (fine, BOUND_POINTS, spec.fine_segments * FINE_NODES)]
-
-
 def plan(spec: ManoeuvreSpec, trim_result=None) -> ManoeuvreResult:
     """Solve ``spec`` in stages (see ManoeuvreSpec.mesh), each warm-started from the previous;
     a failed stage stops the sequence. Never raises for non-convergence."""
@@ -798,16 +777,14 @@ def plan(spec: ManoeuvreSpec, trim_result=None) -> ManoeuvreResult:
     stages = []
     used = []
     pw = any(ph.path.pointwise for ph in spec.phases)
-    for k, (mesh, bp, n) in enumerate(_meshes(spec)):
-        m = [mesh] * len(spec.phases) if multi else mesh
+    for k, stage in enumerate(stage_meshes(spec.mesh, cfg.nodes, spec.fine_segments)):
+        m = [stage.mesh] * len(spec.phases) if multi else stage.mesh
         pk = dive_parameters(cfg, tr, k)
         solver = Solver(problem, m, guess=guess0 if (k == 0 or spec.mesh == "paper") else g,
-                        options=options,
-                        parameters=pk, bound_points=bp, bound_controls=bp > 0,
-                        bound_path=(PATH_POINTS if pw else True) if bp > 0 else False)
+                        options=options, parameters=pk, **solver_bounds(stage, pw))
         sol = solver.solve(pk, guess=g)
         stages.append(sol)
-        used.append(n)
+        used.append(stage.nodes)
         if not sol.success:
             break
         g = sol
@@ -847,27 +824,14 @@ def trajectory_table(result: ManoeuvreResult, points: int | None = None):
     sol = result.solution
     t = np.linspace(float(sol.t0), float(sol.tf), n)
     f = result.thrust(t)
-    rate = np.asarray(sol.control(t), dtype=float)[:, 2]
+    rate = np.asarray(sol.control(t), dtype=float)[:, Control.THRUST_RATE]
     rows = [r + [float(a), float(b)] for r, a, b in zip(rows, f, rate, strict=True)]
     return header + ["thrust_N", "thrust_rate_N_s"], rows
 
 
 def assess_manoeuvre(result: ManoeuvreResult, verification=None, *, replay_error=None):
-    """``report.assess`` (IPOPT status and the replay thresholds), then "optimal" also needs
-    ``constraint_violation_max() <= CONSTRAINT_TOLERANCE`` (else "unverified", exit code 1)."""
-    from dataclasses import replace as _replace
-
+    """``report.assess``: the one earned-status rule (IPOPT status, replay thresholds and the
+    bounds between the nodes), kept under its old name."""
     from .report import assess
 
-    a = assess(result, verification, replay_error=replay_error)
-    if a.status != "failed":
-        cv = result.constraint_violation_max()
-        a.checks["constraint_violation_max"] = {"value": cv, "limit": CONSTRAINT_TOLERANCE,
-                                                "ok": bool(cv <= CONSTRAINT_TOLERANCE)}
-        if a.optimal and cv > CONSTRAINT_TOLERANCE:
-            worst = max(result.constraint_violations().items(), key=lambda kv: kv[1])[0]
-            return _replace(a, status="unverified", exit_code=1,
-                            reason=f"IPOPT converged and the replay is within the thresholds, "
-                                   f"but {worst} is violated by {100 * cv:.2g} % of its limit "
-                                   f"between the nodes (limit {100 * CONSTRAINT_TOLERANCE:g} %)")
-    return a
+    return assess(result, verification, replay_error=replay_error)

@@ -1,10 +1,15 @@
 """The earned status of a manoeuvre, its record (result.json) and its tables.
 
-A dive is "optimal" only when IPOPT reports ``Solve_Succeeded`` for the final stage AND the forward
-replay (``supercav.manoeuvres.verify``) meets the :class:`ReplayThresholds` (issue 8). Otherwise:
+A dive or manoeuvre is "optimal" only when IPOPT reports ``Solve_Succeeded`` for the final stage
+AND the forward replay (``supercav.manoeuvres.verify``) meets the :class:`ReplayThresholds`
+(issue 8) AND every bound and path constraint holds between the nodes to CONSTRAINT_TOLERANCE
+(1 %) of its limit on a fine grid (issue 19; ``result.constraint_violations()``). Otherwise:
 
-- "acceptable": IPOPT stopped at ``Solved_To_Acceptable_Level`` (replay within the thresholds);
-- "unverified": the solver converged but the replay was not run, failed, or misses a threshold;
+- "acceptable": IPOPT stopped at ``Solved_To_Acceptable_Level`` (replay within the thresholds),
+  or the mesh holds the bounds at the nodes only (paper mode) and a bound is exceeded between
+  them by more than 1 % (the reason names it and by how much);
+- "unverified": the solver converged but the replay was not run, failed, or misses a threshold,
+  or a mesh that holds the bounds between the nodes still misses one by more than 1 %;
 - "failed": IPOPT did not converge (including the wall-clock limit ``ipopt.max_wall_time``),
   or the adaptive mesh did not meet its tolerance.
 
@@ -20,12 +25,17 @@ from typing import Any
 
 import numpy as np
 
+from ..vehicle.states import State
 from .config import ReplayThresholds
 
 __all__ = ["ReplayThresholds", "Assessment", "assess", "dive_record", "config_record",
-           "trajectory_table", "summary_lines", "json_safe", "STATUSES", "TRAJECTORY_POINTS"]
+           "trajectory_table", "summary_lines", "json_safe", "STATUSES", "TRAJECTORY_POINTS",
+           "CONSTRAINT_TOLERANCE"]
 
 STATUSES = ("optimal", "acceptable", "unverified", "failed")
+# largest constraint violation (relative to its limit, on the fine grid) of an "optimal"
+# result (issue 11 / 19: 1 % of the limit)
+CONSTRAINT_TOLERANCE = 0.01
 TRAJECTORY_POINTS = 401  # -, points of the fine time grid of trajectory.csv (our choice)
 # Units of the DiveBounds fields as written to result.json (angles and rates in degrees).
 _BOUND_UNITS = {"delta_N_max": "deg", "delta_F_max": "deg", "alpha_max": "deg",
@@ -99,6 +109,36 @@ def _failure_reason(result: Any) -> str:
             f"iterations{retry}")
 
 
+def _bounds_status(result: Any, solver: str, th: ReplayThresholds, checks: dict) -> Assessment:
+    """The status of a result whose replay is within the thresholds: the one rule of the bounds
+    between the nodes. "optimal" needs IPOPT's Solve_Succeeded and every bound / path constraint
+    held to CONSTRAINT_TOLERANCE of its limit on the fine grid (``constraint_violations()``);
+    a mesh that holds the bounds at the nodes only (paper mode) is "acceptable" and names the
+    worst bound; a mesh that claims them between the nodes and misses is "unverified"."""
+    violations = result.constraint_violations() if hasattr(result, "constraint_violations") \
+        else {}
+    name, worst = max(violations.items(), key=lambda kv: kv[1]) if violations else ("", 0.0)
+    checks["constraint_violation_max"] = {"value": worst, "limit": CONSTRAINT_TOLERANCE,
+                                          "ok": bool(worst <= CONSTRAINT_TOLERANCE),
+                                          "worst": name}
+    replay = "the forward replay is within the thresholds"
+    if worst > CONSTRAINT_TOLERANCE:
+        pct = f"{100 * worst:.3g} %"
+        if not getattr(result, "bounds_between_nodes", True):
+            return Assessment("acceptable", 1, f"IPOPT {solver} and {replay}, but the bounds are "
+                              f"held at the nodes only (mesh = 'paper'): {name} exceeds its "
+                              f"bound by {pct} between them (limit "
+                              f"{100 * CONSTRAINT_TOLERANCE:g} %)", solver, th, checks)
+        return Assessment("unverified", 1, f"IPOPT {solver} and {replay}, but {name} is "
+                          f"violated by {pct} of its limit between the nodes (limit "
+                          f"{100 * CONSTRAINT_TOLERANCE:g} %)", solver, th, checks)
+    if solver == "converged":
+        return Assessment("optimal", 0, f"IPOPT Solve_Succeeded, {replay} and every bound "
+                          f"holds between the nodes", solver, th, checks)
+    return Assessment("acceptable", 1, "IPOPT stopped at Solved_To_Acceptable_Level (not "
+                      f"Solve_Succeeded); {replay}", solver, th, checks)
+
+
 def assess(result: Any, verification: Any = None,
            thresholds: ReplayThresholds | None = None, *,
            replay_error: str | None = None) -> Assessment:
@@ -130,12 +170,7 @@ def assess(result: Any, verification: Any = None,
     }
     misses = [k for k, c in checks.items() if not c["ok"]]
     if not misses:
-        if solver == "converged":
-            return Assessment("optimal", 0, "IPOPT Solve_Succeeded and the forward replay is "
-                              "within the thresholds", solver, th, checks)
-        return Assessment("acceptable", 1, "IPOPT stopped at Solved_To_Acceptable_Level (not "
-                          "Solve_Succeeded); the replay is within the thresholds", solver, th,
-                          checks)
+        return _bounds_status(result, solver, th, checks)
     words = {"depth_error_m": ("depth", "m"), "pitch_error_deg": ("pitch", "deg"),
              "speed_error_rel": ("speed", "(rel.)")}
     missed = ", ".join(f"{words[k][0]} by {checks[k]['value']:.3g} {words[k][1]} (limit "
@@ -229,13 +264,37 @@ def trajectory_table(result: Any, points: int = TRAJECTORY_POINTS
     d = np.asarray(result.controls(t), dtype=float)
     header = ["t_s", "x_m", "y_m", "V_mps", "Theta_deg", "theta_deg", "omega_degps",
               "delta_N_deg", "delta_F_deg"]
-    cols = [t, x[:, 0], x[:, 1], x[:, 2], *np.degrees(x[:, 3:6]).T, *np.degrees(d).T]
+    cols = [t, x[:, State.X], x[:, State.Y], x[:, State.V],
+            *np.degrees(x[:, State.GAMMA:State.OMEGA + 1]).T, *np.degrees(d).T]
     if result.config.formulation == "rate":
         header += ["rate_N_degps", "rate_F_degps"]
         cols += list(np.degrees(np.asarray(sol.control(t), dtype=float)[:, :2]).T)
     header.append("h0_m")
     cols.append(transom_immersion(result, t))
     return header, np.column_stack(cols).tolist()
+
+
+# The paper's published minimum-time dives (Lin et al., section 4): depth change [m] ->
+# (t_f [s], horizontal distance [m]); docs/reproduction.md section 1
+PAPER_DIVES = {10.0: (2.29, 193.8), 20.0: (3.27, 276.0)}
+
+
+def paper_lines(record: dict[str, Any]) -> list[str]:
+    """The paper comparison of a default dive at a published depth (10 m or 20 m from level
+    trim at 85 m/s, the paper's vehicle): the paper's t_f and distance beside this run's."""
+    c = record.get("config") or {}
+    pub = PAPER_DIVES.get(float(c.get("depth_m", float("nan"))))
+    from ..vehicle import DEFAULT
+
+    if c.get("vehicle") not in (None, json_safe(dataclasses.asdict(DEFAULT))):
+        return []
+    if pub is None or c.get("speed_mps") != 85.0 or record.get("phases") is not None \
+            or not math.isfinite(record.get("final_time_s", float("nan"))):
+        return []
+    tf, x = record["final_time_s"], record["horizontal_distance_m"]
+    return [f"  paper (section 4)      t_f {pub[0]:g} s, distance {pub[1]:g} m; this run "
+            f"{100 * (tf / pub[0] - 1):+.1f} %, {100 * (x / pub[1] - 1):+.1f} % "
+            f"(mesh {c.get('mesh', 'paper')}; docs/reproduction.md)"]
 
 
 def summary_lines(record: dict[str, Any]) -> list[str]:
@@ -258,6 +317,7 @@ def summary_lines(record: dict[str, Any]) -> list[str]:
         lines.append(f"  stage N = {st['nodes']:<3d}{seg:<9s} {st['iterations']} iterations, "
                      f"build {st['build_time_s']:.2f} s, solve {st['solve_time_s']:.2f} s, "
                      f"{st['status']}{mesh_it}")
+    lines += paper_lines(record)
     v = record["verification"]
     th = record["acceptance"]["thresholds"]
     if v is None:

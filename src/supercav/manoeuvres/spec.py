@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import _validate as V
+from ..vehicle.states import State
 from .config import DiveBounds, DiveConfig, _read_table, config_from_dict
 
 __all__ = ["EndCondition", "PathLimits", "PhaseSpec", "ManoeuvreSpec", "ThrustControl",
@@ -30,20 +31,20 @@ __all__ = ["EndCondition", "PathLimits", "PhaseSpec", "ManoeuvreSpec", "ThrustCo
 _DEG = math.pi / 180.0
 OBJECTIVES = ("min_time", "min_effort", "mix", "max_final_speed")
 #: state index of the thrust when it is a control ([controls] thrust): after the deflections
-THRUST = 8
+THRUST = State.THRUST
 # end-condition key in a file -> (state index, factor to SI, unit shown, range allowed in SI)
 END_KEYS = {
-    "x": (0, 1.0, "m", (0.0, 1.0e4)),
-    "depth": (1, 1.0, "m", (-1.0e3, 1.0e3)),
-    "speed": (2, 1.0, "m/s", (1.0, 300.0)),
-    "path_angle_deg": (3, _DEG, "deg", (-45 * _DEG, 45 * _DEG)),
-    "pitch_deg": (4, _DEG, "deg", (-45 * _DEG, 45 * _DEG)),
-    "omega_degps": (5, _DEG, "deg/s", (-180 * _DEG, 180 * _DEG)),
-    "delta_N_deg": (6, _DEG, "deg", (-10 * _DEG, 10 * _DEG)),
-    "delta_F_deg": (7, _DEG, "deg", (-10 * _DEG, 10 * _DEG)),
+    "x": (State.X, 1.0, "m", (0.0, 1.0e4)),
+    "depth": (State.Y, 1.0, "m", (-1.0e3, 1.0e3)),
+    "speed": (State.V, 1.0, "m/s", (1.0, 300.0)),
+    "path_angle_deg": (State.GAMMA, _DEG, "deg", (-45 * _DEG, 45 * _DEG)),
+    "pitch_deg": (State.PITCH, _DEG, "deg", (-45 * _DEG, 45 * _DEG)),
+    "omega_degps": (State.OMEGA, _DEG, "deg/s", (-180 * _DEG, 180 * _DEG)),
+    "delta_N_deg": (State.DELTA_N, _DEG, "deg", (-10 * _DEG, 10 * _DEG)),
+    "delta_F_deg": (State.DELTA_F, _DEG, "deg", (-10 * _DEG, 10 * _DEG)),
     "thrust_N": (THRUST, 1.0, "N", (0.0, 1.0e6)),  # only with [controls] thrust
 }
-_TRIMMABLE = (6, 7, THRUST)
+_TRIMMABLE = (State.DELTA_N, State.DELTA_F, THRUST)
 
 
 @dataclass(frozen=True)
@@ -345,7 +346,7 @@ class ManoeuvreSpec:
             tw, ew = 0.0, 1.0
         elif self.objective == "max_final_speed":
             tw, ew = 0.0, 0.0
-            c = self.phases[-1].end_of(2)
+            c = self.phases[-1].end_of(State.V)
             if c is not None and c.lo == c.hi:
                 raise ValueError(f"objective = 'max_final_speed' needs a free or bounded final "
                                  f"speed, but phase[{len(self.phases) - 1}].end.speed is fixed")
@@ -374,7 +375,7 @@ class ManoeuvreSpec:
                                      f"min_N, max_N] = [{self.thrust.min_N:g}, "
                                      f"{self.thrust.max_N:g}] N")
             if any(c.end_trim for _, c in ph.end):
-                c = ph.end_of(2)
+                c = ph.end_of(State.V)
                 if c is None or c.lo != c.hi:
                     raise ValueError(f"phase[{k}].end: 'end_trim' needs a fixed end speed "
                                      f"(phase[{k}].end.speed = a number)")
@@ -401,7 +402,7 @@ class ManoeuvreSpec:
                 if st.past[0][0] > -need:
                     raise ValueError(f"start.past.t_s[0] must be <= {-need:.4g} s (the cavity "
                                      f"memory 2 L / speed_min), got {st.past[0][0]:g}")
-        if self.phases[-1].end_of(1) is None:
+        if self.phases[-1].end_of(State.Y) is None:
             raise ValueError(f"phase[{len(self.phases) - 1}].end.depth must be given in the "
                              f"last phase")
 
@@ -494,12 +495,15 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
             raise ValueError(f"vehicle: {exc}") from None
         base = replace(base, params=params)
     base = replace(base, **start_kw)
+    if isinstance(data.get("mesh", "segments"), str) and \
+            data.get("mesh", "segments") in ("paper", "segments", "auto"):
+        base = replace(base, mesh=data.get("mesh", "segments"))  # the record names the spec's
     phases = data.get("phase")
     if not isinstance(phases, list) or not phases:
         raise ValueError("phase: at least one [[phase]] table is needed")
     ph = tuple(_phase_from_dict(p, k, base.bounds) for k, p in enumerate(phases))
     for k, p in enumerate(ph):
-        c = p.end_of(2)
+        c = p.end_of(State.V)
         if c is not None and not (p.bounds.speed_min <= c.lo and c.hi <= p.bounds.speed_max):
             raise ValueError(f"phase[{k}].end.speed must lie in [bounds.speed_min, "
                              f"bounds.speed_max] = [{p.bounds.speed_min:g}, "
@@ -542,15 +546,18 @@ def load_spec(path: str | Path) -> ManoeuvreSpec:
 
 def dive_spec(config: DiveConfig | None = None) -> ManoeuvreSpec:
     """The paper's dive (rate formulation) as a spec: one phase ending level ``depth`` deeper
-    with trim deflections, speed free unless ``final_speed``; paper-mode stages."""
+    with trim deflections, speed free unless ``final_speed``; the stages of ``config.mesh``
+    ("paper": the paper's N = 5 then N = 20; "segments": N = 5 then 8 x 5 with the bounds held
+    between the nodes, the default)."""
     cfg = DiveConfig() if config is None else config
     if cfg.formulation != "rate":
         raise ValueError("dive_spec: formulation must be 'rate'")
-    end = [(1, EndCondition(cfg.depth, cfg.depth)), (3, EndCondition(0.0, 0.0)),
-           (4, EndCondition(0.0, 0.0)), (5, EndCondition(0.0, 0.0)),
-           (6, EndCondition(0.0, 0.0, True)), (7, EndCondition(0.0, 0.0, True))]
+    end = [(State.Y, EndCondition(cfg.depth, cfg.depth)), (State.GAMMA, EndCondition(0.0, 0.0)),
+           (State.PITCH, EndCondition(0.0, 0.0)), (State.OMEGA, EndCondition(0.0, 0.0)),
+           (State.DELTA_N, EndCondition(0.0, 0.0, True)),
+           (State.DELTA_F, EndCondition(0.0, 0.0, True))]
     if cfg.final_speed is not None:
-        end.append((2, EndCondition(cfg.final_speed, cfg.final_speed)))
+        end.append((State.V, EndCondition(cfg.final_speed, cfg.final_speed)))
     return ManoeuvreSpec(name="dive", phases=(PhaseSpec(end=tuple(sorted(end)),
                                                         bounds=cfg.bounds),),
-                         base=cfg, mesh="paper")
+                         base=cfg, mesh=cfg.mesh)

@@ -28,6 +28,8 @@ import numpy as np
 from ..dde import History, InitialHistory
 from ..vehicle import EXACT, level_flight_history
 from ..vehicle.compiled import compiled_vehicle
+from ..vehicle.states import VEHICLE_STATES as NV
+from ..vehicle.states import State
 from .flight import PolynomialControls, simulate, simulate_legs
 
 __all__ = ["Verification", "verify_dive"]
@@ -61,7 +63,7 @@ class Verification:
             "final_state_simulated": list(self.final_state_simulated),
             "local_defect_max": list(self.local_defect_max),
             "replay_error_max": [float(max(abs(r[k]) for r in self.replay_error))
-                                 if self.replay_error else float("nan") for k in range(6)],
+                                 if self.replay_error else float("nan") for k in range(NV)],
             "max_h0_simulated_m": self.max_h0_simulated_m,
             "max_h0_collocated_fine_m": self.max_h0_collocated_fine_m,
             "growth_rate_per_s": self.growth_rate_per_s,
@@ -107,14 +109,14 @@ def _reference_history(sol, level, t0: float, tf: float, piece: float):
     polynomial at 8 Chebyshev points), for fast vectorised reads; checked against
     ``sol.state`` on a probe grid (within 1e-12 of the state scale), else None."""
     breaks = np.asarray(sol.breaks, dtype=float)
-    x_scale = 1.0 + np.max(np.abs(np.asarray(sol.x, dtype=float)[:, :6]), axis=0)
+    x_scale = 1.0 + np.max(np.abs(np.asarray(sol.x, dtype=float)[:, :NV]), axis=0)
 
     def dense(tt):
-        return np.asarray(sol.state(tt), dtype=float)[:, :6].T
+        return np.asarray(sol.state(tt), dtype=float)[:, :NV].T
 
     for _ in range(3):
         hist = History(InitialHistory(level, vectorized=True), t0, np.asarray(
-            sol.initial_state, dtype=float)[:6])
+            sol.initial_state, dtype=float)[:NV])
         for a, b in zip(breaks[:-1], breaks[1:], strict=True):
             hist.append_pieces(np.linspace(a, b, max(1, math.ceil((b - a) / piece)) + 1), dense)
         probe = np.linspace(t0, tf, 1009)
@@ -143,19 +145,19 @@ def verify_dive(result, samples: int | None = None, local: bool = True,
         level = given()
     controls = _controls_of(result, t0, tf)
 
-    x_col = np.asarray(sol.final_state, dtype=float)[:6]
-    x0 = np.asarray(sol.initial_state, dtype=float)[:6]
+    x_col = np.asarray(sol.final_state, dtype=float)[:NV]
+    x0 = np.asarray(sol.initial_state, dtype=float)[:NV]
     t_eval = np.linspace(t0, tf, fine_points)
     rep = simulate(controls, x0, (t0, tf), params=p, thrust=thrust,
                    history=InitialHistory(level, vectorized=True), samples=m, t_eval=t_eval)
     x_sim = rep.x[-1]
-    col_fine = np.asarray(sol.state(t_eval))[:, :6]
-    growth = _growth_rate(t_eval, np.abs(rep.x[:, 4] - col_fine[:, 4]))
+    col_fine = np.asarray(sol.state(t_eval))[:, :NV]
+    growth = _growth_rate(t_eval, np.abs(rep.x[:, State.PITCH] - col_fine[:, State.PITCH]))
 
     def past_exact(s):
         """The collocated trajectory (the trim flight before t0) at an array of times, (k, 6)."""
         s = np.asarray(s, dtype=float).reshape(-1)
-        out = np.asarray(sol.state(s), dtype=float).reshape(s.size, -1)[:, :6].copy()
+        out = np.asarray(sol.state(s), dtype=float).reshape(s.size, -1)[:, :NV].copy()
         before = s < t0
         if before.any():
             out[before] = np.asarray(level(s[before]), dtype=float).T
@@ -164,19 +166,19 @@ def verify_dive(result, samples: int | None = None, local: bool = True,
     local_max = np.zeros(6)
     if local:
         tn = np.asarray(sol.t, dtype=float)
-        xn = np.asarray(sol.x, dtype=float)[:, :6]
+        xn = np.asarray(sol.x, dtype=float)[:, :NV]
         keep = np.flatnonzero(np.diff(tn) > 1e-9)
         if keep.size:
             ref = _reference_history(sol, level, t0, tf, piece=0.9 * float(
-                compiled_vehicle(p, m, EXACT).ages(float(np.max(xn[:, 2])))[1]))
+                compiled_vehicle(p, m, EXACT).ages(float(np.max(xn[:, State.V])))[1]))
             legs = simulate_legs(controls, xn[keep], np.column_stack([tn[keep], tn[keep + 1]]),
                                  past_exact if ref is None else ref, params=p, thrust=thrust,
                                  samples=m)
             local_max = np.max(np.abs(legs.x - xn[keep + 1]), axis=0)
 
     cv = compiled_vehicle(p, m, EXACT)
-    ages = cv.ages(col_fine[:, 2])  # (k, m)
-    past = past_exact((t_eval[:, None] - ages).ravel()).reshape(t_eval.size, m, 6)
+    ages = cv.ages(col_fine[:, State.V])  # (k, m)
+    past = past_exact((t_eval[:, None] - ages).ravel()).reshape(t_eval.size, m, NV)
     past[:, 0] = col_fine  # age 0: the state itself
     u_fine = (controls.values(t_eval) if isinstance(controls, PolynomialControls)
               else np.array([controls(t) for t in t_eval]))
@@ -186,9 +188,9 @@ def verify_dive(result, samples: int | None = None, local: bool = True,
 
     ok = bool(rep.success)
     return Verification(
-        depth_error_m=float(abs(x_sim[1] - x_col[1])),
-        pitch_error_deg=float(abs(x_sim[4] - x_col[4]) * 180.0 / math.pi),
-        speed_error_rel=float(abs(x_sim[2] - x_col[2]) / abs(x_col[2])),
+        depth_error_m=float(abs(x_sim[State.Y] - x_col[State.Y])),
+        pitch_error_deg=float(abs(x_sim[State.PITCH] - x_col[State.PITCH]) * 180.0 / math.pi),
+        speed_error_rel=float(abs(x_sim[State.V] - x_col[State.V]) / abs(x_col[State.V])),
         final_state_collocated=tuple(float(v) for v in x_col),
         final_state_simulated=tuple(float(v) for v in x_sim),
         local_defect_max=tuple(float(v) for v in local_max),

@@ -17,6 +17,7 @@ from .dynamics import level_flight_history, quasi_steady_past, sample_ages, stat
 from .forces import EXACT, ContactModel, Loads, loads, transom_immersion
 from .params import DEFAULT, VehicleParams, load_params, params_from_dict
 from .presets import PRESETS, resolve_vehicle, trim_comparison
+from .states import VEHICLE_STATES, BoxControl, Control, State
 from .trim import Trim, trim
 
 __all__ = [
@@ -27,4 +28,5 @@ __all__ = [
     "state_derivative", "sample_ages", "quasi_steady_past", "level_flight_history",
     "Trim", "trim",
     "PRESETS", "resolve_vehicle", "trim_comparison",
+    "State", "Control", "BoxControl", "VEHICLE_STATES",
 ]

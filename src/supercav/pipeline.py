@@ -1,0 +1,170 @@
+"""The one manoeuvre pipeline behind every command (issue 19):
+
+    solve -> replay -> constraint check -> earned status -> record -> the set's file writers
+
+``supercav dive`` (a :class:`~supercav.manoeuvres.config.DiveConfig`), ``supercav plan`` (a
+:class:`~supercav.manoeuvres.spec.ManoeuvreSpec`) and the sweep worker call :func:`run` (or its
+steps) and get one :class:`Outcome`; the command then writes ``outcome.files`` and
+``outcome.record`` with ``export.write_set`` (the atomic set writer) and prints
+``outcome.summary_lines()``. The earned status is ``report.assess`` (one rule: IPOPT's status,
+the forward replay's thresholds and every bound held between the nodes to 1 %).
+
+Nothing here parses arguments, prints or writes: the CLI owns those (docs/architecture.md).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = ["Outcome", "solve", "replay", "run", "record", "set_files", "DIVE_FIGURES",
+           "PLAN_FIGURES", "is_spec"]
+
+#: figures of a dive's set: file name -> supercav.plots function name
+DIVE_FIGURES = (("trajectory.png", "trajectory_figure"), ("pitch.png", "pitch_figure"),
+                ("cavitator.png", "cavitator_figure"), ("fins.png", "fin_figure"),
+                ("cavity.png", "cavity_figure"))
+#: figures of a manoeuvre's set (plus thrust.png with thrust as a control)
+PLAN_FIGURES = (("trajectory.png", "trajectory_figure"), ("pitch.png", "pitch_figure"))
+
+
+def is_spec(target: Any) -> bool:
+    """Whether ``target`` is a ManoeuvreSpec (else a DiveConfig)."""
+    from .manoeuvres.spec import ManoeuvreSpec
+
+    return isinstance(target, ManoeuvreSpec)
+
+
+def solve(target, trim_result=None):
+    """Solve a DiveConfig (``dive.solve_dive``: a DiveResult) or a ManoeuvreSpec
+    (``library.plan``: a ManoeuvreResult); never raises for non-convergence."""
+    if is_spec(target):
+        from .manoeuvres.library import plan
+
+        return plan(target, trim_result)
+    from .manoeuvres.dive import solve_dive
+
+    return solve_dive(target, trim_result)
+
+
+def replay(result, verify: bool = True, local: bool = True):
+    """(verification or None, replay error message or None): the forward replay of a
+    converged result (``verify.verify_dive``); a replay that raises is a message, never a
+    crash; nothing is run for a failed solve or with ``verify=False``."""
+    from .manoeuvres.verify import verify_dive
+
+    if not (result.success and verify):
+        return None, None
+    try:
+        return verify_dive(result, local=local), None
+    except (ValueError, ArithmeticError) as exc:
+        return None, " ".join(str(exc).split())
+
+
+def record(result, verification, assessment, spec_path: str | Path | None = None) -> dict:
+    """result.json's content (``report.dive_record``; a manoeuvre adds its
+    ``constraint_violations`` and, given ``spec_path``, the spec file's text and SHA-256)."""
+    from .manoeuvres.report import dive_record
+
+    rec = dive_record(result, verification, assessment)
+    rec["constraint_violations"] = result.constraint_violations()
+    if spec_path is not None:
+        text = Path(spec_path).read_bytes()
+        rec["spec"] = {"path": str(spec_path), "sha256": hashlib.sha256(text).hexdigest(),
+                       "toml": text.decode("utf-8")}
+    return rec
+
+
+def set_files(result) -> dict[str, Callable[[Path], Any]]:
+    """The set's files other than result.json: name -> writer(path) (trajectory.csv and the
+    figures; the manoeuvre's table has the thrust columns with thrust as a control)."""
+    from . import plots
+    from .io import write_csv_atomic
+    from .manoeuvres.library import ManoeuvreResult
+    from .manoeuvres.library import trajectory_table as plan_table
+    from .manoeuvres.report import trajectory_table as dive_table
+
+    manoeuvre = isinstance(result, ManoeuvreResult)
+    table = plan_table if manoeuvre else dive_table
+    files: dict[str, Callable[[Path], Any]] = {
+        "trajectory.csv": lambda path: write_csv_atomic(path, *table(result))}
+    figs = list(PLAN_FIGURES if manoeuvre else DIVE_FIGURES)
+    if manoeuvre and result.thrust_controlled and result.success:
+        figs.append(("thrust.png", "thrust_figure"))
+    for name, attr in figs:
+        make = getattr(plots, attr)
+        files[name] = (lambda path, make=make:
+                       make(result).savefig(path, format="png", dpi=120))
+    return files
+
+
+@dataclass
+class Outcome:
+    """One run of the pipeline: the result, its replay, its earned status, its record and the
+    timings of each step (seconds)."""
+
+    target: Any
+    result: Any
+    verification: Any
+    assessment: Any
+    record: dict
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def files(self) -> dict[str, Callable[[Path], Any]]:
+        return set_files(self.result)
+
+    @property
+    def exit_code(self) -> int:
+        return self.assessment.exit_code
+
+    def summary_lines(self) -> list[str]:
+        """The human-readable summary (``report.summary_lines``; a manoeuvre's title, phase
+        ends and constraint line as ``supercav plan`` prints them)."""
+        from .manoeuvres.report import summary_lines
+
+        lines = summary_lines(self.record)
+        if not is_spec(self.target):
+            return lines
+        spec, cfg = self.target, self.target.base
+        lines[0] = (f"Manoeuvre {spec.name!r}: {len(spec.phases)} phase(s) from "
+                    f"{-cfg.y0:g} m depth at {cfg.speed:g} m/s ({spec.objective})")
+        for k, ph in enumerate(self.record.get("phases", [])):
+            e = ph["end_state"]
+            lines.append(f"  phase {k + 1} ends at     t = {ph['final_time_s']:.4f} s, "
+                         f"x = {e['x_m']:.2f} m, depth {e['depth_m']:+.3f} m, "
+                         f"V = {e['speed_mps']:.3f} m/s")
+        if self.record.get("constraint_violation_max") is not None:
+            lines.append(f"  constraints (fine grid) largest violation "
+                         f"{100 * self.record['constraint_violation_max']:.2f} % of the limit")
+        return lines
+
+
+def run(target, trim_result=None, *, verify: bool = True, local: bool = True,
+        spec_path: str | Path | None = None,
+        phase: Callable[[str], Any] | None = None) -> Outcome:
+    """The whole pipeline for one DiveConfig or ManoeuvreSpec: solve, replay (unless
+    ``verify=False``; ``local=False`` skips the node-to-node check), the earned status
+    (``report.assess``) and the record. ``phase(name)`` is called as each step starts
+    ("solving", "verifying", "recording": the CLI's supervisor shows it). Input checks
+    (``check_ipopt_options``, ``check_trim``, ``library.check_start``) belong before it."""
+    from .manoeuvres.report import assess
+
+    note = phase if phase is not None else (lambda name: None)
+    timings: dict[str, float] = {}
+    tic = time.perf_counter()
+    note("solving")
+    result = solve(target, trim_result)
+    timings["solve_s"] = time.perf_counter() - tic
+    tic = time.perf_counter()
+    note("verifying")
+    verification, replay_error = replay(result, verify, local)
+    timings["verify_s"] = time.perf_counter() - tic
+    note("recording")
+    assessment = assess(result, verification, replay_error=replay_error)
+    rec = record(result, verification, assessment, spec_path)
+    return Outcome(target, result, verification, assessment, rec, timings)

@@ -1,0 +1,269 @@
+"""The sweep file: :class:`SweepSpec` (base, axes, explicit cases), its :class:`Case` records and
+the readers :func:`spec_from_dict` / :func:`load_spec` (docs/sweep.md).
+
+Two kinds of base (``sweep.keys``): the dive (flat ``supercav dive --config`` keys) or any
+manoeuvre spec file, ``[base] spec = "examples/manoeuvres/climb.toml"``, whose keys the axes
+address by path (``start.depth``, ``phase[0].end.depth``, ...). Every case is built (its
+DiveConfig or ManoeuvreSpec) when the SweepSpec is made, so a bad key or value raises one
+ValueError naming it before any work.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .keys import DiveKeys, SpecKeys, _flatten, _kind, flatten_any
+
+__all__ = ["Case", "SweepSpec", "spec_from_dict", "load_spec"]
+
+_TOP_KEYS = ("sweep", "base", "axes", "cases")
+_SWEEP_KEYS = ("verify", "name")
+
+
+@dataclass(frozen=True)
+class Case:
+    """One case: a plain record (what crosses the process boundary)."""
+
+    case_id: str
+    index: int
+    values: dict[str, Any]  # axis column -> value (as given, degrees where the key says _deg)
+    config: dict[str, Any]  # the flat configuration (base with the case's values)
+    spec: dict[str, Any] | None = None  # spec sweep: {"data": the spec file's table, "name"}
+
+    def record(self, verify: bool) -> dict[str, Any]:
+        out = {"case_id": self.case_id, "index": self.index, "values": dict(self.values),
+               "config": dict(self.config), "verify": bool(verify)}
+        if self.spec is not None:
+            out["spec"] = self.spec
+        return out
+
+
+def _read_spec_file(path: Any, root: str) -> tuple[dict, str, str]:
+    """(parsed table, file stem, SHA-256 of the bytes) of ``[base] spec``: the path as given,
+    else relative to the sweep file's folder ``root``."""
+    if not isinstance(path, str) or not path:
+        raise ValueError(f"base.spec must be the path of a manoeuvre spec file, got {path!r}")
+    p = Path(path)
+    if not p.is_absolute() and not p.exists() and root:
+        p = Path(root) / p
+    try:
+        raw = p.read_bytes()
+        data = tomllib.loads(raw.decode("utf-8"))
+    except OSError as exc:
+        raise ValueError(f"base.spec: cannot read spec file {path}: {exc.strerror}") from None
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"base.spec: {path} is not a valid TOML file: {exc}") from None
+    return data, p.stem, hashlib.sha256(raw).hexdigest()
+
+
+def _check_axes(keys, base: dict, axes: tuple) -> list[str]:
+    names = [n for n, _ in axes]
+    if len(set(names)) != len(names):
+        raise ValueError(f"axes: an axis is given twice in {names}")
+    for n, vals in axes:
+        where = f"axes.{n}"
+        keys.check_key(n, where)
+        if not vals:
+            raise ValueError(f"{where} must be a non-empty list of values")
+        kinds = {_kind(v) for v in vals}
+        if len(kinds) > 1:
+            raise ValueError(f"{where}: values must all be of one type, got {sorted(kinds)}")
+        for i, v in enumerate(vals):
+            keys.check(n, v, f"{where}[{i}]")
+            try:
+                keys.build(keys.merge(base, {n: v}))
+            except ValueError as exc:
+                raise ValueError(f"{where}[{i}]: {exc}") from None
+    for n, _ in axes:
+        for t in keys.twins(n):
+            if t in names:
+                raise ValueError(f"axes.{n}: the same bound is also swept as axes.{t}")
+    return names
+
+
+def _overrides(keys, axes: tuple, names: list[str], cases: tuple) -> list[tuple[str, dict]]:
+    out: list[tuple[str, dict]] = []
+    if axes:
+        for combo in itertools.product(*(vals for _, vals in axes)):
+            out.append(("axes", dict(zip(names, combo, strict=True))))
+    for i, c in enumerate(cases):
+        where = f"cases[{i}]"
+        if not isinstance(c, dict) or not c:
+            raise ValueError(f"{where} must be a non-empty table of keys")
+        for k, v in c.items():
+            keys.check(k, v, where)
+        out.append((where, dict(c)))
+    if not out:
+        raise ValueError("axes: the sweep has no cases (give [axes] and/or [[cases]])")
+    return out
+
+
+def _build_cases(keys, base: dict, overrides, columns: list[str]) -> list[Case]:
+    built = []
+    seen: dict[str, int] = {}
+    width = max(4, len(str(len(overrides) - 1)))
+    for index, (where, ov) in enumerate(overrides):
+        flat = keys.merge(base, ov)
+        try:
+            obj = keys.build(flat)
+        except ValueError as exc:
+            label = where if where != "axes" else "axes product " + ", ".join(
+                f"{k}={v!r}" for k, v in ov.items())
+            raise ValueError(f"{label}: {exc}") from None
+        values = {c: (flat[c] if c in flat else keys.effective(obj, c)) for c in columns}
+        key = json.dumps(flat, sort_keys=True)
+        if key in seen:
+            raise ValueError(f"{where}: repeats case {seen[key]} (same inputs)")
+        seen[key] = index
+        built.append(Case(f"c{index:0{width}d}", index, values, flat, keys.payload(obj)))
+    return built
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A sweep: ``base`` (flat dive-config keys, or ``spec`` = a manoeuvre spec file and
+    spec keys), ``axes`` (name, values) whose product gives cases, plus explicit ``cases``
+    (each a flat dict of overrides). Validated on construction: every case's DiveConfig or
+    ManoeuvreSpec is built, so a bad value raises ValueError naming it before any work.
+    ``root``: the folder a relative ``base.spec`` path is also looked up in (the sweep file's).
+    """
+
+    base: dict[str, Any] = field(default_factory=dict)
+    axes: tuple[tuple[str, tuple], ...] = ()
+    cases: tuple[dict[str, Any], ...] = ()
+    verify: bool = True
+    name: str = "sweep"
+    root: str = field(default="", compare=False)
+    _cases: tuple[Case, ...] = field(default=(), init=False, repr=False, compare=False)
+    _columns: tuple[tuple[str, str], ...] = field(default=(), init=False, repr=False,
+                                                  compare=False)
+    _spec_sha: str = field(default="", init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        if not isinstance(self.verify, bool):
+            raise ValueError(f"sweep.verify must be true or false, got {self.verify!r}")
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"sweep.name must be a non-empty string, got {self.name!r}")
+        base = dict(self.base)
+        keys: Any = DiveKeys()
+        if "spec" in base:
+            data, stem, sha = _read_spec_file(base["spec"], self.root)
+            keys = SpecKeys(data, stem)
+            object.__setattr__(self, "_spec_sha", sha)
+        for k, v in base.items():
+            if k != "spec":
+                keys.check(k, v, "base")
+        try:
+            keys.build(base)
+        except ValueError as exc:
+            raise ValueError(f"base: {exc}") from None
+        axes = tuple((str(n), tuple(vals)) for n, vals in self.axes)
+        names = _check_axes(keys, base, axes)
+        overrides = _overrides(keys, axes, names, self.cases)
+        columns = list(names)
+        for _, ov in overrides:
+            columns += [k for k in ov if k not in columns]
+        built = _build_cases(keys, base, overrides, columns)
+        kinds = []
+        for c in columns:
+            ks = {_kind(case.values[c]) for case in built if case.values[c] is not None}
+            if len(ks) > 1:
+                raise ValueError(f"axes.{c}: values must all be of one type, got {sorted(ks)}")
+            kinds.append((c, ks.pop() if ks else "number"))
+        object.__setattr__(self, "base", base)
+        object.__setattr__(self, "axes", axes)
+        object.__setattr__(self, "cases", tuple(dict(c) for c in self.cases))
+        object.__setattr__(self, "_cases", tuple(built))
+        object.__setattr__(self, "_columns", tuple(kinds))
+
+    @property
+    def is_spec_sweep(self) -> bool:
+        """A sweep over a manoeuvre spec file ([base] spec = ...), not the dive."""
+        return "spec" in self.base
+
+    def case_list(self) -> list[Case]:
+        return list(self._cases)
+
+    @property
+    def columns(self) -> list[str]:
+        """The input columns of the table (every axis, then keys of explicit cases)."""
+        return [c for c, _ in self._columns]
+
+    def as_dict(self) -> dict:
+        """Plain form (JSON-able; ``spec_from_dict`` reads it back)."""
+        out: dict[str, Any] = {"sweep": {"verify": self.verify, "name": self.name},
+                               "base": dict(self.base),
+                               "axes": {n: list(v) for n, v in self.axes}}
+        if self.cases:
+            out["cases"] = [dict(c) for c in self.cases]
+        return out
+
+    def fingerprint(self) -> str:
+        """SHA-256 of the sweep (and of the spec file's bytes in a spec sweep)."""
+        d = self.as_dict()
+        if self._spec_sha:
+            d["spec_sha256"] = self._spec_sha
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
+
+
+def _flat_table(table: dict, where: str, spec: bool) -> dict[str, Any]:
+    return flatten_any(table) if spec else _flatten(table, where)
+
+
+def spec_from_dict(data: dict, root: str | Path = "") -> SweepSpec:
+    """A SweepSpec from the parsed sweep file (tables ``[sweep]``, ``[base]``, ``[axes]``,
+    ``[[cases]]``); ValueError naming the field for anything unknown, empty or mistyped.
+    ``root``: the sweep file's folder (a relative ``base.spec`` is also looked up there)."""
+    if not isinstance(data, dict):
+        raise ValueError("the sweep file must be a TOML table")
+    for k in data:
+        if k not in _TOP_KEYS:
+            raise ValueError(f"unknown top-level key {k!r} (allowed: {', '.join(_TOP_KEYS)})")
+    opts = data.get("sweep", {})
+    if not isinstance(opts, dict):
+        raise ValueError("sweep must be a table")
+    for k in opts:
+        if k not in _SWEEP_KEYS:
+            raise ValueError(f"sweep.{k}: unknown key (allowed: {', '.join(_SWEEP_KEYS)})")
+    base = data.get("base", {})
+    if not isinstance(base, dict):
+        raise ValueError("base must be a table of dive configuration keys (or spec = FILE)")
+    spec = "spec" in base
+    axes_t = data.get("axes", {})
+    if not isinstance(axes_t, dict):
+        raise ValueError("axes must be a table of NAME = [values]")
+    axes = []
+    for name, vals in _flat_table(axes_t, "axes", spec).items() if axes_t else ():
+        if not isinstance(vals, list):
+            raise ValueError(f"axes.{name} must be a list of values, got {vals!r}")
+        axes.append((name, tuple(vals)))
+    cases = data.get("cases", [])
+    if not isinstance(cases, list):
+        raise ValueError("cases must be an array of tables ([[cases]])")
+    flat_cases = []
+    for i, c in enumerate(cases):
+        if not isinstance(c, dict):
+            raise ValueError(f"cases[{i}] must be a table")
+        flat_cases.append(_flat_table(c, f"cases[{i}]", spec))
+    return SweepSpec(base=_flat_table(base, "base", spec), axes=tuple(axes),
+                     cases=tuple(flat_cases), verify=opts.get("verify", True),
+                     name=opts.get("name", "sweep"), root=str(root))
+
+
+def load_spec(path: str | Path) -> SweepSpec:
+    """Read and validate a sweep TOML file (see docs/sweep.md)."""
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except OSError as exc:
+        raise ValueError(f"cannot read sweep file {path}: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"sweep file {path} is not valid TOML: {exc}") from None
+    return spec_from_dict(data, root=Path(path).parent)
+

@@ -10,7 +10,7 @@ from typing import Any
 
 from . import output
 from .common import PROG, CliError, ascii_int, number, read_input
-from .supervisor import RUN, check_signal, set_phase, supervised
+from .supervisor import RUN, set_phase, supervised
 from .trim import SPEED_MAX
 
 HELP = "minimum-time diving manoeuvre (paper sec. 4) by TDGPM"
@@ -183,68 +183,36 @@ def run(args: argparse.Namespace) -> int:
                           limits={"verifying": limit})
 
 
-def files_of(result: Any) -> dict[str, Any]:
-    """The set's files other than result.json: name -> writer(path)."""
-    from supercav import plots
-    from supercav.io import write_csv_atomic
-    from supercav.manoeuvres.report import trajectory_table
-
-    files: dict[str, Any] = {
-        "trajectory.csv": lambda path: write_csv_atomic(path, *trajectory_table(result))}
-    for name, attr in _FIGURES:
-        make = getattr(plots, attr)
-        files[name] = output.figure_writer(lambda make=make: make(result))
-    return files
-
-
-def verify_and_assess(result, assess, verify: bool = True):
-    """The forward replay of a converged result (unless ``verify`` is False), bounded in wall
-    time by ``acceptance.max_wall_s``, and its earned status by ``assess`` (report.assess or
-    library.assess_manoeuvre): (verification or None, assessment). A replay that raises or
-    runs out of time is a reason in the assessment, never a crash."""
-    from supercav.dde import TimeLimitExceeded, time_limit
-    from supercav.manoeuvres.verify import verify_dive
-
-    check_signal()
-    set_phase("verifying")
-    verification, replay_error = None, None
-    if result.success and verify:
-        seconds = result.config.acceptance.max_wall_s
-        try:
-            with time_limit(seconds, "the replay check", "acceptance.max_wall_s"):
-                verification = verify_dive(result)
-        except TimeLimitExceeded as exc:
-            replay_error = str(exc)
-        except (ValueError, ArithmeticError) as exc:
-            replay_error = " ".join(str(exc).split())
-    check_signal()
-    return verification, assess(result, verification, replay_error=replay_error)
-
-
 def _work(args: argparse.Namespace, cfg: Any, tr: Any, out: Any, inputs) -> int:
     """Solve, verify, assess and write one dive (runs in the supervised child)."""
     set_phase("solving")
-    from supercav.export import is_good_set
-    from supercav.manoeuvres.dive import solve_dive
-    from supercav.manoeuvres.report import assess, dive_record, summary_lines
+    from supercav import pipeline
 
-    result = solve_dive(cfg, tr)
-    verification, assessment = verify_and_assess(result, assess, not args.no_verify)
-    record = output.with_provenance(dive_record(result, verification, assessment),
-                                    RUN.get("argv", []), inputs)
+    outcome = pipeline.run(cfg, tr, verify=not args.no_verify, phase=set_phase)
+    return finish(args, outcome, out, inputs, keep_good=not args.overwrite_failed)
+
+
+def finish(args, outcome, out, inputs: dict[str, bytes], keep_good: bool = True) -> int:
+    """Write the outcome's set (beside a good set in DIR.<status> when it is not optimal and
+    ``keep_good``), print its summary, return its exit status. Shared by dive and plan."""
+    from supercav.export import is_good_set
+
+    assessment = outcome.assessment
+    record = output.with_provenance(outcome.record, RUN.get("argv", []), inputs)
     dest = out
-    if not assessment.optimal and is_good_set(out) and not args.overwrite_failed:
+    if not assessment.optimal and is_good_set(out) and keep_good:
         dest = out.with_name(f"{out.name}.{assessment.status}")  # never replace a good result
     record["out"] = str(dest)
-    record = output.write(dest, files_of(result), record, args.force)
+    record = output.write(dest, outcome.files, record, args.force)
     if args.json:
         print(json.dumps(record))
     else:
-        print("\n".join(summary_lines(record)))
+        print("\n".join(outcome.summary_lines()))
         print(f"  files                  {dest}/: {', '.join(record['files'])}")
     if not assessment.optimal:
-        kept = (f" (the optimal set in {out} is kept; --overwrite-failed replaces it)"
-                if dest != out else "")
+        kept = (f" (the optimal set in {out} is kept"
+                + ("; --overwrite-failed replaces it)" if hasattr(args, "overwrite_failed")
+                   else ")") if dest != out else "")
         print(f"{PROG}: {assessment.status}: {assessment.reason}; results in {dest}{kept}",
               file=sys.stderr)
     return assessment.exit_code

@@ -5,14 +5,12 @@ nodes (library.assess_manoeuvre)."""
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from dataclasses import replace
 
 from . import output
 from .common import PROG, CliError, read_input, safe_name
-from .dive import verify_and_assess
-from .supervisor import RUN, set_phase, supervised
+from .dive import finish
+from .supervisor import set_phase, supervised
 
 HELP = "any manoeuvre from a spec TOML (docs/manoeuvres.md)"
 
@@ -68,58 +66,9 @@ def run(args: argparse.Namespace) -> int:
                           limits={"verifying": limit})
 
 
-def files_of(result) -> dict:
-    from supercav import plots
-    from supercav.io import write_csv_atomic
-    from supercav.manoeuvres.library import trajectory_table
-
-    files = {"trajectory.csv": lambda path: write_csv_atomic(path, *trajectory_table(result))}
-    figs = [("trajectory.png", plots.trajectory_figure), ("pitch.png", plots.pitch_figure)]
-    if result.thrust_controlled and result.success:
-        figs.append(("thrust.png", plots.thrust_figure))
-    for name, make in figs:
-        files[name] = output.figure_writer(lambda make=make: make(result))
-    return files
-
-
 def _work(args, spec, text: bytes, tr, out) -> int:
     set_phase("solving")
-    import hashlib
+    from supercav import pipeline
 
-    from supercav.export import is_good_set
-    from supercav.manoeuvres.library import assess_manoeuvre, plan
-    from supercav.manoeuvres.report import dive_record, summary_lines
-
-    result = plan(spec, tr)
-    verification, assessment = verify_and_assess(result, assess_manoeuvre)
-    record = dive_record(result, verification, assessment)
-    record["constraint_violations"] = result.constraint_violations()
-    # the spec as given and planned (read once, before solving): its text and SHA-256
-    record["spec"] = {"path": str(args.spec), "sha256": hashlib.sha256(text).hexdigest(),
-                      "toml": text.decode("utf-8")}
-    record = output.with_provenance(record, RUN.get("argv", []), {"spec": text})
-    dest = out
-    if not assessment.optimal and is_good_set(out):
-        dest = out.with_name(f"{out.name}.{assessment.status}")  # keep a good result
-    record["out"] = str(dest)
-    record = output.write(dest, files_of(result), record, args.force)
-    if args.json:
-        print(json.dumps(record))
-    else:
-        cfg = spec.base
-        lines = summary_lines(record)
-        lines[0] = (f"Manoeuvre {spec.name!r}: {len(spec.phases)} phase(s) from "
-                    f"{-cfg.y0:g} m depth at {cfg.speed:g} m/s ({spec.objective})")
-        for k, ph in enumerate(record["phases"]):
-            e = ph["end_state"]
-            lines.append(f"  phase {k + 1} ends at     t = {ph['final_time_s']:.4f} s, "
-                         f"x = {e['x_m']:.2f} m, depth {e['depth_m']:+.3f} m, "
-                         f"V = {e['speed_mps']:.3f} m/s")
-        lines.append(f"  constraints (fine grid) largest violation "
-                     f"{100 * record['constraint_violation_max']:.2f} % of the limit")
-        print("\n".join(lines))
-        print(f"  files                  {dest}/: {', '.join(record['files'])}")
-    if not assessment.optimal:
-        print(f"{PROG}: {assessment.status}: {assessment.reason}; results in {dest}",
-              file=sys.stderr)
-    return assessment.exit_code
+    outcome = pipeline.run(spec, tr, spec_source=(str(args.spec), text), phase=set_phase)
+    return finish(args, outcome, out, {"spec": text})

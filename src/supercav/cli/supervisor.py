@@ -28,10 +28,12 @@ from typing import Any
 
 from .common import PROG, CliError, one_line
 
-PHASES = ("starting", "solving", "verifying", "simulating", "flying", "writing", "done")
+PHASES = ("starting", "solving", "verifying", "recording", "simulating", "flying", "writing",
+          "done")
 _WHAT = {"solving": "while solving", "verifying": "during the replay check",
          "simulating": "while simulating", "flying": "while flying the closed loop",
-         "writing": "while writing the output", "starting": "while starting"}
+         "recording": "while assessing the result", "writing": "while writing the output",
+         "starting": "while starting"}
 _NOUN = {"solving": "the solve", "verifying": "the replay check", "simulating": "the simulation",
          "flying": "the closed-loop flight", "writing": "the write", "starting": "the start"}
 GRACE_S = 1.0  # s a child has to stop by itself after a signal before it is killed

@@ -114,7 +114,9 @@ FALSE_OPTIMAL = [
     # paper mode, one N = 5 stage (issue: 0.61 m; the default 'segments' mesh refines it)
     ("depth = 20.0\nmesh = \"paper\"\n", None, ["--nodes", "5"], ["depth by"]),
     ("depth = 20.0\nspeed = 70.0\n", None, [], ["depth by", "open-loop plan is unstable"]),
-    ("depth = 10.0\n", "m = 1.0\n", [], []),  # the 1 kg vehicle (issue: 0.28 m / 0.41 deg)
+    # the 1 kg vehicle (issue: 0.28 m / 0.41 deg), its inertia scaled with its mass (the paper's
+    # 3.956 kg m^2 on 1 kg over 1.8 m is refused: I_z > m L^2 / 4)
+    ("depth = 10.0\n", "m = 1.0\nI_z = 0.174\n", [], []),
     # Solved_To_Acceptable_Level was printed as "optimal"
     ("depth = 10.0\n[ipopt]\ntol = 1e-30\nacceptable_iter = 0\n", None, ["--nodes", "4"], []),
 ]

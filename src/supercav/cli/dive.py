@@ -76,11 +76,12 @@ def setup(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", metavar="NAME|FILE.toml",
                    help="vehicle preset (paper, dk2003) or TOML file overriding vehicle "
                         "parameters (keys of VehicleParams; default: paper Table 1)")
-    p.add_argument("--mesh", choices=["paper", "auto"], default=None,
-                   help="'paper': the --nodes stages on one global segment each (paper sec. 4); "
-                        "'auto': the first stage, then the hp-adaptive mesh with the state "
-                        f"bounds held between the nodes too (default {d.mesh}; "
-                        "docs/reproduction.md)")
+    p.add_argument("--mesh", choices=["paper", "segments", "auto"], default=None,
+                   help="'segments': N = nodes[0] on one segment, then 8 segments of 5 nodes "
+                        "with every bound held between the nodes; 'paper': the --nodes stages "
+                        "on one global segment each (paper sec. 4; bounds at the nodes only: "
+                        "'acceptable' at best); 'auto': the first stage, then the hp-adaptive "
+                        f"mesh (default {d.mesh}; docs/reproduction.md)")
     p.add_argument("--tolerance", metavar="TOL", default=None,
                    type=number(0.0, 0.1, "", lo_open=True),
                    help=f"--mesh auto only: relative error per segment (default {d.tolerance:g})")

@@ -19,7 +19,8 @@ from .nodes import (
 )
 from .problem import Mesh, MultiPhaseProblem, OptimalControlProblem, ParameterValues
 from .solution import PhasedSolution, Solution
-from .solve import Solver, solve
+from .solve import solve
+from .solver import Solver
 from .transcription import Transcription, build_transcription
 
 __all__ = [

@@ -52,8 +52,8 @@ from numpy.polynomial import chebyshev as cheb
 
 from .problem import Mesh, OptimalControlProblem
 from .solution import Solution
-from .solve import solve
-from .transcription import recording_past
+from .solver import solve_fixed
+from .trace import constant_delays, trace_of
 
 __all__ = ["adaptive_solve", "AdaptiveResult", "MeshRecord", "SegmentAssessment",
            "ProblemEvaluator", "assess"]
@@ -68,88 +68,25 @@ RAISE_GAIN = 1.0 / 3.0  # a degree raise that gained < 1/3 of the predicted deca
 _UIDS = itertools.count()
 
 
-# ------------------------------------------------------------------------------ user callables
-def _call_user(ocp: OptimalControlProblem, fn: Callable, *args, p=None):
-    """The one place where this module calls a problem callable.
-
-    With runtime parameters (``ocp.parameters`` non-empty, issue 7 section 1) every callable takes
-    one more, last, argument ``p``: the mapping from parameter names to values (defaults unless
-    given).
-    """
-    if ocp.param_names:
-        return fn(*args, ocp.parameter_map() if p is None else p)
-    return fn(*args)
-
-
-def _column(v, k: int, name: str) -> ca.SX:
-    if isinstance(v, (list, tuple)):
-        v = ca.vertcat(*[ca.SX(e) for e in v]) if len(v) else ca.SX(0, 1)
-    v = ca.SX(v)
-    v = ca.reshape(v, v.numel(), 1)
-    if v.numel() != k:
-        raise ValueError(f"{name} must return {k} values, got {v.numel()}")
-    return v
-
-
 class ProblemEvaluator:
-    """Numerical evaluation of a problem's dynamics (with delays), path constraints and history.
-
-    The dynamics are traced once with SX symbols; every ``past(s)`` / ``past.control(s)`` call
-    returns a fresh symbol z_k and records its s_k, giving one Function (t, x, u, z) -> (f, S).
-    To evaluate on a Solution: S at z = 0, z from the Solution's polynomials (or the history
-    before t0), then f.
+    """Numerical evaluation of a problem's dynamics (with delays), path constraints and history
+    on a Solution, from the problem's one trace (:func:`supercav.tdgpm.trace.trace_of`, the same
+    the transcription's kernels use): the node Function (t, x, u, z, p) -> (f, L, g, S) with the
+    lifted delayed values z; S first (at z = 0; one more pass per delayed call when a delayed
+    time reads a delayed value), z from the Solution's polynomials (or the history before t0),
+    then f and g.
     """
 
     def __init__(self, ocp: OptimalControlProblem, parameters: dict | None = None):
         self.ocp = ocp
-        n, m = ocp.n_states, ocp.n_controls
-        self.n, self.m = n, m
-        p = ocp.parameter_map(parameters)
+        self.n, self.m = ocp.n_states, ocp.n_controls
         self.bounds = ocp.bounds_at(parameters)
-        t, x, u = ca.SX.sym("t"), ca.SX.sym("x", n), ca.SX.sym("u", m)
-        past, calls = recording_past(n, m)
-        f = _column(_call_user(ocp, ocp.dynamics, t, x, u, past, p=p), n, "dynamics")
-        g = None
-        if ocp.n_path:  # traced with the same past: its delayed calls join the dynamics'
-            g = _column(ocp.call_path(t, x, u, past, p=p), ocp.n_path, "path_constraints")
-        self.calls = tuple((c, int(z.numel())) for _s, z, c in calls)
-        zall = ca.vertcat(*[z for _s, z, _c in calls]) if calls else ca.SX(0, 1)
-        # constant delays: calls whose t - s depends on nothing (t - tau with a number tau)
-        # (numerically: zero gradient and the same value at a few random points; SX does not
-        # simplify t - (t - 1) to 1)
-        free = ca.vertcat(t, x, u, zall)
-        delays = set()
-        rng = np.random.default_rng(0)
-        for sv, _z, _c in calls:
-            d = t - sv
-            fd = ca.Function("adaptive_delay", [free], [d, ca.jacobian(d, free)])
-            val = float(fd(np.zeros(free.numel()))[0])  # at t = 0: exactly tau for t - tau
-            const = math.isfinite(val) and val > 0.0
-            for _ in range(3):  # (not g: that name holds the path constraints)
-                v, dv = fd(rng.uniform(-2.0, 2.0, free.numel()))
-                const = const and bool(np.all(np.array(dv) == 0.0)) and (
-                    abs(float(v) - val) <= 1e-12 * (1.0 + abs(val)))
-            if const:
-                delays.add(float(f"{val:.12g}"))
-        self.constant_delays = tuple(sorted(delays))
-        zall = ca.vertcat(*[z for _s, z, _c in calls]) if calls else ca.SX(0, 1)
-        S = ca.vertcat(*[s for s, _z, _c in calls]) if calls else ca.SX(0, 1)
-        self._fdyn = ca.Function("adaptive_dyn", [t, x, u, zall], [f, S])
-        self.nz = int(zall.numel())
-        if g is not None:
-            self._fpath = ca.Function("adaptive_path", [t, x, u, zall], [g])
-        else:
-            self._fpath = None
-        s = ca.SX.sym("s")
-        self._fhist = (ca.Function("adaptive_hist", [s], [_column(
-            _call_user(ocp, ocp.history, s, p=p), n, "history(s)")])
-            if ocp.history is not None else None)
-        self._fuhist = (ca.Function("adaptive_uhist", [s], [_column(
-            _call_user(ocp, ocp.control_history, s, p=p), m, "control_history(s)")])
-            if ocp.control_history is not None and m else None)
+        self.trace = trace_of(ocp)
+        self.pvec = ocp.parameter_values(parameters)
+        self.nz = self.trace.n_z
+        self.constant_delays = constant_delays(self.trace, self.pvec)
 
-    @staticmethod
-    def _mapped(fn: ca.Function, args, P: int) -> list[np.ndarray]:
+    def _mapped(self, fn: ca.Function, args, P: int) -> list[np.ndarray]:
         out = fn.map(P)(*args)
         out = out if isinstance(out, (list, tuple)) else [out]
         return [np.array(o, dtype=float) for o in out]
@@ -163,41 +100,47 @@ class ProblemEvaluator:
             out[after] = (sol.control if control else sol.state)(s[after])
         before = ~after
         if np.any(before):
-            fh = self._fuhist if control else self._fhist
+            fh = self.trace.hist_u if control else self.trace.hist_x
             if fh is not None:
-                out[before] = self._mapped(fh, [s[before][None, :]], int(before.sum()))[0].T
+                out[before] = self._mapped(fh, [s[before][None, :], self.pvec],
+                                           int(before.sum()))[0].T
             else:
                 first = sol.u[0] if control else sol.initial_state
                 out[before] = np.asarray(first, dtype=float)[None, :]
         return out
 
-    def dynamics(self, t, X, U, sol: Solution) -> np.ndarray:
-        """f(t_j, X_j, U_j, past) for P points (t (P,), X (P, n), U (P, m)) -> (P, n)."""
-        t, Xt, Ut, z = self._args(t, X, U, sol)
-        f, _S = self._mapped(self._fdyn, [t[None, :], Xt, Ut, z], t.size)
-        return f.T
+    def _node(self, t, Xt, Ut, z):
+        """(f, L, g, S) of the trace's node Function at the P points."""
+        return self._mapped(self.trace.node, [t[None, :], Xt, Ut, z, self.pvec], t.size)
 
     def _args(self, t, X, U, sol):
-        """(t, X^T, U^T, z): the points and the delayed values at them from ``sol``."""
+        """(t, X^T, U^T, z): the points and the lifted delayed values at them from ``sol``."""
         t = np.asarray(t, dtype=float).ravel()
         P = t.size
         Xt, Ut = np.asarray(X, dtype=float).T, np.asarray(U, dtype=float).reshape(P, self.m).T
         z = np.zeros((self.nz, P))
         if self.nz:
-            _f, S = self._mapped(self._fdyn, [t[None, :], Xt, Ut, z], P)
-            row = 0
-            for j, (control, size) in enumerate(self.calls):
-                z[row:row + size] = self._past_values(S[j], control, sol).T
-                row += size
+            for _ in range(len(self.trace.lifted) if self.trace.nested else 1):
+                S = self._node(t, Xt, Ut, z)[3]
+                row = 0
+                for q, (control, rows) in enumerate(self.trace.lifted):
+                    vals = self._past_values(S[q], control, sol)
+                    z[row:row + len(rows)] = vals[:, list(rows)].T
+                    row += len(rows)
         return t, Xt, Ut, z
+
+    def dynamics(self, t, X, U, sol: Solution) -> np.ndarray:
+        """f(t_j, X_j, U_j, past) for P points (t (P,), X (P, n), U (P, m)) -> (P, n)."""
+        t, Xt, Ut, z = self._args(t, X, U, sol)
+        return self._node(t, Xt, Ut, z)[0].T
 
     def path(self, t, X, U, sol: Solution) -> np.ndarray:
         """The path constraints at P points -> (P, n_path), the past (if they read it) from
         ``sol``."""
-        if self._fpath is None:
+        if not self.ocp.n_path:
             return np.zeros((np.asarray(t).size, 0))
         t, Xt, Ut, z = self._args(t, X, U, sol)
-        return self._mapped(self._fpath, [t[None, :], Xt, Ut, z], t.size)[0].T
+        return self._node(t, Xt, Ut, z)[2].T
 
 
 # --------------------------------------------------------------------------- segment polynomials
@@ -722,7 +665,7 @@ def adaptive_solve(ocp: OptimalControlProblem, tolerance: float = 1e-6, initial_
                    grid_points: int = GRID_POINTS, parameters: dict | None = None,
                    scaling: dict | None = None, check_controls: bool = True,
                    bound_points: int = 0, bound_controls: bool = False, bound_path: bool = False,
-                   jit: bool | None = None) -> AdaptiveResult:
+                   jit: bool | None = None, backend: str = "ipopt") -> AdaptiveResult:
     """Solve ``ocp`` on an hp-adaptive mesh refined until every segment meets ``tolerance``.
 
     Parameters
@@ -748,6 +691,7 @@ def adaptive_solve(ocp: OptimalControlProblem, tolerance: float = 1e-6, initial_
     bound_controls, bound_path : passed to the default ``solve_fn`` (control bounds on the
         interpolant's Bernstein coefficients; path constraints at the bound points).
     jit : passed to the default ``solve_fn`` (compiled kernels; None: SUPERCAV_JIT).
+    backend : passed to the default ``solve_fn`` ("ipopt" or "fatrop", :class:`Solver`).
 
     Never raises for non-convergence: see :class:`AdaptiveResult` ``success`` / ``status``.
     """
@@ -767,9 +711,10 @@ def adaptive_solve(ocp: OptimalControlProblem, tolerance: float = 1e-6, initial_
     grid_points = _check_positive_int(grid_points, "grid_points", 2)
     if solve_fn is None:
         def solve_fn(ocp, mesh, guess=None, options=None):
-            return solve(ocp, mesh, guess=guess, options=options, parameters=parameters,
-                         scaling=scaling, bound_points=bound_points,
-                         bound_controls=bound_controls, bound_path=bound_path, jit=jit)
+            return solve_fixed(ocp, mesh, guess=guess, options=options, parameters=parameters,
+                               scaling=scaling, bound_points=bound_points,
+                               bound_controls=bound_controls, bound_path=bound_path, jit=jit,
+                               backend=backend)
     ev = ProblemEvaluator(ocp, parameters)
     dl = []
     for d in (ev.constant_delays if delays is None else delays):

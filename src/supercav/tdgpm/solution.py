@@ -19,8 +19,61 @@ def _frozen(a) -> np.ndarray:
     return a
 
 
+class _NlpPoint:
+    """The public read API of what a solve leaves behind (``_extra``, private, stays as it was):
+    the :class:`~supercav.tdgpm.Solver` that produced the solution, its parameter values, the
+    NLP size and the scaled primal-dual point (for warm starts and sensitivities)."""
+
+    @property
+    def solver(self):
+        """The :class:`~supercav.tdgpm.Solver` whose NLP this is a solution of (None if none)."""
+        extra = self._extra
+        return extra.get("solver") if isinstance(extra, dict) else None
+
+    def _get(self, key, default=None):
+        extra = self._extra
+        return extra.get(key, default) if isinstance(extra, dict) else default
+
+    @property
+    def parameters(self) -> dict:
+        """The runtime parameter values it was solved for (name -> float)."""
+        return dict(self._get("parameters", {}) or {})
+
+    @property
+    def nlp_size(self) -> tuple[int, int]:
+        """(variables, constraints) of its NLP."""
+        return tuple(self._get("nlp_size", (0, 0)))
+
+    @property
+    def windows(self):
+        """The delay windows (per LG node, its segments) the NLP was built with (None: no
+        delays)."""
+        return self._get("windows")
+
+    @property
+    def primal(self) -> np.ndarray | None:
+        """The scaled NLP vector w of the solution (a copy), None without one."""
+        w = self._get("w")
+        return None if w is None else np.array(w, dtype=float)
+
+    @property
+    def duals(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(lam_x, lam_g): the multipliers of the variable bounds and of the constraints."""
+        lx, lg = self._get("lam_x"), self._get("lam_g")
+        return None if lx is None or lg is None else (np.array(lx), np.array(lg))
+
+    def sensitivity(self, names=None, **kw):
+        """d(objective)/d(parameter) and d(solution)/d(parameter) at this optimum, from the KKT
+        system of its NLP (:meth:`supercav.tdgpm.Solver.sensitivity`)."""
+        solver = self.solver
+        if solver is None:
+            raise ValueError("sensitivity: this solution has no solver (it was not produced by "
+                             "a Solver, or was re-made)")
+        return solver.sensitivity(self, names, **kw)
+
+
 @dataclass(frozen=True)
-class Solution:
+class Solution(_NlpPoint):
     """Result of a TDGPM solve. All values are unscaled (SI as given by the problem).
 
     Node sets
@@ -128,7 +181,7 @@ class Solution:
 
 
 @dataclass(frozen=True)
-class PhasedSolution:
+class PhasedSolution(_NlpPoint):
     """Result of a multi-phase solve: ``phases[k]`` is the :class:`Solution` of phase k on
     [T_k, T_{k+1}] (its ``objective`` is nan: the objective belongs to the whole problem);
     ``state(t)`` / ``control(t)`` read the phase that contains t."""

@@ -14,6 +14,7 @@ import numpy as np
 from .guess import initial_guess
 from .kernels import jit_enabled
 from .problem import MultiPhaseProblem, OptimalControlProblem
+from .sensitivity import Sensitivity, parametric_sensitivity
 from .solution import PhasedSolution, Solution
 from .transcription import Transcription
 
@@ -218,6 +219,14 @@ class Solver:
             raise ValueError("with_primal: the solution is not one of this solver's")
         w0 = self.pack(guess, parameters, check=False)
         return replace(solution, _extra={**solution._extra, "w": np.asarray(w0, dtype=float)})
+
+    def sensitivity(self, solution, names=None) -> Sensitivity:
+        """d(objective)/d(parameter) and d(solution)/d(parameter) at ``solution`` (an optimum of
+        this solver) for the runtime parameters ``names`` (default all; the bounds a problem
+        gives as callables of p are included through them), from the KKT system of the NLP
+        (:mod:`supercav.tdgpm.sensitivity`). ValueError when the solution is not this solver's,
+        did not converge or its KKT matrix is singular."""
+        return parametric_sensitivity(self, solution, names)
 
     # ------------------------------------------------------------------------------------ solve
     def solve(self, parameters: dict | None = None, guess=None, warm: bool = True,

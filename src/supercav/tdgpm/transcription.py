@@ -638,6 +638,7 @@ class Transcription(Grid, TranscriptionValues):
                                                     [ca.SX(0)]),
                                 np.array([[0]]), np.zeros((1, 0)), objective=True))
         order = [b for b in blocks if not b.objective] + [b for b in blocks if b.objective]
+        self.blocks = tuple(order)  # kept: the sensitivities re-assemble them as SX when jit
         self.nlp = assemble(order, self.n_w, self.ocp.n_parameters, jit=self.jit)
         if self.nlp.n_g != row:
             raise RuntimeError("transcription: constraint layout mismatch")

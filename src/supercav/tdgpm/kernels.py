@@ -17,10 +17,14 @@ build time is that of the kernels (independent of the mesh) plus index bookkeepi
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
+import stat
 import subprocess
+import sys
 import tempfile
+import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,7 +41,39 @@ __all__ = ["Block", "assemble", "Assembled", "jit_enabled", "jit_cache_dir", "JI
 # on the dive (benchmarks/README.md): the Lagrangian Hessian 5.5 -> 0.9 ms per evaluation at
 # N = 20, bitwise the same values.
 JIT_FLAGS = tuple(os.environ.get("SUPERCAV_JIT_FLAGS", "-O1").split()) + ("-fPIC", "-shared")
-_JIT_VERSION = "1"  # bump when the generated code's layout changes
+_JIT_VERSION = "2"  # bump when the generated code's layout changes (2: a verified record)
+_NOTICED: set = set()  # the reasons already told on stderr in this process (once each)
+
+
+def _notice(key: str, text: str) -> None:
+    """One line on stderr, once per process for each ``key``."""
+    if key not in _NOTICED:
+        _NOTICED.add(key)
+        print(f"supercav: {text}", file=sys.stderr, flush=True)
+
+
+def _sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _unsafe(path: Path) -> str | None:
+    """Why ``path`` may not be trusted (None: it may): not a regular file or directory (a
+    symbolic link), not owned by the current user, or writable by the group or the world."""
+    try:
+        st = os.lstat(path)
+    except OSError as err:
+        return f"{path.name}: {err.strerror}"
+    if not (stat.S_ISREG(st.st_mode) or stat.S_ISDIR(st.st_mode)):
+        return f"{path.name} is not a regular file"
+    if hasattr(os, "getuid") and st.st_uid != os.getuid():
+        return f"{path.name} is not owned by the current user"
+    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        return f"{path.name} is writable by the group or others"
+    return None
 
 
 def jit_enabled(jit=None) -> bool:
@@ -152,6 +188,7 @@ class _Unit:
         self.kind, self.src, self.n_p, self.jit = kind, fn, n_p, jit
         self.key = _unit_key(kind, fn, n_p)
         self.path = jit_cache_dir() / f"k_{self.key}.so"
+        self.record = self.path.with_suffix(".json")  # SHA-256 of the C source, flags, library
         self._job = None
         self._memo_key = (self.key, str(self.path.parent) if jit else None)
         memo = _MEMO.get(self._memo_key)
@@ -184,9 +221,37 @@ class _Unit:
         H = ca.triu(ca.hessian(ca.dot(lam, out), v)[0])
         return {"hess": ca.Function(f"{fn.name()}_hess", [v, d, p, lam], [H])}
 
+    def verify(self) -> str | None:
+        """Why the cached library may not be loaded (None: it may). The cache directory, the
+        library and its record must be the current user's and not group/world-writable; the
+        record (written after the compile) must name this unit's key, the compiler flags and
+        the SHA-256 of the generated C source, and the library's SHA-256 must be the recorded
+        one (a library changed after its compile is not loaded)."""
+        for f in (self.path.parent, self.path, self.record):
+            why = _unsafe(f)
+            if why is not None:
+                return why
+        try:
+            rec = json.loads(self.record.read_text())
+        except (OSError, ValueError):
+            return f"{self.record.name} is not a readable record"
+        if not isinstance(rec, dict) or rec.get("key") != self.key:
+            return f"{self.record.name} is the record of another kernel"
+        if rec.get("flags") != list(JIT_FLAGS) or not rec.get("source_sha256"):
+            return f"{self.record.name} records other compile options"
+        if rec.get("library_sha256") != _sha256_file(self.path):
+            return f"{self.path.name} does not match its recorded SHA-256"
+        return None
+
     def _load(self) -> bool:
-        """Load the cached library of this unit; False if there is none (or it is unusable)."""
+        """Load the cached library of this unit; False if there is none (or it is unusable:
+        :meth:`verify` refused it -- said once on stderr -- or it does not load)."""
         if not self.path.is_file():
+            return False
+        why = self.verify()
+        if why is not None:
+            _notice(f"reject:{self.path}", f"cached kernel not loaded ({why}); compiling it "
+                                           f"again")
             return False
         try:
             funcs = {n: ca.external(f"k{n}", str(self.path)) for n in self._NAMES[self.kind]}
@@ -206,17 +271,19 @@ class _Unit:
             self._remember()
             return
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
             tmp = tempfile.mkdtemp(dir=self.path.parent, prefix=".build-")
             src = Path(tmp) / "k.c"
             cg = ca.CodeGenerator("k.c", {"with_header": False})
             for n in self._NAMES[self.kind]:
                 cg.add(_renamed(self.funcs[n], f"k{n}"))
-            src.write_text(cg.dump())
+            code = cg.dump()
+            src.write_text(code)
         except OSError:
             self._remember()
             return
         lib = Path(tmp) / "k.so"
+        self._source_sha = hashlib.sha256(code.encode()).hexdigest()
         self._job = ([cc, *JIT_FLAGS, str(src), "-o", str(lib), "-lm"], tmp, lib)
 
     def compile(self) -> bool:
@@ -238,7 +305,17 @@ class _Unit:
         _cmd, tmp, lib = job
         try:
             if built:
-                os.replace(lib, self.path)  # atomic: a reader sees the whole library or none
+                os.chmod(lib, 0o600)  # the user's alone, whatever the umask
+                rec = {"key": self.key, "flags": list(JIT_FLAGS), "casadi": ca.__version__,
+                       "source_sha256": self._source_sha, "library_sha256": _sha256_file(lib)}
+                rtmp = Path(tmp) / "k.json"
+                rtmp.write_text(json.dumps(rec))
+                os.chmod(rtmp, 0o600)
+                # atomic renames, the library first: a reader in between finds a library whose
+                # record does not match (and compiles it again), never a record that vouches for
+                # an unfinished library
+                os.replace(lib, self.path)
+                os.replace(rtmp, self.record)
         except OSError:
             pass
         finally:
@@ -252,11 +329,16 @@ def _compile_all(units: list[_Unit]):
     todo = [u for u in units if u._job is not None]
     if not todo:
         return
+    print(f"supercav: compiling {len(todo)} kernel{'s' if len(todo) != 1 else ''} (once per "
+          f"machine, cached in {todo[0].path.parent}) ...", file=sys.stderr, flush=True)
     workers = max(1, min(len(todo), os.cpu_count() or 1))
+    tic = time.perf_counter()
     with ThreadPoolExecutor(max_workers=workers) as pool:
         built = list(pool.map(_Unit.compile, todo))
     for u, ok in zip(todo, built, strict=True):
         u.finish(ok)
+    print(f"supercav: compiled {sum(built)} of {len(todo)} kernels in "
+          f"{time.perf_counter() - tic:.1f} s", file=sys.stderr, flush=True)
 
 
 class _Kernel:

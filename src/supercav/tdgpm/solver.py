@@ -12,10 +12,11 @@ import casadi as ca
 import numpy as np
 
 from .guess import initial_guess
-from .kernels import jit_enabled
+from .kernels import _notice, jit_enabled
 from .problem import MultiPhaseProblem, OptimalControlProblem
 from .sensitivity import Sensitivity, parametric_sensitivity
 from .solution import PhasedSolution, Solution
+from .stages import StructureError, stage_layout
 from .transcription import Transcription
 
 __all__ = ["Solver", "solve_fixed", "initial_guess", "BACKENDS"]
@@ -111,7 +112,7 @@ class Solver:
                  scaling: dict | None = None, margin: int = 1, parameters: dict | None = None,
                  bound_points: int = 0, bound_controls: bool = False,
                  bound_path: bool | int = False, jit: bool | None = None,
-                 backend: str = "ipopt"):
+                 backend: str = "ipopt", fatrop_options: dict | None = None):
         if not isinstance(problem, (OptimalControlProblem, MultiPhaseProblem)):
             raise ValueError("ocp must be an OptimalControlProblem or a MultiPhaseProblem")
         if backend not in BACKENDS:
@@ -129,6 +130,9 @@ class Solver:
         self.options = opts
         self.margin = margin
         self.backend = backend
+        self.fatrop_options = dict(fatrop_options or {})
+        # why the fatrop backend fell back to IPOPT (None: it did not, or it was not asked for)
+        self.fallback_reason: str | None = None
         self.rebuilds = 0
         tic = time.perf_counter()
         self.transcription = tr = Transcription(problem, mesh, scaling, bound_points,
@@ -155,7 +159,107 @@ class Solver:
         self._nlp = {"x": w, "p": p, "f": nlp.f(w, p), "g": nlp.g(w, p)}
         self._derivs = {"grad_f": nlp.grad_f, "jac_g": nlp.jac_g, "hess_lag": nlp.hess_lag}
         self._solvers: dict[tuple, ca.Function] = {}
+        self._fatrop = None
+        if self.backend == "fatrop" and self.fallback_reason is None:
+            self._setup_fatrop()
         self._build_cpu = time.process_time() - cpu0  # CPU s of the last (re)build
+
+    # ------------------------------------------------------------------------------- fatrop
+    def _fall_back(self, why: str) -> None:
+        """Use IPOPT from now on, and say why (once per process and reason, on stderr)."""
+        self._fatrop = None
+        self.fallback_reason = why
+        _notice(f"fatrop:{why}", f"backend fatrop cannot take this NLP ({why}); solving with "
+                                 f"IPOPT")
+
+    def _setup_fatrop(self) -> None:
+        """The stage layout of the NLP (stages.py) and CasADi's FATROP instance on it."""
+        tr = self.transcription
+        try:
+            lay = stage_layout(tr)
+        except StructureError as err:
+            self._fall_back(str(err))
+            return
+        v = ca.MX.sym("v", lay.n_v)
+        p = ca.MX.sym("p", self.ocp.n_parameters)
+        lam_f = ca.MX.sym("lam_f")
+        lam_s = ca.MX.sym("lam_g", lay.perm.size)
+        rows = lay.row_perm.tolist()
+        inv = np.empty(lay.perm.size, dtype=np.int64)
+        inv[lay.row_perm] = np.arange(lay.perm.size)
+        A = lay.nlp
+        g_s = A.g(v, p)[rows]
+        gj, J = A.jac_g(v, p)
+        J_s = J[rows, :]
+        lam_o = lam_s[inv.tolist()]
+        Hu = A.hess_lag(v, p, lam_f, lam_o)
+        H = Hu + Hu.T - ca.diag(ca.diag(Hu))
+        grad = A.grad_f(v, p)[1]
+        grad_l = lam_f * grad + ca.mtimes(J.T, lam_o)
+        derivs = {
+            "nlp_grad_f": ca.Function("nlp_grad_f", [v, p], [grad], ["x", "p"], ["grad_f_x"]),
+            "nlp_jac_g": ca.Function("nlp_jac_g", [v, p], [gj[rows], J_s], ["x", "p"],
+                                 ["g", "jac_g_x"]),
+            "nlp_hess_l": ca.Function("nlp_hess_l", [v, p, lam_f, lam_s], [grad_l, H],
+                                    ["x", "p", "lam_f", "lam_g"],
+                                    ["grad_gamma_x", "hess_gamma_x_x"]),
+            # what nlpsol reads after a solve (the multipliers of the parameters are not used)
+            "nlp_grad": ca.Function("nlp_grad", [v, p, lam_f, lam_s],
+                                    [A.f(v, p), g_s, grad_l, ca.MX.zeros(p.numel())],
+                                    ["x", "p", "lam_f", "lam_g"],
+                                    ["f", "g", "grad_gamma_x", "grad_gamma_p"])}
+        fopts = {"print_level": 0, "tol": float(self.options.get("ipopt.tol", 1e-8)),
+                 "max_iter": int(self.options.get("ipopt.max_iter", 3000))}
+        fopts.update(self.fatrop_options)
+        opts = {"structure_detection": "manual", "N": lay.N, "nx": lay.nx, "nu": lay.nu,
+                "ng": lay.ng, "fatrop": fopts, "print_time": False, "calc_lam_p": False,
+                "cache": derivs}
+        try:
+            fsol = ca.nlpsol("tdgpm_fatrop", "fatrop", {"x": v, "p": p, "f": A.f(v, p),
+                                                        "g": g_s}, opts)
+        except RuntimeError as err:
+            self._fall_back(str(err).strip().splitlines()[-1][:200])
+            return
+        self._fatrop = (lay, fsol)
+
+    def _run(self, args: dict, warm: bool, run_options):
+        """One NLP solve from ``args`` (nlpsol's inputs in the original layout): FATROP on the
+        stage layout when it is set up, else IPOPT. (result in the original layout, the solver
+        whose ``stats()`` describe it)."""
+        if self._fatrop is not None:
+            lay, fsol = self._fatrop
+            lbv, ubv = lay.bounds_v(args["lbx"], args["ubx"])
+            lbs, ubs = lay.g_bounds(args["lbg"], args["ubg"])
+            try:
+                r = fsol(x0=lay.to_v(np.asarray(args["x0"], dtype=float)), p=args["p"],
+                         lbx=lbv, ubx=ubv, lbg=lbs, ubg=ubs)
+            except RuntimeError as err:
+                self._fall_back(str(err).strip().splitlines()[-1][:200])
+            else:
+                st = fsol.stats()
+                if st.get("success"):
+                    vv = np.array(r["x"]).ravel()
+                    lam_s = np.array(r["lam_g"]).ravel()
+                    lam_g = np.zeros(self.transcription.n_g)
+                    orig = lay.perm >= 0
+                    lam_g[lay.perm[orig]] = lam_s[orig]
+                    self._last_run = {"backend": "fatrop",
+                                      "fatrop_return_status": st.get("return_status")}
+                    return ({"x": vv[lay.home], "f": r["f"], "lam_g": lam_g,
+                             "lam_x": np.array(r["lam_x"]).ravel()[lay.home]}, fsol)
+                # not converged: this solve again with IPOPT, from the same point, said once
+                why = (f"FATROP did not converge (return flag {st.get('return_status')} after "
+                       f"{st.get('iter_count')} iterations)")
+                _notice(f"fatrop-run:{id(self)}", f"{why}; this solve falls back to IPOPT")
+                self._last_run = {"backend": "ipopt", "fatrop_fallback": why,
+                                  "fatrop_iterations": int(st.get("iter_count", -1))}
+                solver = self._nlpsol(warm, run_options)
+                return solver(**args), solver
+        self._last_run = {"backend": "ipopt"}
+        if self.fallback_reason is not None:
+            self._last_run["fatrop_fallback"] = self.fallback_reason
+        solver = self._nlpsol(warm, run_options)
+        return solver(**args), solver
 
     def _nlpsol(self, warm: bool, extra: dict | None = None) -> ca.Function:
         key = (warm, tuple(sorted((extra or {}).items())))
@@ -285,8 +389,7 @@ class Solver:
             args = {"x0": w0, "p": pvec, "lbx": lbw, "ubx": ubw, "lbg": lbg, "ubg": ubg}
             if lam is not None:
                 args["lam_x0"], args["lam_g0"] = lam
-            solver = self._nlpsol(lam is not None, run_options)
-            res = solver(**args)
+            res, solver = self._run(args, lam is not None, run_options)
             wv = np.array(res["x"]).ravel()
             T, X, U = tr.unpack(wv)
             Zs = tr.unpack_z(wv)
@@ -316,6 +419,10 @@ class Solver:
                 run_options = capped(left)
         t_solve = time.perf_counter() - tic
         stats = dict(solver.stats())
+        stats.update(self._last_run)
+        if stats["backend"] == "fatrop":  # IPOPT's names for the statuses callers test
+            stats["return_status"] = "Solve_Succeeded" if stats.get("success") else \
+                f"FATROP_{stats.get('fatrop_return_status')}"
         status = str(stats.get("return_status", "unknown"))
         success = bool(stats.get("success", False)) and windows_ok
         if not windows_ok:
@@ -332,7 +439,8 @@ class Solver:
         lam_pts, lam_lg, _l0, _lf = _costates(tr, lam_g)
         idx = tr.point_index()
         edges = tr.seg_edges(T)
-        message = f"IPOPT: {stats.get('return_status', 'unknown')} after " \
+        message = f"{stats.get('backend', 'ipopt').upper()}: " \
+                  f"{stats.get('return_status', 'unknown')} after " \
                   f"{stats.get('iter_count', -1)} iterations"
         if status == "Delayed_Time_Outside_Window":
             message += ("; a delayed time lies outside its window of segments and the CPU cap "

@@ -252,7 +252,9 @@ class Solver:
                        f"{st.get('iter_count')} iterations)")
                 _notice(f"fatrop-run:{id(self)}", f"{why}; this solve falls back to IPOPT")
                 self._last_run = {"backend": "ipopt", "fatrop_fallback": why,
-                                  "fatrop_iterations": int(st.get("iter_count", -1))}
+                                  "fatrop_iterations": int(st.get("iter_count", -1)),
+                                  "fatrop_time": float(st.get("fatrop", {}).get("time_total",
+                                                                                 math.nan))}
                 solver = self._nlpsol(warm, run_options)
                 return solver(**args), solver
         self._last_run = {"backend": "ipopt"}

@@ -118,3 +118,8 @@ def test_fatrop_on_the_dive_coarse_stage():
     assert a.success and b.success and b.stats["backend"] == "fatrop"
     assert b.tf == pytest.approx(a.tf, rel=1e-8)
     assert math.isfinite(b.objective)
+
+
+def test_an_unknown_backend_is_refused():
+    with pytest.raises(ValueError, match="backend must be one of ipopt, fatrop"):
+        Solver(problems.bang_bang(), 5, backend="hpipm")

@@ -45,6 +45,7 @@ def solve(ocp, mesh=20, guess=None, options: dict | None = None,
         integer >= 1: at that many equally spaced points per segment).
     jit : compiled kernels (see :class:`Solver`; None: SUPERCAV_JIT, default off); with
         ``mesh="auto"`` every mesh iteration's solver.
+    backend : "ipopt" (default) or "fatrop" (see :class:`Solver`).
 
     Never raises for non-convergence: check ``Solution.success`` / ``status``.
     """

@@ -105,7 +105,10 @@ class Solver:
     everywhere in the segment (for a state driven by its rate, x' = u, this bounds the flown
     rate between the nodes).
     ``jit``: compiled kernels (C, cached on disk; docs/tdgpm.md); None: the environment variable
-    SUPERCAV_JIT (default off).
+    SUPERCAV_JIT (default off). ``backend``: "ipopt" (default) or "fatrop" (the stage layout of
+    :mod:`supercav.tdgpm.stages` solved by CasADi's FATROP plugin, ``fatrop_options`` passed to
+    it; where the NLP does not take the structure, or a FATROP solve does not converge, IPOPT,
+    said once on stderr: ``fallback_reason``, ``stats["backend"]``, ``stats["fatrop_fallback"]``).
     """
 
     def __init__(self, problem, mesh=20, *, guess=None, options: dict | None = None,

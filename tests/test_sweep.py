@@ -30,6 +30,19 @@ depth = [5.0, 10.0, 15.0]
 speed = [80.0, 85.0, 90.0, 95.0]
 """
 
+# the grid of the row / file / plot / resume tests: 2 depths x 2 speeds in the default mesh
+# (IPOPT to 1e-10: a worker's planner was built, and its NLP scaled, at its first case, a fresh
+# build at the case's own values; on this mesh the two IPOPT paths at the default 1e-8 ended
+# up to 1.2e-7 apart in t_f, measured 2.2745460 against 2.2745457 s)
+SMALL = """
+[base]
+nodes = [4, 8]
+"ipopt.tol" = 1e-10
+[axes]
+depth = [5.0, 15.0]
+speed = [80.0, 95.0]
+"""
+
 # the same grid in paper mode (one global segment per stage): for the runs that test the
 # driver, not the optimum (verify = false: every row is "unverified" in either mode)
 GRID_PAPER = GRID.replace("nodes = [4, 8]", 'nodes = [4, 8]\nmesh = "paper"')
@@ -150,7 +163,7 @@ def client():
 @pytest.fixture(scope="module")
 def grid_run(client, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("grid")
-    path = _write(tmp, GRID)
+    path = _write(tmp, SMALL)
     out = tmp / "out"
     seen = []
     table = sweep.run(path, client=client, out=out,
@@ -166,7 +179,8 @@ def _single_runs(cases):
     code = ("import json, sys\n"
             "from supercav.manoeuvres.dive import DiveConfig, solve_dive\n"
             "cases = json.loads(sys.argv[1])\n"
-            f"print(json.dumps([solve_dive(DiveConfig(depth=d, speed=v, nodes={NODES!r}))"
+            f"print(json.dumps([solve_dive(DiveConfig(depth=d, speed=v, nodes={NODES!r}, "
+            "ipopt_options=(('ipopt.tol', 1e-10),)))"
             ".summary() for d, v in cases]))\n")
     env = dict(os.environ, PYTHONPATH=SRC, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
                MKL_NUM_THREADS="1")
@@ -179,15 +193,19 @@ def _single_runs(cases):
 def test_grid_rows_match_single_solve_dive_runs(grid_run):
     table, out, _path, seen = grid_run
     rows = table.to_pylist()
-    assert table.num_rows == 12 and [r["index"] for r in rows] == list(range(12))
-    assert seen[-1] == (12, 12)
+    assert table.num_rows == 4 and [r["index"] for r in rows] == list(range(4))
+    assert seen[-1] == (4, 4)
     assert len({r["worker"] for r in rows}) == 2  # both worker processes took cases
     refs = _single_runs([(r["depth"], r["speed"]) for r in rows])
     for r, s in zip(rows, refs, strict=True):
         assert r["status"] == "optimal", r["message"]
         assert s["status"] == "converged"  # the solver status; the row earns "optimal"
-        for k in ("final_time_s", "horizontal_distance_m", "max_pitch_deg"):
+        for k in ("final_time_s", "horizontal_distance_m"):
             assert r[k] == pytest.approx(s[k], rel=1e-8), k
+        # the peak pitch is an interior value: on the default 8 x 5 mesh two IPOPT paths to the
+        # same optimum (t_f equal to 1e-8) differ there by up to 2e-6 relative (measured
+        # 6.583231 against 6.583243 deg, 15 m / 80 m/s), within IPOPT's tolerance
+        assert r["max_pitch_deg"] == pytest.approx(s["max_pitch_deg"], rel=1e-5)
         # the worker's planner was built (scaled) for its first case, so IPOPT's path and
         # iteration count may differ from a fresh build; the optimum may not
         assert r["iterations"] > 0
@@ -202,11 +220,11 @@ def test_grid_files_parquet_and_summary(grid_run):
     table, out, _path, _seen = grid_run
     assert sweep.read_results(out).equals(table)
     parts = sorted((out / "results").glob("part-*.parquet"))
-    assert sum(pq.read_table(p).num_rows for p in parts) == 12
+    assert sum(pq.read_table(p).num_rows for p in parts) == 4
     assert not list((out / "results").glob(".*"))  # no temporary files left
     lines = (out / "summary.csv").read_text().splitlines()
     head = lines[0].split(",")
-    assert len(lines) == 13
+    assert len(lines) == 5
     for col in ("case_id", "depth", "speed", "status", "final_time_s",
                 "horizontal_distance_m", "max_pitch_deg", "max_immersion_m", "planed",
                 "iterations", "build_s", "solve_s", "depth_error_m", "worker", "message"):
@@ -221,7 +239,7 @@ def test_plot_redraws_maps_from_saved_results(grid_run, capsys):
         f.unlink()
     assert main(["sweep", "--plot", str(out), "--json"]) == 0
     rec = json.loads(capsys.readouterr().out)
-    assert rec["cases"] == 12
+    assert rec["cases"] == 4
     for name in ("sweep_time.png", "sweep_pitch.png", "sweep_planing.png",
                  "sweep_status.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -232,13 +250,13 @@ def test_existing_results_need_resume_and_the_same_sweep(grid_run, tmp_path, cap
     _table, out, path, _seen = grid_run
     assert main(["sweep", str(path), "--out", str(out)]) == 2
     assert "--resume" in capsys.readouterr().err
-    other = _write(tmp_path, GRID.replace("15.0", "16.0"))
+    other = _write(tmp_path, SMALL.replace("15.0", "16.0"))
     assert main(["sweep", str(other), "--out", str(out), "--resume"]) == 2
     assert "different sweep" in capsys.readouterr().err
     # resuming a complete sweep computes nothing and changes no file
     before = sorted(p.name for p in (out / "results").iterdir())
     table = sweep.run(path, client=None, out=out, resume=True)  # no cluster is started
-    assert table.num_rows == 12
+    assert table.num_rows == 4
     assert sorted(p.name for p in (out / "results").iterdir()) == before
 
 

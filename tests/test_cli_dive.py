@@ -76,7 +76,8 @@ def test_json_is_one_object_with_the_summary(success, reference):
     assert record["final_time_s"] == pytest.approx(ref["final_time_s"], rel=1e-9)
     assert record["horizontal_distance_m"] == pytest.approx(ref["horizontal_distance_m"],
                                                             rel=1e-9)
-    assert [s["nodes"] for s in record["stages"]] == [4, 6]
+    # the default mesh 'segments': N = nodes[0] = 4, then 8 x 5 with the bounds between the nodes
+    assert [s["nodes"] for s in record["stages"]] == [4, 40]
     for stage in record["stages"]:
         assert stage["iterations"] > 0 and stage["solve_time_s"] >= 0.0
     v = record["verification"]
@@ -160,7 +161,7 @@ def test_table_output_and_config_precedence(tmp_path):
     assert saved["config"]["bounds"]["delta_N_max_deg"] == pytest.approx(1.5, rel=1e-12)
     assert saved["verification"] is None
     for words in ("final time", "horizontal distance", "maximum pitch", "stage N = 4",
-                  "stage N = 6", "unverified", "verification"):
+                  "stage N = 40", "unverified", "verification"):
         assert words in stdout
     assert f"{saved['final_time_s']:.4f} s" in stdout
 

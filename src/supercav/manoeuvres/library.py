@@ -17,7 +17,6 @@ one of ``solve_dive`` (tests/manoeuvres/test_library.py).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as ca
@@ -27,28 +26,26 @@ from ..tdgpm import MultiPhaseProblem, OptimalControlProblem, Solver, solve
 from ..vehicle import (
     ContactModel,
     cavity_section_at_station,
-    level_flight_history,
     loads,
     transom_immersion,
     trim,
 )
-from ..vehicle.compiled import compiled_vehicle
 from ..vehicle.dynamics import derivative_from_loads
-from ..vehicle.forces import EXACT
-from ..vehicle.states import DEFLECTIONS, VEHICLE_STATES, Control, State
-from .dive import StagedStatus, _dive_functions, delayed_track, dive_parameters, segment_grid
+from ..vehicle.states import State
+from .dive import _dive_functions, delayed_track, dive_parameters
 from .planner import (
     BOUND_POINTS,
     FINE_NODES,
     FINE_SEGMENTS,
     PATH_POINTS,
-    holds_between_nodes,
     solver_bounds,
     stage_meshes,
 )
 from .report import CONSTRAINT_TOLERANCE
-from .rows import alpha_row, box_violations, state_scale, vehicle_bounds
+from .result import ManoeuvreResult, assess_manoeuvre, trajectory_table
+from .rows import alpha_row, state_scale, vehicle_bounds
 from .spec import THRUST, ManoeuvreSpec
+from .terms import CONTACT_BUDGET, CONTACT_SCALE, _pwl, _trim_value, start_past
 
 __all__ = ["build_problem", "plan", "ManoeuvreResult", "plain_guess", "assess_manoeuvre",
            "check_start", "end_trims", "n_states", "trajectory_table",
@@ -57,12 +54,6 @@ __all__ = ["build_problem", "plan", "ManoeuvreResult", "plain_guess", "assess_ma
 _DEG = math.pi / 180.0
 # smoothing width [m of x] of the kinks of a piecewise-linear floor / ceiling inside the NLP
 _KINK_WIDTH = 0.05
-# no-contact limit h0 <= h0_max: a 9th state z' = (max(0, h0_raw - h0_max) / CONTACT_SCALE)^2,
-# z(0) = 0, z <= CONTACT_BUDGET at every phase end (the delayed cavity is seen only inside the
-# dynamics, the core's path constraints get no past): an RMS excess of at most
-# CONTACT_SCALE sqrt(CONTACT_BUDGET / t_f) ~ 1 um over a 1.5 s dive
-CONTACT_SCALE = 1.0e-3
-CONTACT_BUDGET = 1.0e-6
 # the y bounds of a phase: its end depths widened by half their span (at least this) each way
 _MIN_SPAN = 10.0
 
@@ -134,26 +125,6 @@ def _rule_durations(spec: ManoeuvreSpec) -> list[float]:
     return out
 
 
-def _pwl(points, smooth: float):
-    """f(x) through ``points`` (constant beyond them) as a CasADi-friendly function: a sum of
-    hinges, each max(0, .) smoothed over ``smooth`` metres (0: exact, for numbers)."""
-    xs = [p[0] for p in points]
-    ys = [p[1] for p in points]
-    slopes = [(ys[j + 1] - ys[j]) / (xs[j + 1] - xs[j]) for j in range(len(xs) - 1)]
-    jumps = [slopes[0]] + [slopes[j] - slopes[j - 1] for j in range(1, len(slopes))] + \
-        [-slopes[-1]]
-
-    def f(x):
-        out = ys[0]
-        for xj, s in zip(xs, jumps, strict=True):
-            z = x - xj
-            hinge = 0.5 * (z + ca.sqrt(z * z + smooth * smooth)) if smooth else np.maximum(z, 0.0)
-            out = out + s * hinge
-        return out
-
-    return f
-
-
 def _has_contact(spec: ManoeuvreSpec) -> bool:
     return any(ph.contact for ph in spec.phases)
 
@@ -178,12 +149,6 @@ def end_trims(spec: ManoeuvreSpec) -> dict:
     return out
 
 
-def _trim_value(c, idx: int, tr, tr_end) -> float:
-    """The value of a 'trim' / 'end_trim' end condition of state idx (deflection or thrust)."""
-    t = tr if c.trim else tr_end
-    return float({State.DELTA_N: t.delta_N, State.DELTA_F: t.delta_F, THRUST: t.thrust}[idx])
-
-
 def check_start(spec: ManoeuvreSpec, tr) -> None:
     """ValueError (one line, the field named) if the start trim ``tr`` is outside the thrust
     control's range, or an 'end_trim' thrust is; called by :func:`plan` and the CLI before any
@@ -201,9 +166,6 @@ def check_start(spec: ManoeuvreSpec, tr) -> None:
             raise ValueError(f"phase[{k}].end.thrust_N: the end trim thrust {tk.thrust:.1f} N "
                              f"must lie in [controls.thrust.min_N, max_N] = [{th.min_N:g}, "
                              f"{th.max_N:g}] N")
-
-
-_PAST_SMOOTH = 1.0e-6  # s, smoothing of the kinks of a sampled past inside the NLP
 
 
 def start_trim(spec: ManoeuvreSpec, tr):
@@ -232,42 +194,6 @@ def start_values(spec: ManoeuvreSpec, tr) -> list[float]:
     if spec.thrust is not None:
         x.append(float(tr.thrust) if st is None or st.thrust is None else st.thrust)
     return x
-
-
-def start_past(spec: ManoeuvreSpec):
-    """s -> the vehicle state [x, y, V, Theta, theta, omega] at s <= 0 of a given start's past
-    (float, numpy array or CasADi s; an array gives a (6, len) array), or None for the level
-    trim start (the dive's trim flight). A steady past is the straight track through the start
-    point at the start speed, path angle and pitch; sampled values are linear between the
-    samples (exact for numbers, each kink smoothed over _PAST_SMOOTH s for CasADi)."""
-    st = spec.start
-    if st is None:
-        return None
-    y0, v0 = spec.base.y0, spec.base.speed
-    if st.past is None:
-        c, sn = math.cos(st.path_angle), math.sin(st.path_angle)
-
-        def steady(s):
-            return [v0 * c * s, y0 + v0 * sn * s, v0 + 0.0 * s, st.path_angle + 0.0 * s,
-                    st.pitch + 0.0 * s, 0.0 * s]
-
-        def steady_any(s):
-            out = steady(s)
-            return np.array(out) if isinstance(s, np.ndarray) else out
-
-        return steady_any
-    t = np.asarray(st.past[0])
-    cols = [np.asarray(st.past[1]), y0 - np.asarray(st.past[2])] + \
-        [np.asarray(c) for c in st.past[3:]]
-    sym = [_pwl(list(zip(t, c, strict=True)), _PAST_SMOOTH) for c in cols]
-
-    def sampled(s):
-        if isinstance(s, (ca.SX, ca.MX)):
-            return [f(s) for f in sym]
-        out = [np.interp(s, t, c) for c in cols]
-        return np.array(out) if isinstance(s, np.ndarray) else [float(v) for v in out]
-
-    return sampled
 
 
 def _functions(spec: ManoeuvreSpec, k: int):
@@ -317,6 +243,59 @@ def _functions(spec: ManoeuvreSpec, k: int):
         return f + [e * e]
 
     return dynamics, history, n_states(spec)
+
+
+def _path_rows(cfg, ph, b, y0: float):
+    """(path callable, path bounds) of a phase: the angle of attack, the floor / ceiling
+    (kinks smoothed over _KINK_WIDTH) and the pointwise immersion limits (past-reading rows of
+    the delayed cavity at the transom)."""
+    floor = _pwl(ph.path.floor, _KINK_WIDTH) if ph.path.floor else None
+    ceiling = _pwl(ph.path.ceiling, _KINK_WIDTH) if ph.path.ceiling else None
+    lim = ph.path
+    pw_max = lim.h0_max is not None and lim.contact_limit == "pointwise"
+    pw_min = lim.h0_min is not None
+
+    def rows(t, x):
+        g = [alpha_row(x)]
+        if floor is not None:
+            g.append(floor(x[State.X]) - (y0 - x[State.Y]))
+        if ceiling is not None:
+            g.append((y0 - x[State.Y]) - ceiling(x[State.X]))
+        return g
+
+    def immersion(t, x, past):
+        """[h_+, h_-]: the transom immersion into the lower / upper cavity wall, the
+        expression of the contact force (vehicle.transom_immersion, delayed cavity)."""
+        X, ages, track = delayed_track(cfg, t, x, past)
+        sec = cavity_section_at_station(X, track, ages, cfg.params.L, cfg.params)
+        return [transom_immersion(b_, sec.e, sec.R_c, cfg.params) for b_ in (1.0, -1.0)]
+
+    if pw_max or pw_min:
+        side = 0 if lim.planing_wall == "lower" else 1
+
+        def path(t, x, u, past, p):
+            h = immersion(t, x, past)
+            g = rows(t, x)
+            if pw_max:
+                g += h
+            if pw_min:
+                g.append(h[side])
+            return g
+    else:
+        def path(t, x, u, p):
+            return rows(t, x)
+
+    n_g = 1 + (floor is not None) + (ceiling is not None)
+    g_lo = [-b.alpha_max] + [0.0] * (n_g - 1)
+    g_hi: list[Any] = [b.alpha_max] + [None] * (n_g - 1)
+    if pw_max:
+        g_lo += [None, None]
+        g_hi += [lim.h0_max, lim.h0_max]
+    if pw_min:
+        g_lo.append(lim.h0_min)
+        g_hi.append(lim.h0_max)
+    path_bounds = (g_lo, g_hi)
+    return path, path_bounds
 
 
 def _phase_problem(spec: ManoeuvreSpec, k: int, tr, depths, stage: int,
@@ -369,52 +348,7 @@ def _phase_problem(spec: ManoeuvreSpec, k: int, tr, depths, stage: int,
     t0 = 0.0 if k == 0 else (sum(tmin[:k]), sum(tmax[:k]))
     tf = (sum(tmin[:k + 1]), sum(tmax[:k + 1]))
 
-    floor = _pwl(ph.path.floor, _KINK_WIDTH) if ph.path.floor else None
-    ceiling = _pwl(ph.path.ceiling, _KINK_WIDTH) if ph.path.ceiling else None
-    lim = ph.path
-    pw_max = lim.h0_max is not None and lim.contact_limit == "pointwise"
-    pw_min = lim.h0_min is not None
-
-    def rows(t, x):
-        g = [alpha_row(x)]
-        if floor is not None:
-            g.append(floor(x[State.X]) - (y0 - x[State.Y]))
-        if ceiling is not None:
-            g.append((y0 - x[State.Y]) - ceiling(x[State.X]))
-        return g
-
-    def immersion(t, x, past):
-        """[h_+, h_-]: the transom immersion into the lower / upper cavity wall, the
-        expression of the contact force (vehicle.transom_immersion, delayed cavity)."""
-        X, ages, track = delayed_track(cfg, t, x, past)
-        sec = cavity_section_at_station(X, track, ages, cfg.params.L, cfg.params)
-        return [transom_immersion(b_, sec.e, sec.R_c, cfg.params) for b_ in (1.0, -1.0)]
-
-    if pw_max or pw_min:
-        side = 0 if lim.planing_wall == "lower" else 1
-
-        def path(t, x, u, past, p):
-            h = immersion(t, x, past)
-            g = rows(t, x)
-            if pw_max:
-                g += h
-            if pw_min:
-                g.append(h[side])
-            return g
-    else:
-        def path(t, x, u, p):
-            return rows(t, x)
-
-    n_g = 1 + (floor is not None) + (ceiling is not None)
-    g_lo = [-b.alpha_max] + [0.0] * (n_g - 1)
-    g_hi: list[Any] = [b.alpha_max] + [None] * (n_g - 1)
-    if pw_max:
-        g_lo += [None, None]
-        g_hi += [lim.h0_max, lim.h0_max]
-    if pw_min:
-        g_lo.append(lim.h0_min)
-        g_hi.append(lim.h0_max)
-    path_bounds = (g_lo, g_hi)
+    path, path_bounds = _path_rows(cfg, ph, b, y0)
     last = k == len(spec.phases) - 1
     tw, ew = spec.time_weight, spec.effort_weight + spec.regularization
     running = None
@@ -515,250 +449,6 @@ def plain_guess(spec: ManoeuvreSpec, tr) -> dict:
     return g
 
 
-class _Joined:
-    """A PhasedSolution seen as one Solution (what verify_dive reads): nodes, breaks and LG
-    nodes of all phases in order."""
-
-    def __init__(self, sol):
-        self._sol = sol
-        ph = sol.phases
-        self.t0, self.tf = float(sol.t0), float(sol.tf)
-        self.t = np.concatenate([p.t for p in ph])
-        self.x = np.concatenate([p.x for p in ph])
-        self.t_lg = np.concatenate([p.t_lg for p in ph])
-        self.breaks = np.concatenate([ph[0].breaks] + [p.breaks[1:] for p in ph[1:]])
-        self.initial_state = sol.initial_state
-        self.final_state = sol.final_state
-
-    def state(self, t):
-        return self._sol.state(t)
-
-    def control(self, t):
-        return self._sol.control(t)
-
-
-@dataclass(frozen=True)
-class ManoeuvreResult(StagedStatus):
-    """Stages of one manoeuvre solve (``stages[k]`` a Solution or PhasedSolution). Duck-types
-    what ``verify.verify_dive`` and ``report.assess`` read (``config`` is the spec's base
-    DiveConfig, ``trim`` the start trim, ``controls(t)`` the deflections)."""
-
-    spec: ManoeuvreSpec
-    trim: Any
-    stages: tuple
-    nodes_used: tuple = ()
-    end_trims: dict = field(default_factory=dict)  # phase -> Trim of its 'end_trim' values
-
-    @property
-    def config(self):
-        return self.spec.base
-
-    @property
-    def raw_solution(self):
-        return self.stages[-1]
-
-    @property
-    def solution(self):
-        s = self.stages[-1]
-        return _Joined(s) if hasattr(s, "phases") else s
-
-    @property
-    def phase_solutions(self) -> tuple:
-        s = self.stages[-1]
-        return tuple(s.phases) if hasattr(s, "phases") else (s,)
-
-    def controls(self, t):
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        return np.asarray(self.stages[-1].state(t))[:, DEFLECTIONS]
-
-    def past_history(self):
-        """The past before t = 0 as a vectorised s -> (6, len(s)) array (verify_dive and the
-        snapshots read it), or None for the level trim start (their trim flight)."""
-        return start_past(self.spec)
-
-    @property
-    def thrust_controlled(self) -> bool:
-        return self.spec.thrust is not None
-
-    @property
-    def bounds_between_nodes(self) -> bool:
-        """Whether the spec's mesh holds the bounds between the nodes (not paper mode)."""
-        return holds_between_nodes(self.spec.mesh)
-
-    def thrust(self, t) -> np.ndarray:
-        """Thrust [N] at times t: the planned thrust state with ``[controls] thrust``, else the
-        start's constant trim thrust."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        if not self.thrust_controlled:
-            return np.full(t.shape, float(self.trim.thrust))
-        return np.asarray(self.stages[-1].state(t), dtype=float)[:, THRUST].copy()
-
-    def thrust_schedule(self):
-        """The planned thrust history as a callable t -> N for the forward replay
-        (``verify.verify_dive``): per segment the Chebyshev interpolant of the thrust state
-        polynomial (flight.PolynomialControls, checked against the state to round-off), or
-        None at constant trim thrust."""
-        if not self.thrust_controlled:
-            return None
-        from .flight import PolynomialControls
-
-        sol = self.solution
-        breaks = np.asarray(sol.breaks, dtype=float)
-        t_lg = np.asarray(sol.t_lg, dtype=float)
-        # a state polynomial has one degree more than the LG nodes inside its segment
-        degrees = [int(np.count_nonzero((t_lg > a) & (t_lg < b))) + 1
-                   for a, b in zip(breaks[:-1], breaks[1:], strict=True)]
-
-        def both(t):
-            v = self.thrust(t)
-            return np.column_stack([v, v])
-
-        poly = PolynomialControls.from_function(both, breaks, degrees)
-        probe = np.linspace(breaks[0], breaks[-1], 97)
-        ref = self.thrust(probe)
-        if np.max(np.abs(poly.values(probe)[:, 0] - ref)) > 1e-9 * (1.0 + np.max(np.abs(ref))):
-            def plain(t):
-                return float(self.thrust(min(max(t, breaks[0]), breaks[-1]))[0])
-            return plain
-
-        def fast(t):
-            return float(poly.values([t])[0, 0])
-
-        return fast
-
-    def _grid(self, points: int = 40):
-        out = []
-        for k, sol in enumerate(self.phase_solutions):
-            t = segment_grid(sol.breaks, points)
-            out.append((k, t, np.asarray(sol.state(t))))
-        return out
-
-    def constraint_violations(self, points: int = 40) -> dict[str, float]:
-        """Largest violation of each bound / path constraint on a fine grid (``points`` per
-        segment of every phase), relative to its limit: the state and deflection bounds, the
-        deflection (and thrust) rates and the angle of attack relative to the bound, a floor /
-        ceiling relative to max(|limit|, 1 m), an end condition relative to max(|limit|, 1) in
-        SI; 0 = none."""
-        out: dict[str, float] = {}
-
-        def put(name, v):
-            out[name] = max(out.get(name, 0.0), float(v))
-
-        y0 = self.config.y0
-        for k, t, x in self._grid(points):
-            ph = self.spec.phases[k]
-            b = ph.bounds
-            # the box bounds and the rates (controls: the flown deflection / thrust rates, each
-            # segment's interpolant up to both of its ends, one-sided at the breaks)
-            sol = self.phase_solutions[k]
-            u = np.asarray(sol.control(segment_grid(sol.breaks, points, one_sided=True)),
-                           dtype=float)
-            th = self.spec.thrust
-            extra = [("thrust_rate", u[:, Control.THRUST_RATE], th.rate_max_N_s)] if th else []
-            for name, v in box_violations(x, u, b, True, extra).items():
-                put(f"phase{k}.{name}", v)
-            if th is not None:
-                scale = max(th.max_N, 1.0)
-                put(f"phase{k}.thrust_min", max(np.max(th.min_N - x[:, THRUST]), 0.0) / scale)
-                put(f"phase{k}.thrust_max", max(np.max(x[:, THRUST] - th.max_N), 0.0) / scale)
-            d = y0 - x[:, State.Y]
-            for name, pts, sign in (("floor", ph.path.floor, 1.0),
-                                    ("ceiling", ph.path.ceiling, -1.0)):
-                if not pts:
-                    continue
-                lim = _pwl(pts, 0.0)(x[:, State.X])
-                v = sign * (d - lim)
-                put(f"phase{k}.{name}", np.max(np.maximum(v, 0.0) / np.maximum(np.abs(lim),
-                                                                                1.0)))
-            if ph.path.h0_max is not None or ph.path.h0_min is not None:
-                ld = self.loads_exact(t, x)
-            if ph.path.h0_max is not None:
-                put(f"phase{k}.h0", max(float(np.max(ld["h0"])) - ph.path.h0_max, 0.0)
-                    / max(ph.path.h0_max, CONTACT_SCALE))
-            if ph.path.h0_min is not None:
-                b_ = 1.0 if ph.path.planing_wall == "lower" else -1.0
-                h_side = transom_immersion(b_, ld["e_T"], ld["R_cT"], self.config.params)
-                put(f"phase{k}.h0_min", max(ph.path.h0_min - float(np.min(h_side)), 0.0)
-                    / ph.path.h0_min)
-            xe = np.asarray(self.phase_solutions[k].final_state, dtype=float)
-            for idx, c in ph.end:
-                if c.trim or c.end_trim:
-                    lo = hi = _trim_value(c, idx, self.trim, self.end_trims.get(k))
-                else:
-                    lo, hi = c.lo, c.hi
-                v = (y0 - xe[State.Y]) if idx == State.Y else xe[idx]
-                put(f"phase{k}.end{idx}", max(lo - v, v - hi, 0.0) / max(abs(lo), abs(hi), 1.0))
-        return out
-
-    def h0_exact(self, t, x) -> np.ndarray:
-        """Transom immersion [m] with the exact contact model along the collocated trajectory
-        at times t (states x), the delayed cavity from the collocated past (trim flight before
-        t0), as in verify.verify_dive."""
-        return self.loads_exact(t, x)["h0"]
-
-    def loads_exact(self, t, x) -> dict:
-        """The vehicle's load fields (``Loads``: h0, e_T, R_cT, ...) with the exact contact
-        model along the collocated trajectory (see :meth:`h0_exact`)."""
-        cfg = self.config
-        cv = compiled_vehicle(cfg.params, cfg.samples, EXACT)
-        level = self.past_history() or level_flight_history(cfg.speed, cfg.y0)
-        sol = self.stages[-1]
-        t0 = float(sol.t0)
-        ages = cv.ages(x[:, State.V])
-        s = (np.asarray(t)[:, None] - ages).ravel()
-        past = np.asarray(sol.state(np.maximum(s, t0)), dtype=float).reshape(
-            s.size, -1)[:, :VEHICLE_STATES]
-        before = s < t0
-        if before.any():
-            past[before] = np.asarray(level(s[before]), dtype=float).T
-        past = past.reshape(len(t), cfg.samples, VEHICLE_STATES)
-        past[:, 0] = x[:, :VEHICLE_STATES]
-        return cv.evaluate_loads(x[:, :VEHICLE_STATES], x[:, DEFLECTIONS], past, ages,
-                                 self.thrust(t))
-
-    def constraint_violation_max(self, points: int = 40) -> float:
-        v = self.constraint_violations(points)
-        return max(v.values()) if v else 0.0
-
-    def phases_summary(self) -> list[dict]:
-        out = []
-        y0 = self.config.y0
-        for sol in self.phase_solutions:
-            xe = np.asarray(sol.final_state, dtype=float)
-            end = {"x_m": float(xe[State.X]), "depth_m": float(y0 - xe[State.Y]),
-                   "speed_mps": float(xe[State.V])}
-            for key, idx in (("path_angle_deg", State.GAMMA), ("pitch_deg", State.PITCH),
-                             ("omega_degps", State.OMEGA), ("delta_N_deg", State.DELTA_N),
-                             ("delta_F_deg", State.DELTA_F)):
-                end[key] = float(xe[idx] / _DEG)
-            out.append({"final_time_s": float(sol.tf), "duration_s": float(sol.tf - sol.t0),
-                        "end_state": end})
-            if self.thrust_controlled:
-                out[-1]["end_state"]["thrust_N"] = float(xe[THRUST])
-        return out
-
-    def summary(self) -> dict:
-        sol = self.solution
-        extra = {}
-        if self.thrust_controlled:
-            f = self.thrust(np.linspace(sol.t0, sol.tf, 401))
-            extra["thrust"] = {"min_N": float(np.min(f)), "max_N": float(np.max(f)),
-                               "final_N": float(f[-1]), "trim_N": float(self.trim.thrust)}
-        return extra | {"name": self.spec.name} | self.flight_summary() | {
-            "objective": float(self.stages[-1].objective),
-            "constraint_violation_max": self.constraint_violation_max(),
-            "phases": self.phases_summary(),
-            "stages": [{"nodes": int(n), "segments": int(
-                            (s.phases[0] if hasattr(s, "phases") else s).mesh.n_segments),
-                        "iterations": int(s.iterations),
-                        "status": str(s.status), "success": bool(s.success),
-                        "final_time_s": float(s.tf),
-                        "build_time_s": float(s.timings.get("build", float("nan"))),
-                        "solve_time_s": float(s.timings.get("solve", float("nan")))}
-                       for n, s in zip(self.nodes_used, self.stages, strict=True)],
-        }
-
-
 def plan(spec: ManoeuvreSpec, trim_result=None) -> ManoeuvreResult:
     """Solve ``spec`` in stages (see ManoeuvreSpec.mesh), each warm-started from the previous;
     a failed stage stops the sequence. Never raises for non-convergence."""
@@ -810,28 +500,3 @@ def _adaptive_stage(spec: ManoeuvreSpec, problem, parameters: dict, fine, option
                  bound_path=PATH_POINTS if pointwise else True,
                  max_iterations=spec.mesh_iterations, jit=True if cfg.jit else None)
 
-
-def trajectory_table(result: ManoeuvreResult, points: int | None = None):
-    """``report.trajectory_table`` of a manoeuvre (t, states, deflections, rates, h0) plus, with
-    thrust as a control, the thrust ``thrust_N`` and its rate ``thrust_rate_N_s``."""
-    from .report import TRAJECTORY_POINTS
-    from .report import trajectory_table as base
-
-    n = TRAJECTORY_POINTS if points is None else points
-    header, rows = base(result, n)
-    if not result.thrust_controlled:
-        return header, rows
-    sol = result.solution
-    t = np.linspace(float(sol.t0), float(sol.tf), n)
-    f = result.thrust(t)
-    rate = np.asarray(sol.control(t), dtype=float)[:, Control.THRUST_RATE]
-    rows = [r + [float(a), float(b)] for r, a, b in zip(rows, f, rate, strict=True)]
-    return header + ["thrust_N", "thrust_rate_N_s"], rows
-
-
-def assess_manoeuvre(result: ManoeuvreResult, verification=None, *, replay_error=None):
-    """``report.assess``: the one earned-status rule (IPOPT status, replay thresholds and the
-    bounds between the nodes), kept under its old name."""
-    from .report import assess
-
-    return assess(result, verification, replay_error=replay_error)

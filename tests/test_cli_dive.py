@@ -76,7 +76,7 @@ def test_json_is_one_object_with_the_summary(success, reference):
     assert record["final_time_s"] == pytest.approx(ref["final_time_s"], rel=1e-9)
     assert record["horizontal_distance_m"] == pytest.approx(ref["horizontal_distance_m"],
                                                             rel=1e-9)
-    # the default mesh 'segments': N = nodes[0] = 4, then 8 x 5 with the bounds between the nodes
+    # the default mesh 'segments': N = 4 on one segment, then 8 segments x 5 nodes
     assert [s["nodes"] for s in record["stages"]] == [4, 40]
     for stage in record["stages"]:
         assert stage["iterations"] > 0 and stage["solve_time_s"] >= 0.0
@@ -102,7 +102,7 @@ def test_files_are_written(success):
     assert stat.S_IMODE(out.stat().st_mode) == 0o777 & ~mask
     assert all(stat.S_IMODE(p.stat().st_mode) == 0o666 & ~mask for p in out.iterdir())
     assert saved["acceptance"]["thresholds"] == {"depth_m": 0.1, "pitch_deg": 0.2,
-                                                 "speed_rel": 0.005}
+                                                 "speed_rel": 0.005, "max_wall_s": 300.0}
     assert saved["acceptance"]["checks"]["depth_error_m"]["ok"] is True
     for name in PNGS:
         data = (out / name).read_bytes()
@@ -161,7 +161,7 @@ def test_table_output_and_config_precedence(tmp_path):
     assert saved["config"]["bounds"]["delta_N_max_deg"] == pytest.approx(1.5, rel=1e-12)
     assert saved["verification"] is None
     for words in ("final time", "horizontal distance", "maximum pitch", "stage N = 4",
-                  "stage N = 40", "unverified", "verification"):
+                  "stage N = 40  x 8 seg.", "unverified", "verification"):
         assert words in stdout
     assert f"{saved['final_time_s']:.4f} s" in stdout
 
@@ -209,7 +209,7 @@ def test_bad_options_exit_2_and_write_nothing(tmp_path, argv, words):
     ("speed = 300.0\n", ["--config", "speed", "[60, 110] m/s"]),
     ("[acceptance]\ndepth_m = -1\n", ["--config", "acceptance.depth_m"]),
     ("[acceptance]\npitch = 0.2\n", ["--config", "acceptance.pitch"]),
-    ("[ipopt]\nmax_iterr = 5\n", ["--config [ipopt]", "max_iterr", "No such IPOPT option"]),
+    ("[ipopt]\nmax_iterr = 5\n", ["--config", "ipopt.max_iterr", "not an accepted IPOPT option"]),
     ("[ipopt]\nmax_iter = \"five\"\n", ["--config [ipopt]", "ipopt.max_iter", "wrong type"]),
     ("[ipopt]\nmu_strategy = \"bogus\"\n", ["--config [ipopt]", "mu_strategy", "not a valid"]),
     ("[ipopt]\nlinear_solver = \"ma97\"\n", ["--config [ipopt]", "linear_solver", "mumps"]),
@@ -291,7 +291,7 @@ def test_out_with_foreign_files_is_refused(tmp_path):
     (out / "thesis.tex").write_text("precious")
     code, _, stderr = _run(["dive", *REDUCED, "--out", str(out)])
     assert code == 2
-    _one_error_line(stderr, "--out", "not a supercav output set")
+    _one_error_line(stderr, "--out", "thesis.tex", "not part of the supercav output set")
     assert (out / "thesis.tex").read_text() == "precious"
 
 
@@ -367,9 +367,7 @@ def test_out_that_is_a_file_is_bad_input(tmp_path):
 
 
 def test_help_documents_every_option_with_default(capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["dive", "--help"])
-    assert exc.value.code == 0
+    assert main(["dive", "--help"]) == 0  # main returns the exit status, even for --help
     text = " ".join(capsys.readouterr().out.split())
     for option, default in (("--depth", "default 10"), ("--nodes", "default 5,20"),
                             ("--samples", "default 12"), ("--formulation", "default rate"),

@@ -148,7 +148,7 @@ def test_dive_sensitivities_match_finite_differences():
     deflections held: they are parameters of their own) and d deflection bound."""
     from supercav.manoeuvres.dive import DiveConfig, DivePlanner
 
-    planner = DivePlanner(DiveConfig(ipopt_options=tuple(TIGHT.items())))
+    planner = DivePlanner(DiveConfig(mesh="paper", ipopt_options=tuple(TIGHT.items())))
     sol = planner.solve(depth=10.0).solution
     assert sol.success
     solver = planner.solvers[-1]

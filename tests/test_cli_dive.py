@@ -386,3 +386,19 @@ def test_non_finite_numbers_become_null_in_json():
     safe = _json_safe({"a": [1.5, math.nan], "b": {"c": -math.inf}, "d": "text", "e": True})
     assert json.loads(json.dumps(safe, allow_nan=False)) == {
         "a": [1.5, None], "b": {"c": None}, "d": "text", "e": True}
+
+
+@pytest.mark.slow
+def test_sensitivities_are_the_finite_differences_of_two_dives(tmp_path):
+    """`--sensitivities` (the KKT system) against a central difference of two paper-mode dives
+    solved by the library (dt_f/d depth), and the deflection bound's per-degree scaling."""
+    code, stdout, stderr = _run(["dive", "--mesh", "paper", "--sensitivities", "--json",
+                                 "--out", str(tmp_path / "o")])
+    sens = json.loads(stdout)["sensitivities"]
+    h = 0.01
+    tf = [solve_dive(DiveConfig(mesh="paper", depth=10.0 + s)).summary()["final_time_s"]
+          for s in (-h, h)]
+    assert sens["dtf_ddepth"]["unit"] == "s/m"  # measured 0.1105479 both ways
+    assert sens["dtf_ddepth"]["value"] == pytest.approx((tf[1] - tf[0]) / (2 * h), rel=1e-5)
+    assert sens["dtf_ddelta_N_max_deg"]["unit"] == "s/deg"
+    assert sens["dtf_ddelta_N_max_deg"]["value"] < 0  # more authority, a faster dive

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 from typing import Any
 
@@ -100,6 +101,11 @@ def setup(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-verify", action="store_true",
                    help="skip the forward-simulation check of the solution; the status is then "
                         "'unverified' and the exit code 1 (default: verify)")
+    p.add_argument("--sensitivities", action="store_true",
+                   help="d t_f / d parameter at the optimum from the KKT system (depth, speed "
+                        "with the trim held, deflection and rate bounds; with --json under "
+                        "'sensitivities'; also in result.json); solves to IPOPT tol 1e-12 "
+                        "unless [ipopt] tol is given")
     p.add_argument("--overwrite-failed", action="store_true",
                    help="let a non-optimal result replace an optimal set in --out (default: it "
                         "is written beside it, in DIR.<status>)")
@@ -141,6 +147,11 @@ def dive_config(args: argparse.Namespace, inputs: dict[str, bytes]) -> Any:
                 cfg = dataclasses.replace(cfg, **{key: value})
             except ValueError as exc:
                 raise CliError(f"--{key}: {exc}") from None
+    if getattr(args, "sensitivities", False) and "ipopt.tol" not in dict(cfg.ipopt_options):
+        # the KKT derivatives need a tight optimum: at IPOPT's default tol 1e-8 the dive's
+        # dt_f/d depth was 0.7 % off the finite differences (active set and multipliers),
+        # at 1e-12 within 1e-6
+        cfg = dataclasses.replace(cfg, ipopt_options=(*cfg.ipopt_options, ("ipopt.tol", 1e-12)))
     if args.tolerance is not None and cfg.mesh != "auto":
         raise CliError("--tolerance applies to the adaptive mesh only: add --mesh auto (or "
                        "mesh = \"auto\" in --config), or leave --tolerance out")
@@ -190,7 +201,34 @@ def _work(args: argparse.Namespace, cfg: Any, tr: Any, out: Any, inputs) -> int:
     from supercav import pipeline
 
     outcome = pipeline.run(cfg, tr, verify=not args.no_verify, phase=set_phase)
+    if args.sensitivities:
+        outcome.record["sensitivities"] = sensitivities(outcome.result)
     return finish(args, outcome, out, inputs, keep_good=not args.overwrite_failed)
+
+
+#: parameter -> (unit of the parameter at the edge, factor SI -> edge unit)
+SENSITIVITY_PARAMETERS = {"depth": ("m", 1.0), "speed": ("m/s", 1.0),
+                          "delta_N_max": ("deg", math.pi / 180.0),
+                          "delta_F_max": ("deg", math.pi / 180.0),
+                          "rate_N_max": ("deg/s", math.pi / 180.0),
+                          "rate_F_max": ("deg/s", math.pi / 180.0)}
+
+
+def sensitivities(result) -> dict[str, Any]:
+    """d t_f / d p of a converged dive (supercav.tdgpm Solution.sensitivity: the KKT system at
+    the optimum), keyed by parameter name, per edge unit (``_deg`` keys for the angle bounds);
+    {"error": why} when they cannot be had (a failed solve, a singular KKT matrix)."""
+    if not result.success:
+        return {"error": "the solve did not converge"}
+    try:
+        sens = result.solution.sensitivity(list(SENSITIVITY_PARAMETERS))
+    except ValueError as exc:
+        return {"error": " ".join(str(exc).split())}
+    out: dict[str, Any] = {"speed_note": "the trim's thrust and deflections held"}
+    for name, (unit, factor) in SENSITIVITY_PARAMETERS.items():
+        key = name + {"deg": "_deg", "deg/s": "_degps"}.get(unit, "")
+        out[f"dtf_d{key}"] = {"value": float(sens.tf[name]) * factor, "unit": f"s/{unit}"}
+    return out
 
 
 def finish(args, outcome, out, inputs: dict[str, bytes], keep_good: bool = True) -> int:
@@ -209,6 +247,13 @@ def finish(args, outcome, out, inputs: dict[str, bytes], keep_good: bool = True)
         print(json.dumps(record))
     else:
         print("\n".join(outcome.summary_lines()))
+        sens = record.get("sensitivities")
+        if sens is not None:
+            if "error" in sens:
+                print(f"  sensitivities          not available: {sens['error']}")
+            for key, v in sens.items():
+                if isinstance(v, dict):
+                    print(f"  {key:<22} {v['value']:+.6g} {v['unit']}")
         print(f"  files                  {dest}/: {', '.join(record['files'])}")
     if not assessment.optimal:
         kept = (f" (the optimal set in {out} is kept"

@@ -107,6 +107,20 @@ def read_input(path: str | os.PathLike[str], what: str) -> bytes:
     return data
 
 
+def read_toml(path: str | os.PathLike[str], what: str) -> tuple[dict, bytes]:
+    """(the parsed table, the bytes as read once) of a TOML input file; CliError naming
+    ``what`` and the path for a file that is not UTF-8 TOML."""
+    import tomllib
+
+    data = read_input(path, what)
+    try:
+        return tomllib.loads(data.decode("utf-8")), data
+    except UnicodeDecodeError:
+        raise CliError(f"{what}: {path} is not UTF-8 text (a TOML file)") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CliError(f"{what}: {path} is not valid TOML: {exc}") from None
+
+
 def check_input_file(path: str | None, what: str) -> None:
     """The size and kind check of :func:`read_input` for a file a library reader opens itself."""
     if path is not None:

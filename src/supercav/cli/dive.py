@@ -10,7 +10,7 @@ import sys
 from typing import Any
 
 from . import output
-from .common import PROG, CliError, ascii_int, number, read_input
+from .common import PROG, CliError, ascii_int, number, read_input, read_toml
 from .supervisor import RUN, set_phase, supervised
 from .trim import SPEED_MAX
 
@@ -113,21 +113,13 @@ def setup(p: argparse.ArgumentParser) -> None:
 
 def dive_config(args: argparse.Namespace, inputs: dict[str, bytes]) -> Any:
     """DiveConfig: defaults, then --config FILE, then --vehicle, then explicit options."""
-    import tomllib
-
     from supercav.manoeuvres.config import DiveConfig, config_from_dict
 
     cfg = DiveConfig()
     if args.config is not None:
+        table, inputs["config"] = read_toml(args.config, "--config")
         try:
-            data = read_input(args.config, "--config")
-            inputs["config"] = data
-            table = tomllib.loads(data.decode("utf-8"))
             cfg = config_from_dict(table)
-        except UnicodeDecodeError:
-            raise CliError(f"--config: {args.config} is not UTF-8 text (a TOML file)") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise CliError(f"--config: {args.config} is not valid TOML: {exc}") from None
         except ValueError as exc:
             raise CliError(f"--config: {exc}") from None
     if args.vehicle is not None:

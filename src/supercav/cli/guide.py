@@ -8,11 +8,10 @@ import argparse
 import dataclasses
 import json
 import math
-import tomllib
 from typing import Any
 
 from . import output
-from .common import PROG, CliError, integer, json_safe, number, print_table, read_input, warn
+from .common import PROG, CliError, integer, json_safe, number, print_table, read_toml, warn
 from .supervisor import RUN, set_phase, supervised
 
 HELP = "closed-loop receding-horizon guidance of the dive in a perturbed plant"
@@ -82,14 +81,7 @@ def guidance_config(args: argparse.Namespace, inputs: dict[str, bytes]):
 
     g = gd.GuidanceConfig()
     if args.config:
-        data = read_input(args.config, "--config")
-        inputs["config"] = data
-        try:
-            table = tomllib.loads(data.decode("utf-8"))
-        except UnicodeDecodeError:
-            raise CliError(f"--config: {args.config} is not UTF-8 text (a TOML file)") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise CliError(f"--config: {args.config} is not valid TOML: {exc}") from None
+        table, inputs["config"] = read_toml(args.config, "--config")
         pulses = table.get("disturbance")
         if isinstance(pulses, list) and len(pulses) > MAX_PULSES:
             raise CliError(f"--config: {len(pulses)} [[disturbance]] pulses; at most "

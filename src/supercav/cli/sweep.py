@@ -8,10 +8,9 @@ import argparse
 import json
 import os
 import sys
-import tomllib
 from pathlib import Path
 
-from .common import PROG, CliError, integer, json_safe, out_path, read_input, warn
+from .common import PROG, CliError, integer, json_safe, out_path, read_toml, warn
 from .supervisor import RUN, set_phase, supervised
 
 HELP = "envelope sweep of dives on a Dask cluster (docs/sweep.md)"
@@ -102,13 +101,7 @@ def load(path: str):
     from supercav import sweep
     from supercav.manoeuvres.config import check_ipopt_options
 
-    data = read_input(path, "FILE.toml")
-    try:
-        table = tomllib.loads(data.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise CliError(f"{path} is not UTF-8 text (a TOML file)") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise CliError(f"{path} is not valid TOML: {exc}") from None
+    table, data = read_toml(path, "FILE.toml")
     try:
         spec = sweep.spec_from_dict(table)
     except ValueError as exc:

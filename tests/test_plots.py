@@ -157,9 +157,11 @@ def test_trajectory_figure_plots_y_against_x(dive, tmp_path):
     ax = _labelled(plots.trajectory_figure(dive))
     line = ax.get_lines()[0]
     x, y = line.get_xdata(), line.get_ydata()
-    # Boundary conditions of the dive (DiveConfig defaults: y0 = -10 m, depth 10 m).
-    assert y[0] == pytest.approx(-10.0, abs=1e-9)
-    assert y[-1] == pytest.approx(-20.0, abs=1e-9)
+    # Boundary conditions of the dive (DiveConfig defaults: y0 = -10 m, depth 10 m), drawn as
+    # the depth below the surface (positive down, the axis pointing down).
+    assert y[0] == pytest.approx(10.0, abs=1e-9)
+    assert y[-1] == pytest.approx(20.0, abs=1e-9)
+    assert ax.get_ylabel() == plots.DEPTH_LABEL and ax.yaxis_inverted()
     assert x[-1] - x[0] == pytest.approx(dive.summary()["horizontal_distance_m"], rel=1e-12)
     assert [t.get_text() for t in ax.get_legend().get_texts()] == ["Δh = 10 m"]
     path = tmp_path / "trajectory.png"
@@ -237,3 +239,140 @@ def test_replay_figure_plots_the_depth_error_column():
     assert list(ax.lines[0].get_ydata()) == [0.0, 0.01, -0.02]  # column 1 = y (depth)
     with pytest.raises(ValueError, match="labels"):
         replay_figure([v], labels=["a", "b"])
+
+
+# ------------------------------------------------------------- figures from the result (issue 22)
+def _panel_excess(ax) -> float | None:
+    """The 'largest excess N %' a panel states, as a fraction (None: no excess stated)."""
+    import re
+
+    for txt in ax.texts:
+        m = re.search(r"largest (?:floor / ceiling )?excess ([0-9.]+) %", txt.get_text())
+        if m:
+            return float(m.group(1)) / 100.0
+    return None
+
+
+@pytest.fixture(scope="module")
+def paper_dive():
+    """The default 10 m dive in paper mode (N = 5, 20): its rates overshoot between the nodes."""
+    result = solve_dive(DiveConfig())
+    assert result.success, result.status
+    return result
+
+
+def test_controls_figure_shows_the_between_node_overshoot_of_paper_mode(paper_dive):
+    fig = plots.controls_figure(paper_dive)
+    axes = fig.axes
+    assert [a.get_ylabel() for a in axes] == ["cavitator δ_N [deg]", "fin δ_F [deg]",
+                                              "dδ_N/dt [deg/s]", "dδ_F/dt [deg/s]"]
+    # The stated excesses are the dive's own between-node check on the same grid (one global
+    # segment: 401 one-sided points), which is written independently in dive.bound_violation.
+    stated = [_panel_excess(a) for a in axes]
+    assert all(v is not None for v in stated)
+    assert max(stated) == pytest.approx(paper_dive.bound_violation(points=401), abs=5e-5)
+    assert max(stated) > 0.2  # measured 37 %: the paper mode's N = 20 rate polynomial
+    # The drawn rate is the flown one: the slope of the drawn deflection (finite differences).
+    d_line, r_line = axes[0].get_lines()[0], axes[2].get_lines()[0]
+    t, d = d_line.get_xdata(), d_line.get_ydata()
+    slope = np.gradient(d, t)
+    rate = np.interp(t, r_line.get_xdata(), r_line.get_ydata())
+    inner = slice(5, -5)
+    assert np.max(np.abs(slope[inner] - rate[inner])) < 0.02 * np.max(np.abs(rate))
+    # Every point beyond the bound is marked, and only those.
+    bound = math.degrees(paper_dive.config.bounds.rate_N_max)
+    marks = [ln for ln in axes[2].get_lines() if ln.get_marker() == "x" and len(ln.get_xdata())]
+    marked = np.concatenate([ln.get_ydata() for ln in marks])
+    y = r_line.get_ydata()
+    assert marked.size == int(np.sum(np.abs(y) > bound * (1 + 1e-6)))
+    assert np.all(np.abs(marked) > bound)
+
+
+def test_states_figure_has_bounds_and_depth_convention(paper_dive):
+    fig = plots.states_figure(paper_dive)
+    axes = fig.axes
+    assert axes[0].get_ylabel() == plots.DEPTH_LABEL and axes[0].yaxis_inverted()
+    depth = axes[0].get_lines()[0].get_ydata()
+    assert depth[0] == pytest.approx(10.0, abs=1e-9) and depth[-1] == pytest.approx(20.0,
+                                                                                    abs=1e-9)
+    b = paper_dive.config.bounds
+    # the alpha panel: the bound lines drawn at +-alpha_max [deg]
+    levels = {round(float(ln.get_ydata()[0]), 9) for ln in axes[4].get_lines()
+              if ln.get_linestyle() == "--"}
+    assert levels == {round(math.degrees(b.alpha_max), 9), round(-math.degrees(b.alpha_max), 9)}
+    assert "10 m dive" in fig._suptitle.get_text()
+
+
+@pytest.fixture(scope="module")
+def obstacle():
+    from pathlib import Path
+
+    from supercav.manoeuvres.library import plan
+    from supercav.manoeuvres.spec import load_spec
+
+    spec = load_spec(Path(__file__).resolve().parents[1] / "examples" / "manoeuvres"
+                     / "obstacle.toml")
+    res = plan(spec)
+    assert res.success
+    return res
+
+
+def test_path_figure_draws_the_floor_and_states_its_excess(obstacle):
+    fig = plots.path_figure(obstacle)
+    ax = fig.axes[0]
+    assert "'obstacle'" in ax.get_title() and "Δh" not in ax.get_title()
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "floor" in labels
+    floor = next(ln for ln in ax.get_lines() if ln.get_label() == "floor")
+    # the floor of the spec, 10 m start depth added: 2 m above the path between 150 and 250 m
+    assert np.interp(200.0, floor.get_xdata(), floor.get_ydata()) == pytest.approx(8.0)
+    assert np.interp(50.0, floor.get_xdata(), floor.get_ydata()) == pytest.approx(15.0)
+    # the stated floor excess is the library's constraint check on the same grid
+    assert _panel_excess(ax) == pytest.approx(obstacle.constraint_violations()["phase0.floor"],
+                                              rel=1e-3, abs=5e-5)
+    assert ax.yaxis_inverted()
+
+
+def test_result_figures_write_pngs_with_the_usual_mode(obstacle, tmp_path):
+    import os
+
+    writers = plots.result_figures(obstacle)
+    assert list(writers) == ["trajectory.png", "states.png", "controls.png", "cavity.png"]
+    old = os.umask(0o022)
+    try:
+        for name, write in writers.items():
+            write(tmp_path / name)
+    finally:
+        os.umask(old)
+    for name in writers:
+        p = tmp_path / name
+        assert p.read_bytes()[:8] == PNG_SIGNATURE and p.stat().st_size > 10_000
+        assert p.stat().st_mode & 0o777 == 0o644
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_save_figure_follows_the_umask(tmp_path):
+    import os
+
+    fig = plots.sweep_status_figure([{"depth": 1.0, "speed": 80.0, "status": "optimal"}])
+    old = os.umask(0o077)
+    try:
+        plots.save_figure(fig, tmp_path / "a.png")
+    finally:
+        os.umask(old)
+    assert (tmp_path / "a.png").stat().st_mode & 0o777 == 0o600
+
+
+def test_simulation_figure_of_a_level_trim_flight(tmp_path):
+    from supercav.manoeuvres.flight import simulate_from_trim
+
+    tr, res = simulate_from_trim(duration=0.3, d_delta_F=math.radians(0.2), step_time=0.1)
+    fig = plots.simulation_figure(res, bounds=DiveBounds())
+    ax0 = fig.axes[0]
+    assert ax0.get_ylabel() == plots.DEPTH_LABEL
+    y = ax0.get_lines()[0].get_ydata()
+    assert y[0] == pytest.approx(-res.x[0, 1])  # depth = -y
+    fin = fig.axes[3].get_lines()[1].get_ydata()  # delta_F steps by 0.2 deg at 0.1 s
+    assert fin[-1] - fin[0] == pytest.approx(0.2, abs=1e-9)
+    plots.save_figure(fig, tmp_path / "sim.png")
+    assert (tmp_path / "sim.png").read_bytes()[:8] == PNG_SIGNATURE

@@ -28,10 +28,21 @@ __all__ = [
     "guidance_solve_time_figure",
     "guidance_comparison_figure",
     "thrust_figure",
+    "manoeuvre_figure",
+    "DEPTH_LABEL",
+    "depth_of",
 ]
 
 _POINTS = 401  # -, plotting points per curve (our choice: smooth at figure resolution)
 _SIZE = (6.4, 4.0)  # in, figure size
+#: the one depth convention of every figure: depth below the surface = -y (y is the height,
+#: up), positive down, drawn with the axis pointing down
+DEPTH_LABEL = "depth [m] (positive down)"
+
+
+def depth_of(y):
+    """Depth below the surface [m] (positive down) of heights ``y`` [m] (up)."""
+    return -np.asarray(y, dtype=float)
 
 
 def _as_list(results) -> list:
@@ -43,7 +54,8 @@ def _as_list(results) -> list:
 
 def _labels(items, labels) -> list[str]:
     if labels is None:
-        return [f"Δh = {r.config.depth:g} m" for r in items]
+        return [r.spec.name if getattr(r, "spec", None) is not None
+                else f"Δh = {r.config.depth:g} m" for r in items]
     labels = [str(s) for s in labels]
     if len(labels) != len(items):
         raise ValueError(f"labels must have one entry per result ({len(items)}), "
@@ -71,13 +83,18 @@ def _finish(ax, xlabel: str, ylabel: str, title: str) -> None:
 
 
 def trajectory_figure(results, labels: Sequence[str] | None = None) -> Figure:
-    """Mass-centre height y [m] against horizontal distance x [m] (paper Fig. 6)."""
+    """Mass-centre depth below the surface (``-y``, positive down, axis pointing down) [m]
+    against the horizontal distance x [m] (paper Fig. 6 with the depth convention of every
+    figure here, :data:`DEPTH_LABEL`)."""
     items = _as_list(results)
     fig, ax = _figure()
     for r, label in zip(items, _labels(items, labels), strict=True):
         x = np.asarray(r.solution.state(_grid(r)))
-        ax.plot(x[:, 0], x[:, 1], label=label)
-    _finish(ax, "horizontal distance x [m]", "height y [m] (up)", "Optimal diving trajectories")
+        ax.plot(x[:, 0], depth_of(x[:, 1]), label=label)
+    ax.invert_yaxis()
+    title = ("Optimal diving trajectories" if all(getattr(r, "spec", None) is None
+                                                  for r in items) else "Trajectories")
+    _finish(ax, "horizontal distance x [m]", DEPTH_LABEL, title)
     return fig
 
 
@@ -136,8 +153,8 @@ def cavity_figure(result, t: float | None = None, exaggeration: float = 5.0,
     k = f"{exaggeration:g}"
     contact = (f"transom immersion h0 = {1000.0 * h0:.1f} mm" if h0 > 0.0
                else f"transom gap to the wall {-1000.0 * h0:.1f} mm")
-    _finish(ax, "x − x_N(t) [m]", f"y − y_N(t) [m]  (vertical scale ×{k})",
-            f"Cavity at t = {snap['t']:.3f} s, Δh = {result.config.depth:g} m, {contact}")
+    _finish(ax, "x − x_N(t) [m]", f"y − y_N(t) [m] (up; vertical scale ×{k})",
+            f"Cavity at t = {snap['t']:.3f} s, {_short_name(result)}, {contact}")
     return fig
 
 
@@ -353,7 +370,7 @@ def guidance_figure(result) -> Figure:
     tn = np.linspace(sol.t0, sol.tf, 301)
     xn = np.asarray(sol.state(tn))
     ol = result.open_loop
-    rows = [("depth y [m]", 1, 1.0), ("pitch theta [deg]", 4, 180.0 / np.pi)]
+    rows = [(DEPTH_LABEL, 1, -1.0), ("pitch θ [deg]", 4, 180.0 / np.pi)]
     for ax, (label, k, f) in zip(axes[:2], rows, strict=True):
         ax.plot(tn, xn[:, k] * f, "k--", lw=1.0, label="nominal plan")
         if ol is not None:
@@ -361,21 +378,26 @@ def guidance_figure(result) -> Figure:
         ax.plot(result.t, result.x[:, k] * f, color="tab:blue", label="closed loop (plant)")
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
+    axes[0].invert_yaxis()
     axes[0].legend(fontsize=8)
     ax = axes[2]
     d = 180.0 / np.pi
-    ax.plot(tn, xn[:, 6] * d, "k--", lw=1.0, label="nominal delta_N")
-    ax.plot(tn, xn[:, 7] * d, "k:", lw=1.0, label="nominal delta_F")
-    ax.plot(result.t, result.u[:, 0] * d, color="tab:blue", label="closed loop delta_N")
-    ax.plot(result.t, result.u[:, 1] * d, color="tab:green", label="closed loop delta_F")
+    ax.plot(tn, xn[:, 6] * d, "k--", lw=1.0, label="nominal δ_N")
+    ax.plot(tn, xn[:, 7] * d, "k:", lw=1.0, label="nominal δ_F")
+    ax.plot(result.t, result.u[:, 0] * d, color="tab:blue", label="closed loop δ_N")
+    ax.plot(result.t, result.u[:, 1] * d, color="tab:green", label="closed loop δ_F")
     bN = result.dive.bounds.delta_N_max * d
-    ax.axhline(bN, color="0.5", lw=0.8)
-    ax.axhline(-bN, color="0.5", lw=0.8)
+    bF = result.dive.bounds.delta_F_max * d
+    ax.axhline(bN, color="0.5", lw=0.8, ls="--", label=f"|δ_N| bound {bN:.2f}°")
+    ax.axhline(-bN, color="0.5", lw=0.8, ls="--")
+    if bF != bN:
+        ax.axhline(bF, color="0.7", lw=0.8, ls=":", label=f"|δ_F| bound {bF:.2f}°")
+        ax.axhline(-bF, color="0.7", lw=0.8, ls=":")
     ax.set_ylabel("deflection [deg]")
-    ax.set_xlabel("t [s]")
+    ax.set_xlabel("time t [s]")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
-    fig.suptitle(f"guidance: {result.status} ({result.dive.depth:g} m dive)")
+    fig.suptitle(f"Closed-loop guidance: {result.status} ({result.dive.depth:g} m dive)")
     return fig
 
 
@@ -388,7 +410,7 @@ def guidance_solve_time_figure(result) -> Figure:
     for q, style in ((50, "--"), (95, ":")):
         if st.size:
             ax.axvline(np.percentile(st, q), color="k", ls=style, lw=1.0, label=f"p{q}")
-    _finish(ax, "solve time per step [ms]", "steps", "receding-horizon re-solves")
+    _finish(ax, "solve time per step [ms]", "steps [-]", "Receding-horizon re-solves")
     return fig
 
 
@@ -399,11 +421,11 @@ def guidance_comparison_figure(results, labels: Sequence[str]) -> Figure:
     FigureCanvasAgg(fig)
     a1, a2 = fig.subplots(2, 1, sharex=True)
     for r, lab in zip(results, labels, strict=True):
-        a1.plot(r.t, r.x[:, 1] - r.target["y"], label=lab)
+        a1.plot(r.t, depth_of(r.x[:, 1]) - depth_of(r.target["y"]), label=lab)
         a2.plot(r.t, r.h0 * 1e3, label=lab)
-    a1.set_ylabel("y - y_target [m]")
+    a1.set_ylabel("depth − target depth [m] (positive: deeper)")
     a2.set_ylabel("transom immersion h0 [mm]")
-    a2.set_xlabel("t [s]")
+    a2.set_xlabel("time t [s]")
     for a in (a1, a2):
         a.grid(True, alpha=0.3)
         a.legend(fontsize=8)
@@ -421,20 +443,23 @@ def manoeuvre_figure(results, points: int = 401) -> Figure:
         sol = res.solution
         t = np.linspace(float(sol.t0), float(sol.tf), points)
         x = np.asarray(sol.state(t))
-        depth = res.config.y0 - x[:, 1]
-        (line,) = ax.plot(x[:, 0], depth, label=res.spec.name)
+        (line,) = ax.plot(x[:, 0], depth_of(x[:, 1]), label=res.spec.name)
         bx.plot(t, np.degrees(x[:, 4]), color=line.get_color(), label=res.spec.name)
+        d0 = float(depth_of(res.config.y0))
         for ph in res.spec.phases:
-            for pts in (ph.path.floor, ph.path.ceiling):
+            for pts, kind in ((ph.path.floor, "floor"), (ph.path.ceiling, "ceiling")):
                 if pts:
                     p = np.asarray(pts)
-                    ax.plot(p[:, 0], p[:, 1], color="0.5", lw=2.0)
+                    ax.plot(p[:, 0], d0 + p[:, 1], color="0.4", lw=2.0,
+                            ls="-" if kind == "floor" else "--",
+                            label=f"{res.spec.name} {kind}")
     ax.invert_yaxis()
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("depth below the start [m]")
+    ax.set_xlabel("horizontal distance x [m]")
+    ax.set_ylabel(DEPTH_LABEL)
     ax.legend(fontsize=8)
-    bx.set_xlabel("t [s]")
-    bx.set_ylabel("pitch theta [deg]")
+    bx.set_xlabel("time t [s]")
+    bx.set_ylabel("pitch θ [deg]")
+    bx.legend(fontsize=8)
     fig.tight_layout()
     return fig
 
@@ -457,9 +482,474 @@ def thrust_figure(results, points: int = 401) -> Figure:
                 ax.axhline(v, color="0.5", lw=1.0, ls="--")
     ax.set_ylabel("thrust T [N]")
     bx.set_ylabel("speed V [m/s]")
-    bx.set_xlabel("t [s]")
+    bx.set_xlabel("time t [s]")
     for a in (ax, bx):
         a.grid(True, alpha=0.3)
         a.legend(fontsize=8)
     fig.tight_layout()
+    return fig
+
+
+# --------------------------------------------------------------------------------------------
+# Saving: PNG bytes, and files with the usual mode (0666 masked by the umask, like every other
+# output), written atomically (a temporary file in the same directory, then os.replace).
+# --------------------------------------------------------------------------------------------
+__all__ += ["figure_png", "save_figure", "result_figures", "states_figure", "controls_figure",
+            "path_figure", "simulation_figure", "FIGURE_DPI"]
+
+FIGURE_DPI = 120  # dots per inch of every written PNG (our choice)
+
+
+def figure_png(fig: Figure, dpi: int = FIGURE_DPI) -> bytes:
+    """The figure rendered as PNG bytes."""
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    return buf.getvalue()
+
+
+def save_figure(fig: Figure, path, dpi: int = FIGURE_DPI):
+    """Write ``fig`` as a PNG to ``path`` atomically with the usual mode (0666 masked by the
+    umask: 0644 under the default umask; ``tempfile.mkstemp`` alone gives 0600). Returns the
+    destination as a Path."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    data = figure_png(fig, dpi)
+    dest = Path(path)
+    directory = dest.parent if str(dest.parent) else Path(".")
+    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.{os.getpid()}.", suffix=".tmp",
+                               dir=directory)
+    try:
+        mask = os.umask(0o022)
+        os.umask(mask)
+        os.fchmod(fd, 0o666 & ~mask)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, dest)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return dest
+
+
+# --------------------------------------------------------------------------------------------
+# Figures from the result (a DiveResult or a ManoeuvreResult), not from the dive: titles from
+# the spec, every quantity with its bounds shaded and its violations marked, evaluated on a
+# fine grid between the nodes (the same grid as ManoeuvreResult.constraint_violations).
+# --------------------------------------------------------------------------------------------
+_FINE = 40  # points per segment of the fine grid (as constraint_violations / bound_violation)
+_VIOLATION_MARK = 1e-6  # relative excess over a bound above which a point is marked
+_TOLERANCE = 0.01  # relative excess of an "optimal" result (1 % of the bound)
+_BAD = "tab:red"
+_SHADE = dict(color="0.55", alpha=0.22, lw=0)
+
+
+def _short_name(result, spec=None) -> str:
+    spec = spec if spec is not None else getattr(result, "spec", None)
+    if spec is not None:
+        return f"'{spec.name}'"
+    return f"Δh = {result.config.depth:g} m"
+
+
+def _title(result, spec=None) -> str:
+    """The figure title: the spec's name, its phases and objective, or the dive's depth change."""
+    spec = spec if spec is not None else getattr(result, "spec", None)
+    cfg = result.config
+    start = f"from {float(depth_of(cfg.y0)):g} m depth at {cfg.speed:g} m/s"
+    if spec is None:
+        return f"{cfg.depth:g} m dive {start}"
+    n = len(spec.phases)
+    return (f"'{spec.name}' ({n} phase{'s' if n > 1 else ''}, {spec.objective}) {start}")
+
+
+def _phase_list(result, spec=None) -> list[dict]:
+    """Per phase: its solution, bounds, path limits and end conditions (the dive: one phase)."""
+    spec = spec if spec is not None else getattr(result, "spec", None)
+    sols = getattr(result, "phase_solutions", None)
+    if spec is not None and sols is not None and len(sols) == len(spec.phases):
+        return [{"k": k, "sol": s, "bounds": ph.bounds, "path": ph.path, "phase": ph}
+                for k, (s, ph) in enumerate(zip(sols, spec.phases, strict=True))]
+    return [{"k": 0, "sol": result.solution, "bounds": result.config.bounds, "path": None,
+             "phase": None}]
+
+
+def _rate_formulation(result) -> bool:
+    return getattr(result, "spec", None) is not None or result.config.formulation == "rate"
+
+
+def _thrust_control(result):
+    spec = getattr(result, "spec", None)
+    return None if spec is None else spec.thrust
+
+
+def fine_series(result, spec=None, points: int = _FINE) -> list[dict]:
+    """The result on the fine grid, per phase: ``t`` (``points`` per segment, both ends, and at
+    least 401 along the phase), the
+    states ``x``, the deflections ``delta`` (rad), their rates ``rate`` (rad/s, rate
+    formulation; None in the box formulation) and the thrust ``thrust`` / ``thrust_rate``
+    (thrust as a control) on the one-sided grid ``tc`` (each segment's control interpolant up
+    to its ends, as the constraint check evaluates them)."""
+    from .manoeuvres.dive import segment_grid
+
+    out = []
+    rate = _rate_formulation(result)
+    th = _thrust_control(result)
+    for ph in _phase_list(result, spec):
+        sol = ph["sol"]
+        n_seg = max(len(sol.breaks) - 1, 1)
+        per = max(points, -(-_POINTS // n_seg))  # at least _POINTS along the phase, to draw
+        t = segment_grid(sol.breaks, per)
+        tc = segment_grid(sol.breaks, per, one_sided=True)
+        x = np.asarray(sol.state(t), dtype=float)
+        u = np.asarray(sol.control(tc), dtype=float)
+        d = dict(ph, t=t, tc=tc, x=x)
+        if rate:
+            d["delta"] = x[:, 6:8]
+            d["delta_t"] = t
+            d["rate"] = u[:, :2]
+        else:
+            d["delta"] = u[:, :2]
+            d["delta_t"] = tc
+            d["rate"] = None
+        if th is not None:
+            from .manoeuvres.spec import THRUST
+
+            d["thrust"] = x[:, THRUST]
+            d["thrust_rate"] = u[:, 2]
+        out.append(d)
+    return out
+
+
+def _excess(v, lo, hi) -> np.ndarray:
+    """Relative excess of v over [lo, hi] (0 inside), relative to the bound it crosses."""
+    v = np.asarray(v, dtype=float)
+    e = np.zeros_like(v)
+    if hi is not None and math.isfinite(hi):
+        e = np.maximum(e, (v - hi) / max(abs(hi), 1e-300))
+    if lo is not None and math.isfinite(lo):
+        e = np.maximum(e, (lo - v) / max(abs(lo), 1e-300))
+    return e
+
+
+def _bounded(ax, series, key, f: float, lo_hi, label: str, colour: str = "tab:blue",
+             tkey: str = "t", col: int | None = None, ls: str = "-") -> tuple[float, list]:
+    """Plot series[key] (times series[tkey]) scaled by f in every phase, shade the region
+    beyond the bounds lo_hi(phase) of each phase, mark the points beyond them; returns the
+    largest relative excess."""
+    worst = 0.0
+    first = True
+    spans = []
+    for s in series:
+        v = s[key] if col is None else s[key][:, col]
+        t = s[tkey]
+        ax.plot(t, f * v, ls, color=colour, lw=1.4, label=label if first else None)
+        lo, hi = lo_hi(s)
+        spans.append((float(t[0]), float(t[-1]), lo, hi))
+        e = _excess(v, lo, hi)
+        bad = e > _VIOLATION_MARK
+        if bad.any():
+            ax.plot(t[bad], f * v[bad], "x", color=_BAD, ms=5, mew=1.3, zorder=5)
+        worst = max(worst, float(e.max(initial=0.0)))
+        first = False
+    return worst, spans
+
+
+def _shade_bounds(ax, spans, f: float, worst: float, name: str, unit: str) -> None:
+    """Shade outside each phase's bounds (after the data is drawn, so the limits are known)
+    and say the largest excess in the axes."""
+    lo_lim, hi_lim = ax.get_ylim()
+    vals = [f * b for _, _, lo, hi in spans for b in (lo, hi) if b is not None]
+    if vals:
+        span = max(hi_lim, max(vals)) - min(lo_lim, min(vals))
+        lo_lim = min(lo_lim, min(vals) - 0.12 * span)
+        hi_lim = max(hi_lim, max(vals) + 0.12 * span)
+    labelled = False
+    for t0, t1, lo, hi in spans:
+        for b, edge in ((hi, hi_lim), (lo, lo_lim)):
+            if b is None or not math.isfinite(b):
+                continue
+            ax.fill_between([t0, t1], [f * b, f * b], [edge, edge],
+                            label=None if labelled else "outside the bounds", **_SHADE)
+            ax.plot([t0, t1], [f * b, f * b], color="0.35", lw=0.8, ls="--")
+            labelled = True
+    ax.set_ylim(lo_lim, hi_lim)
+    if worst > _VIOLATION_MARK:
+        colour = _BAD if worst > _TOLERANCE else "tab:orange"
+        ax.plot([], [], "x", color=_BAD, label="points beyond a bound")
+        ax.text(0.99, 0.04, f"{name}: largest excess {100 * worst:.2f} % of the bound"
+                f"{' (> 1 %)' if worst > _TOLERANCE else ''}", transform=ax.transAxes,
+                ha="right", va="bottom", fontsize=7, color=colour)
+
+
+def _phase_lines(axes, series) -> None:
+    if len(series) < 2:
+        return
+    for s in series[1:]:
+        for ax in axes:
+            ax.axvline(float(s["t"][0]), color="0.3", lw=0.8, ls=":")
+    axes[0].text(float(series[1]["t"][0]), 1.0, " phase 2", transform=axes[0].get_xaxis_transform(),
+                 fontsize=7, va="bottom")
+
+
+def _panel(ax, series, key, f, lo_hi, ylabel, name, unit, col=None, tkey="t",
+           extra=None) -> float:
+    worst, spans = _bounded(ax, series, key, f, lo_hi, name, tkey=tkey, col=col)
+    if extra is not None:
+        k2, c2, n2, colour = extra
+        w2, _ = _bounded(ax, series, k2, f, lo_hi, n2, colour=colour, tkey=tkey, col=c2,
+                         ls="--")
+        worst = max(worst, w2)
+    _shade_bounds(ax, spans, f, worst, name, unit)
+    ax.set_ylabel(ylabel, fontsize=8)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=6.5, loc="best", ncol=3)
+    return worst
+
+
+def _sym(name):
+    return lambda s: (-getattr(s["bounds"], name), getattr(s["bounds"], name))
+
+
+def states_figure(result, spec=None) -> Figure:
+    """Depth, speed, path angle and pitch, pitch rate and angle of attack against time on the
+    fine grid, each with its bounds shaded and any point beyond them marked (a phase's own
+    bounds over its time span; phase boundaries dotted)."""
+    series = fine_series(result, spec)
+    fig = Figure(figsize=(7.5, 9.0), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(5, 1, sharex=True)
+    d = 180.0 / math.pi
+    ax = axes[0]
+    for s in series:
+        ax.plot(s["t"], depth_of(s["x"][:, 1]), color="tab:blue", lw=1.4,
+                label="depth" if s["k"] == 0 else None)
+    ax.invert_yaxis()
+    ax.set_ylabel(DEPTH_LABEL, fontsize=8)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=6.5, loc="upper right")
+    _panel(axes[1], series, "x", 1.0, lambda s: (s["bounds"].speed_min, s["bounds"].speed_max),
+           "speed V [m/s]", "V", "m/s", col=2)
+    _panel(axes[2], series, "x", d, _sym("pitch_max"), "angle [deg]", "pitch θ", "deg", col=4,
+           extra=("x", 3, "path angle Θ", "tab:green"))
+    _panel(axes[3], series, "x", d, _sym("omega_max"), "pitch rate ω [deg/s]", "ω", "deg/s",
+           col=5)
+    for s in series:
+        s["alpha"] = s["x"][:, 4] - s["x"][:, 3]
+    _panel(axes[4], series, "alpha", d, _sym("alpha_max"), "angle of attack α [deg]",
+           "α = θ − Θ", "deg")
+    axes[-1].set_xlabel("time t [s]")
+    _phase_lines(axes, series)
+    fig.suptitle(f"States: {_title(result, spec)}", fontsize=10)
+    return fig
+
+
+def controls_figure(result, spec=None) -> Figure:
+    """The deflections δ_N, δ_F and (rate formulation) their rates against time on the fine
+    grid, bounds shaded, points beyond them marked: the flown rate is each segment's control
+    interpolant up to its ends, where the between-node overshoot of paper mode shows."""
+    series = fine_series(result, spec)
+    rate = series[0]["rate"] is not None
+    fig = Figure(figsize=(7.5, 7.5 if rate else 4.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(4 if rate else 2, 1, sharex=True)
+    d = 180.0 / math.pi
+    _panel(axes[0], series, "delta", d, _sym("delta_N_max"), "cavitator δ_N [deg]", "δ_N",
+           "deg", col=0, tkey="delta_t")
+    _panel(axes[1], series, "delta", d, _sym("delta_F_max"), "fin δ_F [deg]", "δ_F", "deg",
+           col=1, tkey="delta_t")
+    if rate:
+        _panel(axes[2], series, "rate", d, _sym("rate_N_max"), "dδ_N/dt [deg/s]", "δ_N rate",
+               "deg/s", col=0, tkey="tc")
+        _panel(axes[3], series, "rate", d, _sym("rate_F_max"), "dδ_F/dt [deg/s]", "δ_F rate",
+               "deg/s", col=1, tkey="tc")
+    axes[-1].set_xlabel("time t [s]")
+    _phase_lines(list(axes), series)
+    fig.suptitle(f"Controls: {_title(result, spec)}", fontsize=10)
+    return fig
+
+
+def thrust_control_figure(result, spec=None) -> Figure:
+    """Thrust T [N] and its rate [N/s] (a control) with their bounds shaded, and the speed."""
+    th = _thrust_control(result)
+    if th is None:
+        raise ValueError("thrust_control_figure needs a result with [controls] thrust")
+    series = fine_series(result, spec)
+    fig = Figure(figsize=(7.5, 6.0), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(3, 1, sharex=True)
+    _panel(axes[0], series, "thrust", 1.0, lambda s: (th.min_N, th.max_N), "thrust T [N]",
+           "T", "N")
+    _panel(axes[1], series, "thrust_rate", 1.0, lambda s: (-th.rate_max_N_s, th.rate_max_N_s),
+           "dT/dt [N/s]", "thrust rate", "N/s", tkey="tc")
+    _panel(axes[2], series, "x", 1.0, lambda s: (s["bounds"].speed_min, s["bounds"].speed_max),
+           "speed V [m/s]", "V", "m/s", col=2)
+    axes[-1].set_xlabel("time t [s]")
+    _phase_lines(list(axes), series)
+    fig.suptitle(f"Thrust: {_title(result, spec)}", fontsize=10)
+    return fig
+
+
+__all__ += ["thrust_control_figure", "fine_series"]
+
+
+def _end_text(ph, d0: float) -> str:
+    """The phase's end conditions on x and depth, in words (absolute depth)."""
+    parts = []
+    for idx, name, unit, off in ((0, "x", "m", 0.0), (1, "depth", "m", d0)):
+        c = ph.end_of(idx)
+        if c is None:
+            continue
+        if c.lo == c.hi:
+            parts.append(f"{name} {c.lo + off:g} {unit}")
+        else:
+            parts.append(f"{name} in [{c.lo + off:g}, {c.hi + off:g}] {unit}")
+    return ", ".join(parts) if parts else "free"
+
+
+def path_figure(result, spec=None) -> Figure:
+    """Depth (positive down) against x on the fine grid: the path, a phase's floor / ceiling
+    with the forbidden side shaded (over the phase's x span; constant beyond their points, as
+    in the NLP), the phase boundaries (waypoints) and every end condition on x / depth, points
+    below a floor or above a ceiling marked."""
+    spec = spec if spec is not None else getattr(result, "spec", None)
+    series = fine_series(result, spec)
+    fig = Figure(figsize=(7.5, 4.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    d0 = float(depth_of(result.config.y0))
+    xs = np.concatenate([s["x"][:, 0] for s in series])
+    ds = np.concatenate([depth_of(s["x"][:, 1]) for s in series])
+    ax.plot(xs, ds, color="tab:blue", lw=1.6, label="path (mass centre)")
+    ax.plot(xs[0], ds[0], "o", color="tab:blue", ms=5, label="start")
+    worst = 0.0
+    walls = []
+    for s in series:
+        path = s["path"]
+        if path is None:
+            continue
+        xa, xb = float(s["x"][0, 0]), float(s["x"][-1, 0])
+        for pts, kind in ((path.floor, "floor"), (path.ceiling, "ceiling")):
+            if not pts:
+                continue
+            p = np.asarray(pts, dtype=float)
+            gx = np.linspace(min(xa, p[0, 0]), max(xb, p[-1, 0]), 400)
+            gy = d0 + np.interp(gx, p[:, 0], p[:, 1])
+            walls.append((kind, gx, gy))
+            lim = d0 + np.interp(s["x"][:, 0], p[:, 0], p[:, 1])
+            dd = depth_of(s["x"][:, 1])
+            v = (dd - lim) if kind == "floor" else (lim - dd)
+            e = np.maximum(v, 0.0) / np.maximum(np.abs(lim - d0), 1.0)
+            bad = e > _VIOLATION_MARK
+            if bad.any():
+                ax.plot(s["x"][bad, 0], dd[bad], "x", color=_BAD, ms=4,
+                        label=f"beyond the {kind}")
+            worst = max(worst, float(e.max(initial=0.0)))
+    lo, hi = ax.get_ylim()  # before the walls: the path's own range (inverted below)
+    for _kind, _gx, gy in walls:
+        lo, hi = min(lo, gy.min()), max(hi, gy.max())
+    span = max(hi - lo, 1.0)
+    lo, hi = lo - 0.15 * span, hi + 0.15 * span
+    for kind, gx, gy in walls:
+        ax.plot(gx, gy, color="0.25", lw=1.6, label=kind)
+        ax.fill_between(gx, gy, hi if kind == "floor" else lo, **_SHADE)
+    if spec is not None:
+        for s in series:
+            ph = s["phase"]
+            xe, de = float(s["x"][-1, 0]), float(depth_of(s["x"][-1, 1]))
+            last = s["k"] == len(series) - 1
+            ax.plot(xe, de, "D" if not last else "s", mfc="white", color="k", ms=6)
+            where = "end" if last else f"waypoint {s['k'] + 1}"
+            ax.annotate(f"{where}: {_end_text(ph, d0)}",
+                        (xe, de), textcoords="offset points", xytext=(-6, 8), ha="right",
+                        fontsize=7)
+            for idx in (1,):
+                c = ph.end_of(idx)
+                if c is not None and c.lo != c.hi:
+                    ax.plot([xe, xe], [d0 + c.lo, d0 + c.hi], color="k", lw=3, alpha=0.4)
+    else:
+        ax.plot(xs[-1], ds[-1], "s", mfc="white", color="k", ms=6)
+        ax.annotate(f"end: depth {d0 + result.config.depth:g} m, level", (xs[-1], ds[-1]),
+                    textcoords="offset points", xytext=(-6, 8), ha="right", fontsize=7)
+    ax.set_ylim(hi, lo)  # depth axis pointing down
+    if worst > _VIOLATION_MARK:
+        ax.text(0.99, 0.03, f"largest floor / ceiling excess {100 * worst:.2f} % of max(|limit|,"
+                " 1 m)", transform=ax.transAxes, ha="right", fontsize=7,
+                color=_BAD if worst > _TOLERANCE else "tab:orange")
+    ax.set_xlabel("horizontal distance x [m]")
+    ax.set_ylabel(DEPTH_LABEL)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title(f"Path: {_title(result, spec)}", fontsize=10)
+    return fig
+
+
+def result_figures(result, spec=None) -> dict:
+    """The figures of one result (a DiveResult or a ManoeuvreResult) by file name, each a
+    writer ``writer(path)`` (PNG, usual mode; for ``export.write_set``): ``trajectory.png``
+    (:func:`path_figure`), ``states.png``, ``controls.png``, ``thrust.png`` (thrust as a
+    control only) and ``cavity.png`` (the cavity at the largest transom immersion). Titles
+    come from ``spec`` (default ``result.spec``; a DiveResult has none: its depth change)."""
+    makers = {"trajectory.png": path_figure, "states.png": states_figure,
+              "controls.png": controls_figure}
+    if _thrust_control(result) is not None:
+        makers["thrust.png"] = thrust_control_figure
+    makers["cavity.png"] = lambda r, s: cavity_figure(r)
+
+    def writer(make):
+        return lambda path: save_figure(make(result, spec), path)
+
+    return {name: writer(make) for name, make in makers.items()}
+
+
+def simulation_figure(result, bounds=None, title: str | None = None) -> Figure:
+    """A forward simulation (``supercav.manoeuvres.flight.SimulationResult``): depth, pitch and
+    path angle, pitch rate, the deflections (with ``bounds``, a DiveBounds, shaded when given)
+    and the transom immersion h0 [mm] against time."""
+    d = 180.0 / math.pi
+    t, x, u = np.asarray(result.t), np.asarray(result.x), np.asarray(result.u)
+    try:
+        h0 = np.asarray(result.h0, dtype=float)
+    except KeyError:
+        h0 = None
+    fig = Figure(figsize=(7.5, 8.0), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(5 if h0 is not None else 4, 1, sharex=True)
+    axes[0].plot(t, depth_of(x[:, 1]), color="tab:blue", label="depth")
+    axes[0].invert_yaxis()
+    axes[0].set_ylabel(DEPTH_LABEL, fontsize=8)
+    axes[1].plot(t, d * x[:, 4], color="tab:blue", label="pitch θ")
+    axes[1].plot(t, d * x[:, 3], "--", color="tab:green", label="path angle Θ")
+    axes[1].set_ylabel("angle [deg]", fontsize=8)
+    axes[2].plot(t, d * x[:, 5], color="tab:blue", label="ω")
+    axes[2].set_ylabel("pitch rate ω [deg/s]", fontsize=8)
+    axes[3].plot(t, d * u[:, 0], color="tab:blue", label="δ_N")
+    axes[3].plot(t, d * u[:, 1], "--", color="tab:green", label="δ_F")
+    axes[3].set_ylabel("deflection [deg]", fontsize=8)
+    if bounds is not None:
+        for b, ls in ((bounds.delta_N_max, "-"), (bounds.delta_F_max, ":")):
+            for sgn in (1.0, -1.0):
+                axes[3].axhline(sgn * d * b, color="0.35", lw=0.8, ls=ls)
+        bmax = d * max(bounds.delta_N_max, bounds.delta_F_max)
+        lo, hi = axes[3].get_ylim()
+        top, bottom = max(hi, 1.15 * bmax), min(lo, -1.15 * bmax)
+        axes[3].axhspan(d * bounds.delta_N_max, top, label="beyond |δ_N| bound", **_SHADE)
+        axes[3].axhspan(bottom, -d * bounds.delta_N_max, **_SHADE)
+        axes[3].set_ylim(bottom, top)
+    if h0 is not None:
+        axes[4].plot(t, 1e3 * h0, color="tab:red", label="h0")
+        axes[4].set_ylabel("transom immersion h0 [mm]", fontsize=8)
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left", ncol=3)
+    axes[-1].set_xlabel("time t [s]")
+    msg = "" if result.success else f" (failed: {result.message})"
+    fig.suptitle(title or f"Forward simulation, {t[-1] - t[0]:g} s{msg}", fontsize=10)
     return fig

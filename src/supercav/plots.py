@@ -891,22 +891,45 @@ def path_figure(result, spec=None) -> Figure:
     return fig
 
 
+def _makers(result) -> dict:
+    makers = {"trajectory.png": path_figure, "states.png": states_figure,
+              "controls.png": controls_figure}
+    if _thrust_control(result) is not None:
+        makers["thrust.png"] = thrust_control_figure
+    makers["cavity.png"] = lambda r, s: cavity_figure(r)
+    return makers
+
+
 def result_figures(result, spec=None) -> dict:
     """The figures of one result (a DiveResult or a ManoeuvreResult) by file name, each a
     writer ``writer(path)`` (PNG, usual mode; for ``export.write_set``): ``trajectory.png``
     (:func:`path_figure`), ``states.png``, ``controls.png``, ``thrust.png`` (thrust as a
     control only) and ``cavity.png`` (the cavity at the largest transom immersion). Titles
     come from ``spec`` (default ``result.spec``; a DiveResult has none: its depth change)."""
-    makers = {"trajectory.png": path_figure, "states.png": states_figure,
-              "controls.png": controls_figure}
-    if _thrust_control(result) is not None:
-        makers["thrust.png"] = thrust_control_figure
-    makers["cavity.png"] = lambda r, s: cavity_figure(r)
+    makers = _makers(result)
 
     def writer(make):
         return lambda path: save_figure(make(result, spec), path)
 
     return {name: writer(make) for name, make in makers.items()}
+
+
+def result_pngs(result, spec=None, dpi: int = FIGURE_DPI) -> dict[str, bytes]:
+    """The figures of :func:`result_figures` rendered once as PNG bytes by file name: write
+    each into the set (``lambda path, b=b: path.write_bytes(b)``) and embed the same bytes in
+    report.html (``supercav.report_html.run_report(record, pngs)``). A figure that cannot be
+    drawn (ValueError, e.g. NaN iterates of a failed solve) is left out."""
+    makers = _makers(result)
+    out = {}
+    for name, make in makers.items():
+        try:
+            out[name] = figure_png(make(result, spec), dpi)
+        except (ValueError, FloatingPointError, OverflowError):
+            continue
+    return out
+
+
+__all__ += ["result_pngs"]
 
 
 def simulation_figure(result, bounds=None, title: str | None = None) -> Figure:

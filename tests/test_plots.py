@@ -247,7 +247,7 @@ def _panel_excess(ax) -> float | None:
     import re
 
     for txt in ax.texts:
-        m = re.search(r"largest (?:floor / ceiling )?excess ([0-9.]+) %", txt.get_text())
+        m = re.search(r"largest (?:floor / ceiling )?excess ([0-9.e+-]+) %", txt.get_text())
         if m:
             return float(m.group(1)) / 100.0
     return None
@@ -270,7 +270,7 @@ def test_controls_figure_shows_the_between_node_overshoot_of_paper_mode(paper_di
     # segment: 401 one-sided points), which is written independently in dive.bound_violation.
     stated = [_panel_excess(a) for a in axes]
     assert all(v is not None for v in stated)
-    assert max(stated) == pytest.approx(paper_dive.bound_violation(points=401), abs=5e-5)
+    assert max(stated) == pytest.approx(paper_dive.bound_violation(points=401), rel=2e-3)
     assert max(stated) > 0.2  # measured 37 %: the paper mode's N = 20 rate polynomial
     # The drawn rate is the flown one: the slope of the drawn deflection (finite differences).
     d_line, r_line = axes[0].get_lines()[0], axes[2].get_lines()[0]
@@ -329,7 +329,7 @@ def test_path_figure_draws_the_floor_and_states_its_excess(obstacle):
     assert np.interp(50.0, floor.get_xdata(), floor.get_ydata()) == pytest.approx(15.0)
     # the stated floor excess is the library's constraint check on the same grid
     assert _panel_excess(ax) == pytest.approx(obstacle.constraint_violations()["phase0.floor"],
-                                              rel=1e-3, abs=5e-5)
+                                              rel=2e-3)
     assert ax.yaxis_inverted()
 
 

@@ -684,7 +684,7 @@ def _shade_bounds(ax, spans, f: float, worst: float, name: str, unit: str) -> No
     if worst > _VIOLATION_MARK:
         colour = _BAD if worst > _TOLERANCE else "tab:orange"
         ax.plot([], [], "x", color=_BAD, label="points beyond a bound")
-        ax.text(0.99, 0.04, f"{name}: largest excess {100 * worst:.2f} % of the bound"
+        ax.text(0.99, 0.04, f"{name}: largest excess {100 * worst:.3g} % of the bound"
                 f"{' (> 1 %)' if worst > _TOLERANCE else ''}", transform=ax.transAxes,
                 ha="right", va="bottom", fontsize=7, color=colour)
 
@@ -880,7 +880,7 @@ def path_figure(result, spec=None) -> Figure:
                     textcoords="offset points", xytext=(-6, 8), ha="right", fontsize=7)
     ax.set_ylim(hi, lo)  # depth axis pointing down
     if worst > _VIOLATION_MARK:
-        ax.text(0.99, 0.03, f"largest floor / ceiling excess {100 * worst:.2f} % of max(|limit|,"
+        ax.text(0.99, 0.03, f"largest floor / ceiling excess {100 * worst:.3g} % of max(|limit|,"
                 " 1 m)", transform=ax.transAxes, ha="right", fontsize=7,
                 color=_BAD if worst > _TOLERANCE else "tab:orange")
     ax.set_xlabel("horizontal distance x [m]")

@@ -357,3 +357,17 @@ def test_bad_input_is_refused():
         report_html.run_report({"status": "failed"}, {"a.png": b"GIF89a"})
     with pytest.raises(ValueError, match="sweep row"):
         report_html.sweep_report([], {})
+
+
+def test_guidance_run_page_puts_the_status_and_message_first():
+    summary = {"status": "missed", "message": "end depth off by 0.21 m (tolerance 0.1 m)",
+               "depth_m": 20.0, "final_time_s": 3.4, "failures": [
+                   {"t_s": 0.5, "status": "Maximum_Iterations_Exceeded", "action": "held"}]}
+    page = report_html.guidance_report(summary, {}, config="mass = 0.05\n")
+    assert _external_refs(page) == []
+    p = _Refs()
+    p.feed(page)
+    assert p.text[:3] == ["Closed-loop guidance of the 20 m dive", "missed", summary["message"]]
+    assert "Maximum_Iterations_Exceeded" in p.text and "mass = 0.05" in p.text
+    with pytest.raises(ValueError, match="status"):
+        report_html.guidance_report({"final_time_s": 1.0})

@@ -183,7 +183,8 @@ def run_report(record: Mapping[str, Any], figures: Mapping[str, bytes] | None = 
     if not isinstance(record, Mapping) or "status" not in record:
         raise ValueError("record must be a result record with a 'status' (result.json)")
     title = title or _run_title(record)
-    body = [f"<h1>{_e(title)}</h1>", _status(record["status"], record.get("reason"))]
+    body = [f"<h1>{_e(title)}</h1>",
+            _status(record["status"], record.get("reason") or record.get("message"))]
     problems = record.get("file_problems") or []
     if problems:
         body.append("<p class=\"bad\">files left out: " + _e("; ".join(problems)) + "</p>")
@@ -302,7 +303,7 @@ def campaign_report(summary: Mapping[str, Any], figures: Mapping[str, bytes] | N
         raise ValueError("summary must be a dict (the campaign's summary.json)")
     counts = summary.get("counts") or summary.get("status_counts") or {}
     status = summary.get("status")
-    reason = summary.get("reason")
+    reason = summary.get("reason") or summary.get("message")
     if status is None:
         n = sum(int(v) for v in counts.values()) if counts else None
         k = int(counts.get("reached", 0)) if counts else None
@@ -311,7 +312,7 @@ def campaign_report(summary: Mapping[str, Any], figures: Mapping[str, bytes] | N
             reason = f"{k} of {n} runs reached the target"
     body = [f"<h1>{_e(title)}</h1>", _status(status, reason)]
     body += ["<h2>Summary</h2>", _kv_table({k: v for k, v in summary.items()
-                                             if k not in ("status", "reason")})]
+                                             if k not in ("status", "reason", "message")})]
     body += ["<h2>Figures</h2>", _figures(figures)]
     if rows is not None:
         rs = _as_rows(rows)
@@ -326,6 +327,22 @@ def campaign_report(summary: Mapping[str, Any], figures: Mapping[str, bytes] | N
                     else _json_block(config))
     body += ["<h2>Versions</h2>", _versions(summary.get("versions"))]
     return _page(title, "".join(body))
+
+
+def guidance_report(summary: Mapping[str, Any], figures: Mapping[str, bytes] | None = None,
+                    *, config: Any = None) -> str:
+    """The page of one closed-loop run (``GuidanceResult.summary()``: its status and message
+    first, the end errors, the open loop, the step times, every failed step and what the loop
+    did), its figures and its configuration (the guidance TOML's text, or a dict)."""
+    if not isinstance(summary, Mapping) or "status" not in summary:
+        raise ValueError("summary must be a GuidanceResult.summary() dict with a 'status'")
+    depth = summary.get("depth_m")
+    title = ("Closed-loop guidance" + (f" of the {depth:g} m dive" if isinstance(
+        depth, (int, float)) else ""))
+    return campaign_report(summary, figures, config=config, title=title)
+
+
+__all__ += ["guidance_report"]
 
 
 def write_report(path, page: str):

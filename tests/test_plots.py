@@ -376,3 +376,15 @@ def test_simulation_figure_of_a_level_trim_flight(tmp_path):
     assert fin[-1] - fin[0] == pytest.approx(0.2, abs=1e-9)
     plots.save_figure(fig, tmp_path / "sim.png")
     assert (tmp_path / "sim.png").read_bytes()[:8] == PNG_SIGNATURE
+
+
+def test_box_formulation_controls_have_no_rate_panels():
+    res = solve_dive(DiveConfig(nodes=(4, 8), formulation="box"))
+    assert res.success
+    fig = plots.controls_figure(res)
+    assert [a.get_ylabel() for a in fig.axes] == ["cavitator δ_N [deg]", "fin δ_F [deg]"]
+    # the drawn deflection is the control interpolant (the box formulation's control)
+    line = fig.axes[0].get_lines()[0]
+    t = line.get_xdata()
+    np.testing.assert_allclose(line.get_ydata(), np.degrees(np.asarray(
+        res.solution.control(t))[:, 0]), atol=1e-9)

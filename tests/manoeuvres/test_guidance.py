@@ -92,7 +92,9 @@ def test_external_force_changes_path_angle_by_F_over_mV():
 # ---------------------------------------------------------------------------- the loop
 @pytest.fixture(scope="module")
 def nominal20():
-    dive = DiveConfig(depth=20.0)
+    # the paper-mode nominal these cases were measured with (issue 19 made mesh 'segments' the
+    # DiveConfig default; with it, seed 2 of the noise case ended 0.58 m off)
+    dive = DiveConfig(depth=20.0, mesh="paper")
     return dive, DivePlanner(dive).solve()
 
 

@@ -155,7 +155,9 @@ class DiveConfig:
                              "must lie inside the deflection bounds")
     nodes: tuple[int, ...] = _spec((5, 20), "-", 2, MAX_NODES,
                                    doc="LG nodes of each solve stage, each warm-started from the "
-                                       "previous (paper section 4: N = 5 then N = 20)")
+                                       "previous (paper section 4: N = 5 then N = 20); mesh "
+                                       "'segments' / 'auto' use nodes[0] for the first stage "
+                                       "only")
     samples: int = _spec(12, "-", 3, MAX_SAMPLES,
                          doc="samples of the delay window [t - 2L/V, t] (paper section 3.2)")
     formulation: str = _spec("rate", "", choices=_FORMULATIONS,

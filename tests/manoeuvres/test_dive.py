@@ -247,3 +247,44 @@ def test_paper_mode_is_acceptable_and_names_the_bound_it_exceeds(dive10):
     named = a.checks["constraint_violation_max"]["worst"]
     assert named in a.reason and named in fine
     assert fine[named] > 0.01  # the bound it names is exceeded on the independent grid too
+
+
+# ------------------------------------------------------------------------- the one pipeline
+@pytest.mark.slow
+def test_pipeline_runs_a_dive_and_a_spec_to_an_earned_record_and_a_set(tmp_path, trim_result):
+    """supercav.pipeline (issue 19): solve -> replay -> constraint check -> earned status ->
+    record -> the set's writers, the same for a DiveConfig and a ManoeuvreSpec; the record's
+    status is report.assess's, its numbers the result's own, and the set is written by the
+    atomic writer with every file it names."""
+    import json
+
+    from supercav import pipeline
+    from supercav.export import verify_set, write_set
+    from supercav.manoeuvres.report import assess
+    from supercav.manoeuvres.spec import dive_spec
+
+    phases = []
+    cfg = DiveConfig(depth=10.0)
+    for target in (cfg, dive_spec(cfg)):
+        out = pipeline.run(target, trim_result, local=False, phase=phases.append)
+        r = out.result
+        assert phases[-3:] == ["solving", "verifying", "recording"]
+        again = assess(r, out.verification)
+        assert out.record["status"] == again.status == out.assessment.status == "optimal"
+        assert out.exit_code == 0
+        assert out.record["final_time_s"] == pytest.approx(float(r.solution.tf), rel=1e-15)
+        assert out.record["constraint_violations"] == pytest.approx(r.constraint_violations())
+        dest = tmp_path / type(r).__name__
+        rec = write_set(dest, out.files, out.record)
+        assert verify_set(dest)
+        assert json.loads((dest / "result.json").read_text())["status"] == "optimal"
+        for name in rec["files"]:
+            assert (dest / name).stat().st_size > 0
+        assert (dest / "trajectory.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        lines = out.summary_lines()
+        assert any("optimal" in line for line in lines)
+    # the dive and the dive as a spec on the same mesh: the same optimum
+    dive_tf = json.loads((tmp_path / "DiveResult" / "result.json").read_text())["final_time_s"]
+    spec_tf = json.loads((tmp_path / "ManoeuvreResult" / "result.json").read_text())[
+        "final_time_s"]
+    assert spec_tf == pytest.approx(dive_tf, rel=1e-6)

@@ -40,8 +40,8 @@ def test_the_transom_contact_is_marked_when_it_happens(tmp_path):
     cavity wall (docs/manoeuvres.md: 3.7 mm); the frames in contact carry the red marker and
     the red h0 line, the others only the legend's marker."""
     d3 = math.radians(3.0)
-    res = solve_dive(DiveConfig(bounds=DiveBounds(delta_N_max=d3, delta_F_max=d3,
-                                                  alpha_max=d3)))
+    res = solve_dive(DiveConfig(mesh="paper", bounds=DiveBounds(delta_N_max=d3, delta_F_max=d3,
+                                                                alpha_max=d3)))
     assert res.success
     n = 16
     times = np.linspace(float(res.solution.t0), float(res.solution.tf), n)

@@ -20,7 +20,7 @@ from supercav.manoeuvres.config import WALL_TIME_DEFAULT_S
 from supercav.manoeuvres.dive import DiveBounds, DiveConfig, solve_dive
 
 REDUCED = ["--nodes", "4,6", "--depth", "10"]
-PNGS = ("trajectory.png", "pitch.png", "cavitator.png", "fins.png", "cavity.png")
+PNGS = ("trajectory.png", "states.png", "controls.png", "cavity.png")
 CSV_HEADER = ["t_s", "x_m", "y_m", "V_mps", "Theta_deg", "theta_deg", "omega_degps",
               "delta_N_deg", "delta_F_deg", "rate_N_degps", "rate_F_degps", "h0_m"]
 

@@ -255,8 +255,8 @@ def _panel_excess(ax) -> float | None:
 
 @pytest.fixture(scope="module")
 def paper_dive():
-    """The default 10 m dive in paper mode (N = 5, 20): its rates overshoot between the nodes."""
-    result = solve_dive(DiveConfig())
+    """The 10 m dive in paper mode (N = 5, 20): its rates overshoot between the nodes."""
+    result = solve_dive(DiveConfig(mesh="paper"))
     assert result.success, result.status
     return result
 

@@ -24,8 +24,7 @@ from glob import escape as glob_escape
 from pathlib import Path
 from typing import Any
 
-__all__ = ["write_bytes_atomic", "save_figure_atomic", "write_text_atomic", "write_json_atomic",
-           "write_csv_atomic"]
+__all__ = ["write_bytes_atomic", "write_text_atomic", "write_json_atomic", "write_csv_atomic"]
 
 
 def pid_alive(pid: int) -> bool:
@@ -103,14 +102,6 @@ def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
     if not isinstance(text, str):
         raise ValueError(f"text must be a str, got {type(text).__name__}")
     return write_bytes_atomic(path, text.encode("utf-8"))
-
-
-def save_figure_atomic(path: str | os.PathLike[str], figure: Any, *, dpi: int = 120,
-                       fmt: str = "png") -> Path:
-    """Render a Matplotlib figure completely in memory, then write it atomically (usual mode)."""
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format=fmt, dpi=dpi)
-    return write_bytes_atomic(path, buffer.getvalue())
 
 
 def write_json_atomic(path: str | os.PathLike[str], obj: Any, *, indent: int | None = 2) -> Path:

@@ -21,15 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["Outcome", "solve", "replay", "run", "record", "set_files", "DIVE_FIGURES",
-           "PLAN_FIGURES", "is_spec"]
-
-#: figures of a dive's set: file name -> supercav.plots function name
-DIVE_FIGURES = (("trajectory.png", "trajectory_figure"), ("pitch.png", "pitch_figure"),
-                ("cavitator.png", "cavitator_figure"), ("fins.png", "fin_figure"),
-                ("cavity.png", "cavity_figure"))
-#: figures of a manoeuvre's set (plus thrust.png with thrust as a control)
-PLAN_FIGURES = (("trajectory.png", "trajectory_figure"), ("pitch.png", "pitch_figure"))
+__all__ = ["Outcome", "solve", "replay", "run", "record", "set_files", "is_spec"]
 
 
 def is_spec(target: Any) -> bool:
@@ -87,26 +79,34 @@ def record(result, verification, assessment,
     return rec
 
 
-def set_files(result) -> dict[str, Callable[[Path], Any]]:
-    """The set's files other than result.json: name -> writer(path) (trajectory.csv and the
-    figures; the manoeuvre's table has the thrust columns with thrust as a control)."""
+def set_files(result, record: dict | None = None, *,
+              animate: bool = False) -> dict[str, Callable[[Path], Any]]:
+    """The set's files other than result.json: name -> writer(path): trajectory.csv (the
+    manoeuvre's table has the thrust columns with thrust as a control), the figures of
+    ``plots.result_pngs`` (drawn once: trajectory, states, controls with their bounds and any
+    violation between the nodes, thrust, cavity), given ``record`` the self-contained
+    report.html of those figures, and with ``animate`` animation.gif."""
     from . import plots
     from .io import write_csv_atomic
     from .manoeuvres.library import ManoeuvreResult
     from .manoeuvres.library import trajectory_table as plan_table
     from .manoeuvres.report import trajectory_table as dive_table
 
-    manoeuvre = isinstance(result, ManoeuvreResult)
-    table = plan_table if manoeuvre else dive_table
+    table = plan_table if isinstance(result, ManoeuvreResult) else dive_table
     files: dict[str, Callable[[Path], Any]] = {
         "trajectory.csv": lambda path: write_csv_atomic(path, *table(result))}
-    figs = list(PLAN_FIGURES if manoeuvre else DIVE_FIGURES)
-    if manoeuvre and result.thrust_controlled and result.success:
-        figs.append(("thrust.png", "thrust_figure"))
-    for name, attr in figs:
-        make = getattr(plots, attr)
-        files[name] = (lambda path, make=make:
-                       make(result).savefig(path, format="png", dpi=120))
+    pngs = plots.result_pngs(result)
+    for name, data in pngs.items():
+        files[name] = lambda path, data=data: path.write_bytes(data)
+    if record is not None:
+        from .report_html import run_report
+
+        files["report.html"] = lambda path: path.write_text(run_report(record, pngs),
+                                                            encoding="utf-8")
+    if animate:
+        from .animation import animate as write_gif
+
+        files["animation.gif"] = lambda path: write_gif(result, path)
     return files
 
 

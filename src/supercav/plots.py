@@ -512,32 +512,10 @@ def figure_png(fig: Figure, dpi: int = FIGURE_DPI) -> bytes:
 def save_figure(fig: Figure, path, dpi: int = FIGURE_DPI):
     """Write ``fig`` as a PNG to ``path`` atomically with the usual mode (0666 masked by the
     umask: 0644 under the default umask; ``tempfile.mkstemp`` alone gives 0600). Returns the
-    destination as a Path."""
-    import os
-    import tempfile
-    from pathlib import Path
+    destination as a Path (``supercav.io.write_bytes_atomic``)."""
+    from .io import write_bytes_atomic
 
-    data = figure_png(fig, dpi)
-    dest = Path(path)
-    directory = dest.parent if str(dest.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.{os.getpid()}.", suffix=".tmp",
-                               dir=directory)
-    try:
-        mask = os.umask(0o022)
-        os.umask(mask)
-        os.fchmod(fd, 0o666 & ~mask)
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, dest)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return dest
+    return write_bytes_atomic(path, figure_png(fig, dpi))
 
 
 # --------------------------------------------------------------------------------------------

@@ -101,6 +101,9 @@ def setup(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-verify", action="store_true",
                    help="skip the forward-simulation check of the solution; the status is then "
                         "'unverified' and the exit code 1 (default: verify)")
+    p.add_argument("--animate", action="store_true",
+                   help="also write animation.gif: the vehicle, its delayed cavity, the "
+                        "cavitator's past track and any transom contact (~10 s)")
     p.add_argument("--sensitivities", action="store_true",
                    help="d t_f / d parameter at the optimum from the KKT system (depth, speed "
                         "with the trim held, deflection and rate bounds; with --json under "
@@ -190,9 +193,7 @@ def run(args: argparse.Namespace) -> int:
 def _work(args: argparse.Namespace, cfg: Any, tr: Any, out: Any, inputs) -> int:
     """Solve, verify, assess and write one dive (runs in the supervised child)."""
     set_phase("solving")
-    from supercav import pipeline
-
-    outcome = pipeline.run(cfg, tr, verify=not args.no_verify, phase=set_phase)
+    outcome = run_pipeline(args, cfg, tr, verify=not args.no_verify)
     if args.sensitivities:
         outcome.record["sensitivities"] = sensitivities(outcome.result)
     return finish(args, outcome, out, inputs, keep_good=not args.overwrite_failed)
@@ -223,6 +224,19 @@ def sensitivities(result) -> dict[str, Any]:
     return out
 
 
+def run_pipeline(args, target, tr, **kw):
+    """``pipeline.run`` with the supervisor's phases and, on a terminal, one progress line
+    (the phase and the elapsed time, from the first second)."""
+    from supercav import pipeline, progress
+
+    with progress.activity("solving", quiet=output.progress_quiet(args)) as line:
+        def phase(name: str) -> None:
+            set_phase(name)
+            line.set_description(name)
+
+        return pipeline.run(target, tr, phase=phase, **kw)
+
+
 def finish(args, outcome, out, inputs: dict[str, bytes], keep_good: bool = True) -> int:
     """Write the outcome's set (beside a good set in DIR.<status> when it is not optimal and
     ``keep_good``), print its summary, return its exit status. Shared by dive and plan."""
@@ -234,7 +248,14 @@ def finish(args, outcome, out, inputs: dict[str, bytes], keep_good: bool = True)
     if not assessment.optimal and is_good_set(out) and keep_good:
         dest = out.with_name(f"{out.name}.{assessment.status}")  # never replace a good result
     record["out"] = str(dest)
-    record = output.write(dest, outcome.files, record, args.force)
+    import uuid
+
+    from supercav import pipeline
+
+    set_phase("writing")
+    record["run_id"] = uuid.uuid4().hex  # before the report, which shows it
+    files = pipeline.set_files(outcome.result, record, animate=getattr(args, "animate", False))
+    record = output.write(dest, files, record, args.force)
     if args.json:
         print(json.dumps(record))
     else:

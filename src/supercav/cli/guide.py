@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
 
     inputs: dict[str, bytes] = {}
     g = guidance_config(args, inputs)
-    dive = DiveConfig(depth=args.depth)
+    dive = DiveConfig(depth=args.depth, mesh="paper")  # the horizon is built on the paper dive
     try:
         check_dive_physics(dive)
     except ValueError as exc:
@@ -173,10 +173,20 @@ def _work(args, dive, g, out, inputs) -> int:
         print_table("open loop (nominal plan in the same plant)", record["open_loop"])
         print_table("per-step solve time [s]", record["step_solve_s"])
         print(record["message"])
-    files = {"trajectory.csv": lambda path: write_csv_atomic(path, *result.trajectory_table()),
-             "guidance.png": output.figure_writer(lambda: plots.guidance_figure(result), 110),
-             "solve_times.png": output.figure_writer(
-                 lambda: plots.guidance_solve_time_figure(result), 110)}
+    from supercav import report_html
+
+    pngs = {}
+    for name, make in (("guidance.png", plots.guidance_figure),
+                       ("solve_times.png", plots.guidance_solve_time_figure)):
+        try:
+            pngs[name] = plots.figure_png(make(result), 110)
+        except (ValueError, FloatingPointError, OverflowError):
+            continue  # named in file_problems by its absence from the set
+    files = {"trajectory.csv": lambda path: write_csv_atomic(path, *result.trajectory_table())}
+    files.update({n: (lambda path, b=b: path.write_bytes(b)) for n, b in pngs.items()})
+    config_text = inputs["config"].decode("utf-8") if "config" in inputs else None
+    files["report.html"] = lambda path: path.write_text(report_html.guidance_report(
+        record, pngs, config=config_text or record["guidance_config"]), encoding="utf-8")
     record["out"] = str(out)
     record = output.write(out, files, record, args.force)
     if args.json:

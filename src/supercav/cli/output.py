@@ -21,6 +21,9 @@ def add_options(p: argparse.ArgumentParser, default: str | None, what: str) -> N
     p.add_argument("--force", action="store_true",
                    help="replace --out even if it holds files that are not part of its "
                         "supercav set (they are lost)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress line on stderr (also with --json; progress is shown on a "
+                        "terminal only)")
     p.add_argument("--check", action="store_true",
                    help="check every input and --out, print 'inputs OK', exit 0 without "
                         "solving or writing")
@@ -58,6 +61,19 @@ def write(dest: Path, files: Mapping[str, Callable[[Path], Any]], record: dict[s
                            f"{exc.strerror or exc}; --out keeps its previous content") from None
     set_phase("done")
     return record
+
+
+def progress_quiet(args: argparse.Namespace) -> bool:
+    """No progress line: --json, --quiet, or standard error is not a terminal (a log file or a
+    pipe gets the summary only)."""
+    import sys
+
+    if getattr(args, "json", False) or getattr(args, "quiet", False):
+        return True
+    try:
+        return not sys.stderr.isatty()
+    except (AttributeError, ValueError):
+        return True
 
 
 def figure_writer(make: Callable[[], Any], dpi: int = 120) -> Callable[[Path], None]:

@@ -9,7 +9,7 @@ from dataclasses import replace
 
 from . import output
 from .common import PROG, CliError, read_input, safe_name
-from .dive import finish
+from .dive import finish, run_pipeline
 from .supervisor import set_phase, supervised
 
 HELP = "any manoeuvre from a spec TOML (docs/manoeuvres.md)"
@@ -23,6 +23,8 @@ def setup(p: argparse.ArgumentParser) -> None:
                                 "out/plan/<spec name>)")
     p.add_argument("--json", action="store_true",
                    help="print one JSON object instead of the table (default: table)")
+    p.add_argument("--animate", action="store_true",
+                   help="also write animation.gif (the vehicle in its delayed cavity)")
 
 
 def load(path: str):
@@ -68,7 +70,5 @@ def run(args: argparse.Namespace) -> int:
 
 def _work(args, spec, text: bytes, tr, out) -> int:
     set_phase("solving")
-    from supercav import pipeline
-
-    outcome = pipeline.run(spec, tr, spec_source=(str(args.spec), text), phase=set_phase)
+    outcome = run_pipeline(args, spec, tr, spec_source=(str(args.spec), text))
     return finish(args, outcome, out, {"spec": text})

@@ -41,7 +41,9 @@ def setup(p: argparse.ArgumentParser) -> None:
     flight_options(p)
     vehicle_option(p)
     p.add_argument("--out", metavar="FILE.csv",
-                   help="write the trajectory (t, states, controls, contact loads) as CSV")
+                   help="write the trajectory (t, states, controls, contact loads) as CSV, and "
+                        "its figure beside it as FILE.png (the deflections against their "
+                        "bounds)")
     p.add_argument("--json", action="store_true", help="print one JSON summary object")
     p.add_argument("--check", action="store_true",
                    help="check every input and --out, print 'inputs OK', exit 0 without "
@@ -70,6 +72,11 @@ def check_out_file(text: str) -> Path:
     except OSError as exc:
         raise CliError(f"--out {text!r}: {exc.strerror or exc}") from None
     return path
+
+
+def figure_path(out: Path) -> Path:
+    """The figure written beside --out FILE.csv: FILE.png (FILE.figure.png for a .png --out)."""
+    return out.with_name(out.stem + (".figure.png" if out.suffix == ".png" else ".png"))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -109,8 +116,13 @@ def _work(args, params, out) -> int:
         rows = [[math.degrees(v) if a else v for v, a in zip(row, is_angle, strict=True)]
                 for row in rows]
         set_phase("writing")
+        from supercav import plots
+        from supercav.manoeuvres.config import DiveBounds
+
+        figure = figure_path(out)
         try:
             write_csv_atomic(out, converted, rows)
+            plots.save_figure(plots.simulation_figure(result, bounds=DiveBounds()), figure)
         except OSError as exc:
             raise RuntimeError(f"cannot write --out {str(out)!r}: "
                                f"{exc.strerror or exc}") from None
@@ -121,6 +133,7 @@ def _work(args, params, out) -> int:
     summary["fin_step_deg"] = args.fin_step
     summary["cavitator_step_deg"] = args.cavitator_step
     summary["out"] = None if out is None else str(out)
+    summary["figure"] = None if out is None else str(figure_path(out))
     if args.json:
         print(json.dumps(summary))
     else:

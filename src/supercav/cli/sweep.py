@@ -179,14 +179,13 @@ def probe_scheduler(address: str) -> None:
 
 def _save_maps(table, out: Path, axes: list[str]) -> list[str]:
     from supercav import plots
-    from supercav.io import save_figure_atomic
 
     x = "depth" if "depth" in axes else (axes[0] if axes else "depth")
     rest = [a for a in axes if a != x]
     y = "speed" if "speed" in rest else (rest[0] if rest else None)
     names = []
     for name, fig in plots.sweep_figures(table, x, y).items():
-        save_figure_atomic(out / name, fig)
+        plots.save_figure(fig, out / name)
         names.append(name)
     return names
 
@@ -244,7 +243,14 @@ def _work(args, spec, data: bytes, out: Path, workers: int) -> int:
         if own is not None:
             own.close()
     set_phase("writing")
-    names = _save_maps(table, out, [n for n, _ in spec.axes])
+    axes = [n for n, _ in spec.axes]
+    names = _save_maps(table, out, axes)
+    from supercav import report_html
+
+    report_html.write_report(out / "report.html", report_html.sweep_report(
+        table, {n: (out / n).read_bytes() for n in names}, axes=axes,
+        spec=data.decode("utf-8"), title=f"Sweep {spec.name}"))
+    names.append("report.html")
     rows = table.to_pylist()
     counts: dict[str, int] = {}
     for r in rows:

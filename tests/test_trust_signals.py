@@ -94,3 +94,38 @@ def test_sweep_interrupted_by_the_terminal_group_is_one_line(tmp_path):
     assert proc.returncode == 130, err
     lines = [ln for ln in err.strip().splitlines() if ln]
     assert len(lines) == 1 and "interrupted (SIGINT)" in lines[0], err
+
+
+def _full_disk():
+    """In the child: files may grow to 60 kB only (RLIMIT_FSIZE) and a write past it fails with
+    EFBIG, as on a full disk (SIGXFSZ ignored)."""
+    import resource
+
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (60_000, 60_000))
+
+
+@pytest.mark.parametrize("command", [
+    ["dive", "--nodes", "4", "--no-verify"],
+    ["simulate", "--duration", "2.0"],
+])
+def test_a_full_disk_is_one_line_and_keeps_the_old_output(tmp_path, command):
+    if command[0] == "simulate":
+        out = tmp_path / "t.csv"
+        out.write_text("old\n")
+        argv = [*command, "--out", str(out)]
+    else:
+        out = tmp_path / "o"
+        run_id = _old_set(out)
+        argv = [*command, "--out", str(out)]
+    proc = _start(argv, preexec_fn=_full_disk)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 1, err
+    lines = [ln for ln in err.strip().splitlines() if ln.startswith("supercav: error")]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert "File too large" in lines[0] or "cannot write" in lines[0], lines[0]
+    if command[0] == "simulate":
+        assert out.read_text() == "old\n"
+    else:
+        assert verify_set(out) and read_set(out)["run_id"] == run_id
+    assert not [p for p in tmp_path.iterdir() if ".tmp" in p.name], list(tmp_path.iterdir())

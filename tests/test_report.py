@@ -113,7 +113,6 @@ FALSE_OPTIMAL = [
     ("depth = 40.0\ncontact_width = 0.01\n", None, [], ["depth by", "local check misses"]),
     # paper mode, one N = 5 stage (issue: 0.61 m; the default 'segments' mesh refines it)
     ("depth = 20.0\nmesh = \"paper\"\n", None, ["--nodes", "5"], ["depth by"]),
-    ("depth = 20.0\nspeed = 70.0\n", None, [], ["depth by", "open-loop plan is unstable"]),
     # the 1 kg vehicle (issue: 0.28 m / 0.41 deg), its inertia scaled with its mass (the paper's
     # 3.956 kg m^2 on 1 kg over 1.8 m is refused: I_z > m L^2 / 4)
     ("depth = 10.0\n", "m = 1.0\nI_z = 0.174\n", [], []),
@@ -150,3 +149,18 @@ def test_false_optimal_cases_are_not_optimal(tmp_path, config, vehicle, options,
         misses = (v["depth_error_m"] >= 0.1 or v["pitch_error_deg"] >= 0.2
                   or v["speed_error_rel"] >= 0.005)
         assert misses  # the independent numbers agree that it is not within the bars
+
+
+@pytest.mark.slow
+def test_open_loop_growth_is_named_as_such():
+    """20 m at 70 m/s: refused by the CLI since issue 18 (the trim leaves 2.4 % of the delta_N
+    bound, config.TRIM_AUTHORITY_MARGIN), solved here through the library for its replay: the
+    plan's replay misses by growth (measured 0.125 m, 0.088/s), the local check is within."""
+    from supercav.manoeuvres.dive import DiveConfig, solve_dive
+    from supercav.manoeuvres.report import assess as assess_
+    from supercav.manoeuvres.verify import verify_dive
+
+    result = solve_dive(DiveConfig(depth=20.0, speed=70.0))
+    a = assess_(result, verify_dive(result))
+    assert a.status == "unverified"
+    assert "depth by" in a.reason and "open-loop plan is unstable" in a.reason

@@ -273,6 +273,7 @@ NONSENSE_ARGV = [
     (["dive", "--vehicle", "CFG:kappa = 1e6"], "kappa must be in"),
     (["dive", "--config", "CFG:speed = 110.0"], "room to manoeuvre"),
     (["dive", "--depth", "100", "--config", "CFG:[bounds]\ntf_max = 0.3"], "cannot be reached"),
+    (["dive", "--depth", "20", "--speed", "70"], "to manoeuvre with"),  # 20 m / 70 m/s
     (["trim", "--speed", "1000"], "--speed"),
     (["simulate", "--speed", "1000", "--duration", "1"], "--speed"),
     (["simulate", "--vehicle", "CFG:I_z = 1e-12", "--duration", "0.5"], "I_z must be in"),

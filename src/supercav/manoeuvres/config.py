@@ -513,6 +513,12 @@ def reference_markdown() -> str:
 # ------------------------------------------------------------------------------------------
 # checks that need the vehicle's trim or IPOPT (run by the CLI before any solve)
 # ------------------------------------------------------------------------------------------
+# fraction of a deflection bound the trim must leave free: at 70 m/s the trim delta_N -1.308 deg
+# leaves 0.032 deg of 1.34 (2.4 %) and the 20 m dive's plan (12.97 s, open-loop unstable) missed
+# its replay by 0.125 m; at 72 m/s (0.104 deg, 7.8 %) it is optimal (measured, issue 18)
+TRIM_AUTHORITY_MARGIN = 0.05
+
+
 def check_trim(config: DiveConfig, trim_result: Any) -> None:
     """The dive starts and ends at trim: its deflections must lie inside the deflection bounds.
     ValueError naming the speed, the trim value and the bound otherwise."""
@@ -529,6 +535,13 @@ def check_trim(config: DiveConfig, trim_result: Any) -> None:
                 f"speed: the trim {label} {math.degrees(value):+.3g} deg at {config.speed:g} m/s "
                 f"lies outside the +-{math.degrees(bound):.3g} deg bound bounds.{key} (the dive "
                 f"starts and ends at trim): raise the speed or the bound")
+        if abs(value) > (1.0 - TRIM_AUTHORITY_MARGIN) * bound:
+            raise ValueError(
+                f"speed: the trim {label} {math.degrees(value):+.3g} deg at {config.speed:g} m/s "
+                f"leaves {math.degrees(bound - abs(value)):.3g} deg of the "
+                f"+-{math.degrees(bound):.3g} deg bound bounds.{key} to manoeuvre with; at least "
+                f"{100 * TRIM_AUTHORITY_MARGIN:g} % of it is needed (70 m/s, 2.4 %: the 20 m "
+                "dive's plan missed its replay by 0.125 m): raise the speed or the bound")
 
 
 def _hsl_available() -> bool:

@@ -74,7 +74,24 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         return int(args.func(args))
 
+    _first_line(args_list)
     try:
         return guarded(work)
     finally:
         restore_handlers(handlers)
+
+
+_LONG = ("dive", "plan", "guide", "sweep", "simulate")
+
+
+def _first_line(argv: list[str]) -> None:
+    """On a terminal, a long command says so at once (its progress line follows once the inputs
+    are checked and the work starts); nothing with --json, --quiet, --check or --help."""
+    if not argv or argv[0] not in _LONG or any(
+            a in ("--json", "--quiet", "--check", "-h", "--help") for a in argv):
+        return
+    try:
+        if sys.stderr.isatty():
+            print(f"{PROG} {argv[0]}: checking the inputs", file=sys.stderr, flush=True)
+    except (AttributeError, ValueError):
+        pass

@@ -155,12 +155,13 @@ def run(args: argparse.Namespace) -> int:
 
 def _work(args, dive, g, out, inputs) -> int:
     set_phase("flying")
-    from supercav import plots
+    from supercav import plots, progress
     from supercav.io import write_csv_atomic
     from supercav.manoeuvres import guidance as gd
     from supercav.manoeuvres.report import config_record
 
-    result = gd.run_guidance(dive, g)
+    with progress.activity("flying the closed loop", quiet=output.progress_quiet(args)):
+        result = gd.run_guidance(dive, g)
     record = json_safe(result.summary())
     record["guidance_config"] = json_safe(_config_record(g))
     record["dive_config"] = json_safe(config_record(dive))

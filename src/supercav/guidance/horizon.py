@@ -1,0 +1,353 @@
+"""The receding-horizon problem, built once, re-solved every control period."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import replace
+
+import casadi as ca
+import numpy as np
+from numpy.polynomial import chebyshev as _cheb
+
+from ..manoeuvres.dive import DiveConfig, DiveResult, _dive_functions
+from ..tdgpm import Mesh, OptimalControlProblem, Solver
+from ..vehicle import level_flight_history
+
+#: s, decay time of the relaxation of the angle-of-attack bound near "now" (our choice: two
+#: control periods)
+ALPHA_RELAX_S = 0.1
+
+
+def _clenshaw(tau, coefs):
+    b1 = b2 = 0.0 * tau
+    for c in coefs[:0:-1]:
+        b1, b2 = 2.0 * tau * b1 - b2 + c, b1
+    return tau * b1 - b2 + coefs[0]
+
+
+# the plan before launch, when it fails, is solved again with these IPOPT options, in turn
+# (after the continuation of _prelaunch_retry)
+PRELAUNCH_RETRIES = ({"ipopt.mumps_pivot_order": 0}, {"ipopt.mu_strategy": "adaptive"})
+
+
+def _prelaunch_retry(horizon, p: dict, guess, sol, st: str, its: int):
+    """The plan before launch when its solve failed (it has no time limit; without it no
+    in-flight step has a warm start and the loop flies trim to the end): a continuation from
+    the horizon's nominal start (the planner's own state and level past, ``horizon.defaults``,
+    with this step's model correction): solved there, then warm at 1/2 and all of the way to the
+    measured state and past; then ``PRELAUNCH_RETRIES`` from ``guess``. Returns (sol, ok,
+    status, iterations)."""
+    horizon.set_limits(None, 1000)
+    base = {**horizon.defaults, **{k: v for k, v in p.items() if _correction_key(k)}}
+    cur, notes, its_c = horizon.continuation(base, p, guess, 2)
+    its += its_c
+    st = f"{st}; continuation from the nominal start: {notes}"
+    if cur.success:
+        return cur, True, st, its
+    for extra in PRELAUNCH_RETRIES:
+        horizon.set_limits(None, 1000, extra)
+        sol = horizon.solve(p, guess)
+        st = f"{st}; retry {extra}: {sol.status}"
+        its += int(sol.iterations)
+        if sol.success:
+            return sol, True, st, its
+    return sol, False, st, its
+
+
+class RecedingHorizon:
+    """The remaining dive from "now" (local t = 0) as one Solver, re-solved every period.
+
+    Parameters: ``x0_0..x0_7`` (the state now, x relative: x0_0 = 0), ``c{i}_{j}`` (Chebyshev
+    coefficient j of state i of the past over [-H, 0]), and the dive's ``thrust``,
+    ``delta_N_trim``, ``delta_F_trim``, ``contact_width``, deflection and rate bounds and
+    ``y_target``. ``solve(state, past, guess)`` re-solves with no symbolic work.
+    """
+
+    def __init__(self, config: DiveConfig, trim_result, nominal: DiveResult, nodes=12,
+                 history_degree: int = 6, cavity: str | None = None, tol: float = 1e-6,
+                 breaks=(0.0, 1.0), bound_points: int = 0, max_cpu_s: float | None = None,
+                 bias_time: float | None = None, max_iter: int = 60,
+                 rate_weight: float = 0.0, jit: bool | None = None):
+        if config.formulation != "rate":
+            raise ValueError("formulation: guidance needs the rate formulation (continuous "
+                             "deflections)")
+        cfg = replace(config, cavity=cavity) if cavity else config
+        self.config = cfg
+        self.trim = trim_result
+        b = cfg.bounds
+        self.H = 2.0 * cfg.params.L / b.speed_min
+        self.degree = int(history_degree)
+        deg = self.degree
+        dive_dynamics, _ = _dive_functions(cfg)
+
+        def dynamics(t, x, u, past, p):
+            # the dive's dynamics plus the estimated model correction (offset-free receding
+            # horizon, docs/guidance.md): z' += b_z + a_z alpha for z = V, Theta, omega,
+            # alpha = theta - Theta; the coefficients are estimated by the loop from its own
+            # prediction errors (_ModelCorrection)
+            f = list(dive_dynamics(t, x, u, past, p))
+            w = 1.0 if bias_time is None else ca.exp(-t / bias_time)
+            alpha = x[4] - x[3] + x[7]  # the fins' geometric incidence alpha + delta_F
+            f[2] = f[2] + w * (p["bias_V"] + p["slope_V"] * alpha)
+            f[3] = f[3] + w * (p["bias_Theta"] + p["slope_Theta"] * alpha)
+            f[5] = f[5] + w * (p["bias_omega"] + p["slope_omega"] * alpha)
+            return f
+        H = self.H
+        y0, depth = cfg.y0, cfg.depth
+        n = 8
+        sol = nominal.solution
+        x_start = np.asarray(sol.state(0.0), dtype=float).reshape(-1)
+        x_start[0] = 0.0
+        coefs = self._level_past(x_start)
+        defaults: dict[str, float] = {f"x0_{i}": float(x_start[i]) for i in range(n)}
+        defaults.update({f"c{i}_{j}": float(coefs[i, j]) for i in range(6)
+                         for j in range(deg + 1)})
+        defaults.update({"y_target": y0 - depth, "thrust": float(trim_result.thrust),
+                         "delta_N_trim": float(trim_result.delta_N),
+                         "delta_F_trim": float(trim_result.delta_F),
+                         "contact_width": float(cfg.stage_width(len(cfg.nodes) - 1)),
+                         "delta_N_max": b.delta_N_max, "delta_F_max": b.delta_F_max,
+                         "rate_N_max": b.rate_N_max, "rate_F_max": b.rate_F_max,
+                         "speed": cfg.speed, "alpha_excess": 0.0,
+                         "bias_V": 0.0, "bias_Theta": 0.0, "bias_omega": 0.0,
+                         "slope_V": 0.0, "slope_Theta": 0.0, "slope_omega": 0.0})
+
+        def history(s, p):
+            tau = ca.fmax(ca.fmin(2.0 * s / H + 1.0, 1.0), -1.0)
+            out = [_clenshaw(tau, [p[f"c{i}_{j}"] for j in range(deg + 1)]) for i in range(6)]
+            return out + [p["x0_6"] + 0.0 * s, p["x0_7"] + 0.0 * s]
+
+        def state_bounds(p):
+            lo = [None, y0 - 1.5 * depth, b.speed_min, -b.pitch_max, -b.pitch_max, -b.omega_max,
+                  -p["delta_N_max"], -p["delta_F_max"]]
+            hi = [None, y0 + 0.5 * depth, b.speed_max, b.pitch_max, b.pitch_max, b.omega_max,
+                  p["delta_N_max"], p["delta_F_max"]]
+            return lo, hi
+
+        scale = [max(cfg.speed * 3.0, 1.0), max(depth, 1.0), cfg.speed, 0.05, 0.05, 0.5,
+                 b.delta_N_max, b.delta_F_max]
+        self.problem = OptimalControlProblem(
+            n_states=n, n_controls=2, dynamics=dynamics, history=history,
+            terminal_cost=lambda t0, xa, tf, xb, p: tf,
+            # optional regularisation: rate_weight x the integral of the squared normalised
+            # deflection rates (0: pure minimum time)
+            running_cost=(lambda t, x, u, p: rate_weight * ((u[0] / b.rate_N_max) ** 2
+                                                            + (u[1] / b.rate_F_max) ** 2))
+            if rate_weight else None,
+            t0=0.0, tf=(1e-3, b.tf_max),
+            initial_state=lambda p: [p[f"x0_{i}"] for i in range(n)],
+            final_state=lambda p: [None, p["y_target"], cfg.final_speed, 0.0, 0.0, 0.0,
+                                   p["delta_N_trim"], p["delta_F_trim"]],
+            state_bounds=state_bounds,
+            control_bounds=lambda p: ([-p["rate_N_max"], -p["rate_F_max"]],
+                                      [p["rate_N_max"], p["rate_F_max"]]),
+            # |alpha| <= alpha_max, relaxed near "now" by the measured excess (decaying with
+            # ALPHA_RELAX_S): a plant flying just outside the bound must not make the problem
+            # infeasible at its first node
+            path_constraints=lambda t, x, u, p: [
+                (x[4] - x[3]) * b.alpha_max
+                / (b.alpha_max + p["alpha_excess"] * ca.exp(-t / ALPHA_RELAX_S))],
+            path_bounds=([-b.alpha_max], [b.alpha_max]),
+            state_scale=scale, control_scale=[b.rate_N_max, b.rate_F_max],
+            parameters=defaults)
+        self.defaults = defaults
+        options = dict(cfg.ipopt_options)
+        options.setdefault("ipopt.tol", float(tol))
+        options.setdefault("ipopt.max_iter", int(max_iter))
+        # MUMPS with the METIS ordering: the horizon's delay windows couple every node to the
+        # segments its past reads, and METIS orders that KKT system better than the AMD the
+        # engine picks for an NLP this small (acceptance case, one core, CPU per step, two runs
+        # each: median 51 / 49 ms against 59 / 54 ms, p95 130 / 125 against 167 / 149 ms, the
+        # same end state to 1e-8; benchmarks/README.md)
+        options.setdefault("ipopt.mumps_pivot_order", 5)
+        self.max_cpu_s = max_cpu_s
+        tic = time.perf_counter()
+        self.mesh = Mesh(breaks=tuple(breaks), nodes=nodes)
+        self.solver = Solver(self.problem, self.mesh, guess=sol, options=options,
+                             parameters=self.defaults, bound_points=int(bound_points),
+                             jit=jit)
+        self.build_time = time.perf_counter() - tic
+        self.nodes = int(sum(self.mesh.nodes))
+        self.max_degree = int(max(np.atleast_1d(self.mesh.nodes)))
+
+    def _solve_until(self, pk: dict, guess, cpu_end: float | None):
+        """One solve at ``pk`` from ``guess``; with ``cpu_end`` (the process time by which it
+        must end) capped at what is left, in whole 10 ms, and not started (None) with under
+        20 ms left."""
+        limits = dict(getattr(self, "_limits", None) or {})
+        if cpu_end is not None:
+            left = math.floor((cpu_end - time.process_time()) * 100) / 100
+            if left < 0.02:
+                return None
+            cap = limits.get("ipopt.max_cpu_time")
+            self._limits = {**limits, "ipopt.max_cpu_time":
+                            left if cap is None else min(left, cap)}
+        try:
+            return self.solve(pk, guess)
+        finally:
+            self._limits = limits
+
+    def continuation(self, p_from: dict, p_to: dict, guess, steps: int,
+                     cpu_end: float | None = None):
+        """Solve at p_from from ``guess``, then at p_from + k/steps (p_to - p_from) for
+        k = 1..steps, each from the last solution. Returns (the last solution, a status
+        summary, the total IPOPT iterations); stops at the first failure. ``cpu_end``: the
+        process time by which the whole continuation must end (each solve is capped at what
+        is left, in whole 10 ms; none is started with under 20 ms left)."""
+        its, out = 0, []
+        sol = self._solve_until(dict(p_from), guess, cpu_end)
+        if sol is None:
+            return None, "step CPU budget spent", 0
+        its += int(sol.iterations)
+        out.append(f"0/{steps} {sol.status}")
+        for k in range(1, steps + 1):
+            if not sol.success:
+                break
+            lam = k / steps
+            pk = {key: float(p_from[key]) + lam * (float(p_to[key]) - float(p_from[key]))
+                  for key in p_to}
+            nxt = self._solve_until(pk, sol, cpu_end)
+            if nxt is None:
+                out.append("step CPU budget spent")
+                sol = dataclasses.replace(sol, success=False)
+                break
+            sol = nxt
+            its += int(sol.iterations)
+            out.append(f"{k}/{steps} {sol.status}")
+        return sol, ", ".join(out), its
+
+    def staged(self, plist, guess, cpu_end: float | None = None):
+        """Solve at each parameter mapping of ``plist`` in turn, each from the last solution
+        (the first from ``guess``); stops at the first failure. Returns (the solutions, a note
+        when the CPU budget ended it, the total IPOPT iterations). ``cpu_end`` as in
+        :meth:`continuation`."""
+        sols, its, note, g = [], 0, "", guess
+        for pk in plist:
+            sol = self._solve_until(dict(pk), g, cpu_end)
+            if sol is None:
+                note = "; step CPU budget spent"
+                break
+            sols.append(sol)
+            its += int(sol.iterations)
+            if not sol.success:
+                break
+            g = sol
+        return sols, note, its
+
+    # the past as Chebyshev coefficients -------------------------------------------------
+    def fit_points(self) -> np.ndarray:
+        """Local times s in [-H, 0] at which the past is sampled for the fit."""
+        k = 2 * (self.degree + 1)
+        tau = np.cos(np.pi * (2 * np.arange(k) + 1) / (2 * k))
+        return 0.5 * self.H * (tau - 1.0)
+
+    def fit_past(self, values: np.ndarray) -> np.ndarray:
+        """Coefficients (6, degree + 1) of the states ``values`` (k, 6) at :meth:`fit_points`."""
+        s = self.fit_points()
+        tau = 2.0 * s / self.H + 1.0
+        return _cheb.chebfit(tau, np.asarray(values, dtype=float), self.degree).T
+
+    def _level_past(self, x0) -> np.ndarray:
+        h = level_flight_history(float(x0[2]), float(x0[1]), float(x0[4]), 0.0, 0.0)
+        s = self.fit_points()
+        vals = np.array([[float(v) for v in np.broadcast_to(h(si), (6,))] for si in s])
+        return self.fit_past(vals)
+
+    def parameters(self, state8, coefs, bias=(0.0, 0.0, 0.0), slope=(0.0, 0.0, 0.0)) -> dict:
+        """The parameter mapping for the state now (8 values, x relative), the past and the
+        model correction: biases (V' [m/s^2], Theta' [rad/s], omega' [rad/s^2]) and slopes in
+        the angle of attack (Theta' [1/s], omega' [1/s^2] per rad)."""
+        p = dict(getattr(self, "defaults", {}))
+        p["bias_V"], p["bias_Theta"], p["bias_omega"] = (float(v) for v in bias)
+        p["slope_V"], p["slope_Theta"], p["slope_omega"] = (float(v) for v in slope)
+        for i in range(8):
+            p[f"x0_{i}"] = float(state8[i])
+        for i in range(6):
+            for j in range(self.degree + 1):
+                p[f"c{i}_{j}"] = float(coefs[i, j])
+        alpha = abs(float(state8[4]) - float(state8[3]))
+        amax = self.config.bounds.alpha_max
+        p["alpha_excess"] = max(0.0, alpha - amax) * 1.2 + (0.02 * amax if alpha > amax else 0)
+        return p
+
+    def shifted(self, prev, dt: float, params: dict, as_dict: bool = False):
+        """``prev`` (a solution of this solver) with its primal point replaced by its own
+        trajectory from dt to its end, re-sampled on this horizon's nodes; its duals are kept.
+        None when that cannot be formed (the caller then warm-starts from ``prev`` itself)."""
+        from ..tdgpm.solve import initial_guess as _packed_guess
+
+        extra = getattr(prev, "_extra", None)
+        if not isinstance(extra, dict) or extra.get("solver") is not self.solver:
+            return None
+        tf_new = float(prev.tf) - dt
+        if tf_new <= 2e-3:
+            return None
+        try:
+            tr = self.solver.transcription
+            pvec = self.problem.parameter_values(params)
+            _l, _u, _lg, _ug, bds = tr.bounds(pvec)
+            tt = np.linspace(0.0, tf_new, 8 * self.nodes + 1)
+            xs = np.asarray(prev.state(tt + dt), dtype=float)
+            xs[:, 0] -= xs[0, 0]
+            guess = {"t": tt, "x": xs, "u": np.asarray(prev.control(tt + dt), dtype=float),
+                     "tf": tf_new}
+            T, X, U = _packed_guess(tr, guess, bds)
+            w0 = tr.pack(T, X, U, pvec, check=False)
+        except Exception:  # noqa: BLE001 - a guess that cannot be formed is not fatal
+            return None
+        if as_dict:
+            return guess
+        return dataclasses.replace(prev, _extra={**extra, "w": np.asarray(w0, dtype=float)})
+
+    def clip_state(self, state8) -> np.ndarray:
+        """The measured state moved inside the planner's state bounds (a measured pitch rate or
+        a commanded deflection just outside them would make the problem ill-posed); x = 0."""
+        b = self.config.bounds
+        x = np.array(state8, dtype=float)
+        x[0] = 0.0
+        lim = [(2, b.speed_min, b.speed_max), (3, -b.pitch_max, b.pitch_max),
+               (4, -b.pitch_max, b.pitch_max), (5, -b.omega_max, b.omega_max),
+               (6, -b.delta_N_max, b.delta_N_max), (7, -b.delta_F_max, b.delta_F_max)]
+        for i, lo, hi in lim:
+            x[i] = min(max(x[i], lo * (1 - 1e-6) if lo < 0 else lo * (1 + 1e-6)),
+                       hi * (1 - 1e-6))
+        return x
+
+    def solve(self, params: dict, guess=None, warm: bool = True):
+        """Re-solve with the limits of :meth:`set_limits` (IPOPT stops at its iteration or CPU
+        cap: a status, not an error)."""
+        return self.solver.solve(parameters=params, guess=guess, warm=warm,
+                                 options=getattr(self, "_limits", None))
+
+    def set_limits(self, cpu_s: float | None, max_iter: int, acceptable: dict | None = None
+                   ) -> None:
+        """IPOPT's CPU-time cap (None: none) and iteration cap of the following solves, passed
+        per call (``Solver.solve(options=...)``: one IPOPT instance per distinct set, made once
+        from the same NLP Functions, no symbolic work)."""
+        lim = {"ipopt.max_iter": int(max_iter)}
+        if cpu_s is not None:
+            lim["ipopt.max_cpu_time"] = float(cpu_s)
+        lim.update(acceptable or {})
+        self._limits = lim
+
+
+
+def _state_key(k: str) -> bool:
+    """A horizon parameter of the state now or of the past (``x0_*``, ``c*_*``)."""
+    return k.startswith("x0_") or (k[0] == "c" and k[1].isdigit())
+
+
+def _predicted_parameters(horizon, pred_state8, state8, past) -> dict:
+    """The horizon's parameters at the applied plan's own prediction of now (``pred_state8``):
+    the measured past shifted by the same amount to end there, no model correction (the
+    retries take theirs from the step's parameters)."""
+    return horizon.parameters(pred_state8, horizon.fit_past(
+        past + (pred_state8[:6] - state8[:6])[None, :]))
+
+
+def _correction_key(k: str) -> bool:
+    """A horizon parameter of the model correction (``bias_*``, ``slope_*``)."""
+    return k.startswith(("bias_", "slope_"))
+

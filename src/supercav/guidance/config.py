@@ -67,7 +67,12 @@ class GuidanceConfig:
     # segments near "now", where the applied period lies) and LG nodes per segment
     nodes: int | tuple[int, ...] = (4, 4, 5, 6)
     breaks: tuple[float, ...] = (0.0, 0.05, 0.15, 0.4, 1.0)
-    bound_points: int = 0  # state bounds also imposed at this many points inside each segment
+    # state bounds (the deflections among them) also imposed at this many points inside each
+    # segment, and the rate bounds on the Bernstein coefficients of each segment's rate
+    # interpolant (the engine's bounds between the nodes): the plan's command respects its
+    # bounds everywhere, not only at the nodes
+    bound_points: int = 3
+    bound_controls: bool = True
     history_degree: int = 6  # Chebyshev degree of the parametric past over [-2L/V_min, 0]
     final_hold: float = 1.5  # the last plan is applied to its end when <= this x period remains
     mass: float = 0.0
@@ -85,12 +90,31 @@ class GuidanceConfig:
     noise_rate_degps: float = 0.0  # std of the measured pitch rate [deg/s]
     seed: int = 1
     actuator_delay_s: float = 0.0  # s, the fins follow the command this much later
+    # the actuators (guidance.plant.ActuatorModel): saturation at the dive's deflection and rate
+    # bounds (on by default), a first-order lag [s] (0: none), command quantisation [deg] (0:
+    # none)
+    actuator_saturate: bool = True
+    # what a step without a new plan flies: "lqr" (the previous plan with the time-varying LQR
+    # of its linearisation, guidance.policy) or "hold" (the previous plan open loop, as before)
+    fallback: str = "lqr"
+    # fault injection: steps starting in [start, start + duration) [s] get no new plan (tests)
+    fail_windows: tuple = ()
+    actuator_lag_s: float = 0.0
+    actuator_quantum_deg: float = 0.0
     cavity: str = "delayed"  # the planner in the loop: "delayed" or "quasi-steady"
     plant_samples: int = 16  # cavity samples of the plant simulator
     depth_tol_m: float = 0.1
     pitch_tol_deg: float = 0.2
     deflection_tol_deg: float = 0.05
-    time_tol: float = 0.03  # relative to the nominal optimum
+    time_tol: float = 0.03  # relative to the nominal optimum (time_reference = "nominal")
+    # "reached" judges the time against the plant's own minimum time ("plant": the dive solved
+    # with the plant's true parameters and start, an oracle per run; t <= (1 + plant_time_tol)
+    # x that) or against the nominal optimum ("nominal": |t / t_nom - 1| <= time_tol, as before)
+    time_reference: str = "plant"
+    plant_time_tol: float = 0.05
+    # every command (deflection and rate, the largest over the run) within its bound to this
+    # (relative)
+    command_tol: float = 0.01
     max_time_factor: float = 1.5  # the loop gives up after this x the nominal time
     ipopt_tol: float = 1e-4  # measured: median 5 IPOPT iterations per step against 8 at 1e-6
     # model correction estimated from the loop's own prediction errors (docs/guidance.md):
@@ -196,13 +220,29 @@ class GuidanceConfig:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed: must be an integer >= 0, got {self.seed!r}")
         _finite(self.actuator_delay_s, "actuator_delay_s", 0.0, 0.5)
+        _finite(self.actuator_lag_s, "actuator_lag_s", 0.0, 0.5)
+        _finite(self.actuator_quantum_deg, "actuator_quantum_deg", 0.0, 1.0)
+        if self.fallback not in ("lqr", "hold"):
+            raise ValueError(f"fallback: must be 'lqr' or 'hold', got {self.fallback!r}")
+        try:
+            fw = tuple((float(a), float(d)) for a, d in self.fail_windows)
+        except (TypeError, ValueError):
+            raise ValueError("fail_windows: must be [start_s, duration_s] pairs") from None
+        object.__setattr__(self, "fail_windows", fw)
+        for k in ("actuator_saturate", "bound_controls"):
+            if not isinstance(getattr(self, k), bool):
+                raise ValueError(f"{k}: must be true or false, got {getattr(self, k)!r}")
         if self.cavity not in ("delayed", "quasi-steady"):
             raise ValueError(f"cavity: must be 'delayed' or 'quasi-steady', got {self.cavity!r}")
         if isinstance(self.plant_samples, bool) or not isinstance(self.plant_samples, int) \
                 or not 3 <= self.plant_samples <= 200:
             raise ValueError(f"plant_samples: must be an integer in [3, 200], "
                              f"got {self.plant_samples!r}")
-        for k in ("depth_tol_m", "pitch_tol_deg", "deflection_tol_deg", "time_tol"):
+        if self.time_reference not in ("plant", "nominal"):
+            raise ValueError(f"time_reference: must be 'plant' or 'nominal', "
+                             f"got {self.time_reference!r}")
+        for k in ("depth_tol_m", "pitch_tol_deg", "deflection_tol_deg", "time_tol",
+                  "plant_time_tol", "command_tol"):
             _finite(getattr(self, k), k, 0.0, lo_open=True)
         _finite(self.max_time_factor, "max_time_factor", 1.0, 10.0, lo_open=True)
         _finite(self.ipopt_tol, "ipopt_tol", 0.0, 1e-2, lo_open=True)

@@ -69,7 +69,8 @@ class RecedingHorizon:
                  history_degree: int = 6, cavity: str | None = None, tol: float = 1e-6,
                  breaks=(0.0, 1.0), bound_points: int = 0, max_cpu_s: float | None = None,
                  bias_time: float | None = None, max_iter: int = 60,
-                 rate_weight: float = 0.0, jit: bool | None = None):
+                 rate_weight: float = 0.0, jit: bool | None = None,
+                 bound_controls: bool = False):
         if config.formulation != "rate":
             raise ValueError("formulation: guidance needs the rate formulation (continuous "
                              "deflections)")
@@ -167,7 +168,7 @@ class RecedingHorizon:
         self.mesh = Mesh(breaks=tuple(breaks), nodes=nodes)
         self.solver = Solver(self.problem, self.mesh, guess=sol, options=options,
                              parameters=self.defaults, bound_points=int(bound_points),
-                             jit=jit)
+                             bound_controls=bool(bound_controls), jit=jit)
         self.build_time = time.perf_counter() - tic
         self.nodes = int(sum(self.mesh.nodes))
         self.max_degree = int(max(np.atleast_1d(self.mesh.nodes)))

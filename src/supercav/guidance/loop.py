@@ -67,7 +67,8 @@ from .horizon import (
     _prelaunch_retry,
     _state_key,
 )
-from .plant import _Command, _ForceProfile, _initial_state, _plant_controls
+from .plant import ActuatorModel, Actuators, _Command, _ForceProfile, _initial_state
+from .policy import Linearisation, PlanFeedback
 
 
 @dataclass(frozen=True)
@@ -110,6 +111,9 @@ class GuidanceResult:
     message: str
     build_time: float
     target: dict = field(default_factory=dict)
+    actuators: dict = field(default_factory=dict)  # largest command / flown vs bounds
+    open_loop_actuators: dict = field(default_factory=dict)
+    plant_time: float = float("nan")  # s, the plant's own minimum time (the oracle)
 
     @property
     def solve_times(self) -> np.ndarray:
@@ -132,6 +136,8 @@ class GuidanceResult:
             "final_time_s": float(self.final_time),
             "nominal_time_s": tf_nom,
             "time_ratio": float(self.final_time / tf_nom),
+            "plant_time_s": float(self.plant_time),
+            "plant_time_ratio": float(self.final_time / self.plant_time),
             "depth_error_m": self.errors["depth_m"],
             "pitch_error_deg": self.errors["pitch_deg"],
             "path_angle_error_deg": self.errors["path_angle_deg"],
@@ -152,6 +158,10 @@ class GuidanceResult:
             "step_solve_s": {"median": q(np.median), "p95": q(lambda a: np.percentile(a, 95)),
                              "max": q(np.max)},
             "step_solve_cpu_s": _quantiles(self.solve_cpu_times),
+            # in flight (the pre-launch plan, step 0, is made before the manoeuvre starts)
+            "inflight_step_cpu_s": _quantiles(self.solve_cpu_times[1:], p99=True),
+            "fallback_steps": sum(1 for s in self.steps if s.action.startswith("fallback")),
+            "actuators": dict(self.actuators),
             "step_iterations_median": float(np.median([s.iterations for s in self.steps]))
             if self.steps else float("nan"),
             "horizon": {"nodes": self.config.nodes, "breaks": list(self.config.breaks),
@@ -169,12 +179,16 @@ class GuidanceResult:
         return header, rows
 
 
-def _quantiles(a) -> dict:
+def _quantiles(a, p99: bool = False) -> dict:
     a = np.asarray(a, dtype=float)
+    keys = ("median", "p95", "p99", "max") if p99 else ("median", "p95", "max")
     if not a.size:
-        return {"median": float("nan"), "p95": float("nan"), "max": float("nan")}
-    return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)),
-            "max": float(np.max(a))}
+        return {k: float("nan") for k in keys}
+    out = {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)),
+           "max": float(np.max(a))}
+    if p99:
+        out["p99"] = float(np.percentile(a, 99))
+    return {k: out[k] for k in keys}
 
 
 def _end_errors(x_end, u_end, target, rate_max: float = float("nan")) -> dict:
@@ -189,12 +203,13 @@ def _end_errors(x_end, u_end, target, rate_max: float = float("nan")) -> dict:
 
 def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None = None, *,
                  planner: DivePlanner | None = None, nominal: DiveResult | None = None,
-                 horizon: RecedingHorizon | None = None, record: list | None = None
-                 ) -> GuidanceResult:
+                 horizon: RecedingHorizon | None = None, record: list | None = None,
+                 plant_time: float | None = None) -> GuidanceResult:
     """Fly the dive closed loop in the perturbed plant (module docstring) and replay the nominal
     plan open loop in the same plant. ``planner``, ``nominal`` and ``horizon`` may be passed to
-    reuse them between runs (their dive config must be ``dive``). Never raises for a failed solve
-    or simulation: the status says so."""
+    reuse them between runs (their dive config must be ``dive``). ``plant_time``: the plant's
+    own minimum time (:func:`plant_minimum_time`; computed when needed and not given). Never
+    raises for a failed solve or simulation: the status says so."""
     dive = DiveConfig(depth=20.0) if dive is None else dive
     g = GuidanceConfig() if config is None else config
     tic = time.perf_counter()
@@ -205,7 +220,8 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
     if horizon is None:
         horizon = RecedingHorizon(dive, tr, nominal, g.nodes, g.history_degree, g.cavity,
                                   g.ipopt_tol, g.breaks, g.bound_points, g.max_solve_cpu_s,
-                                  g.bias_time_s, g.max_iter, g.rate_weight, jit=g.jit)
+                                  g.bias_time_s, g.max_iter, g.rate_weight, jit=g.jit,
+                                  bound_controls=g.bound_controls)
     build_time = time.perf_counter() - tic
     u_trim = np.array([tr.delta_N, tr.delta_F], dtype=float)
     target = {"y": dive.y0 - dive.depth, "u": u_trim}
@@ -224,13 +240,14 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
     ol_cmd = _Command(u_trim)
     ol_cmd.add(0.0, tf_nom, nominal.solution)
     try:
-        ol = simulate(_plant_controls(ol_cmd, 0.0, tf_nom, g.actuator_delay_s,
-                                      max(dive.nodes[-1], 2) + 1),
+        ol_act = Actuators(ActuatorModel.for_dive(dive, g), u_trim)
+        ol = simulate(ol_act.fly(ol_cmd, 0.0, tf_nom, max(dive.nodes[-1], 2) + 1),
                       x0, (0.0, tf_nom), history=history0, **sim_kw)
         ol_err = _end_errors(ol.x[-1], ol.u[-1], target)
+        ol_actuators = ol_act.extremes()
         ol_err.update(max_immersion_m=float(np.max(ol.h0)), success=bool(ol.success))
     except Exception as exc:  # noqa: BLE001 - the comparison must not stop the run
-        ol = None
+        ol, ol_actuators = None, {}
         ol_err = {"depth_m": float("nan"), "pitch_deg": float("nan"),
                   "max_immersion_m": float("nan"), "success": False, "error": str(exc)}
 
@@ -239,6 +256,9 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
     noise = np.array([0.0, g.noise_depth_m, g.noise_speed_mps, g.noise_angle_deg * _DEG,
                       g.noise_angle_deg * _DEG, g.noise_rate_degps * _DEG])
     cmd = _Command(u_trim)
+    act = Actuators(ActuatorModel.for_dive(dive, g), u_trim)
+    lin = None  # the fallback's linearisation (built at the first step without a new plan)
+    feedback = None  # the fallback's time-varying LQR of the plan being held
     plan = None  # the plan being applied (a Solution in local time) and its start time
     plan_t0 = 0.0
     plan_params: dict = {}
@@ -266,7 +286,9 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
         # measure
         x_meas = x_now + noise * rng.standard_normal(6)
         x_meas[0] = x_now[0]
-        u_cmd = cmd.values(t)[0]
+        # the fins' measured positions (what the actuators fly; the command when no limit,
+        # lag, delay or quantisation acts)
+        u_cmd = act.delta.copy()
         # the applied plan's prediction of now (from the previous estimate)
         pred_now = None
         if plan is not None and t > plan_t0 and t - plan_t0 <= float(plan.tf) + 1e-9:
@@ -309,7 +331,10 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
         elif plan is None:
             guess = nominal.solution
         tic, cpu0 = time.perf_counter(), time.process_time()
+        forced = steps and any(a <= t < a + d for a, d in g.fail_windows)
         try:
+            if forced:  # fault injection (tests, docs): this step has no new plan
+                raise _ForcedFailure("forced failure (fail_windows)")
             # the first plan is made before the manoeuvre starts (the vehicle is still in its
             # level flight): no CPU cap; in flight every attempt is capped
             caps = [c for c in (g.max_solve_cpu_s, g.max_step_cpu_s) if c is not None]
@@ -384,6 +409,8 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                 ok = bool(sol.success)
                 st = f"{st}; uncorrected retry: {sol.status}"
                 its += int(sol.iterations)
+        except _ForcedFailure as exc:
+            sol, ok, st, its = None, False, str(exc), 0
         except Exception as exc:  # noqa: BLE001 - a failed step must not stop the loop
             sol, ok, st, its = None, False, f"exception: {exc}", -1
         solve_s = time.perf_counter() - tic
@@ -397,6 +424,20 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
             last_ok, last_ok_t0 = sol, t
             action = "new plan"
             cmd.add(t, t + float(sol.tf), sol)
+            feedback = None
+        elif plan is not None and g.fallback == "lqr":
+            # never open loop: the previous plan with the time-varying LQR of its linearisation
+            # (guidance.policy)
+            try:
+                if feedback is None:
+                    lin = Linearisation(horizon) if lin is None else lin
+                    feedback = PlanFeedback(lin, plan, plan_t0, plan_params, g.period, t,
+                                            dive.bounds)
+                piece, v_fb = feedback.piece(t, x_est, u_cmd)
+                cmd.add(t, t + piece.tf, piece)
+                action = "fallback: previous plan + LQR"
+            except Exception as exc:  # noqa: BLE001 - then the plan is held as it is
+                action = f"held previous plan (fallback failed: {exc})"
         else:
             action = "held previous plan" if plan is not None else "held trim"
         remaining = (plan_t0 + float(plan.tf) - t) if plan is not None else float("nan")
@@ -415,7 +456,7 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
         if t_next <= t + 1e-9:
             t_next = t + 1e-6
         try:
-            res = simulate(_plant_controls(cmd, t, t_next, g.actuator_delay_s, degree),
+            res = simulate(act.fly(cmd, t, t_next, degree),
                            None if t > 0 else x0, (t, t_next),
                            history=hist if t > 0 else history0, **sim_kw)
         except Exception as exc:  # noqa: BLE001
@@ -449,7 +490,21 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
         checks = [("depth", abs(err["depth_m"]), g.depth_tol_m, "m"),
                   ("pitch", abs(err["pitch_deg"]), g.pitch_tol_deg, "deg"),
                   ("deflection", err["deflection_deg"], g.deflection_tol_deg, "deg"),
-                  ("time", abs(t / tf_nom - 1.0), g.time_tol, "(relative)")]
+                  ]
+        ext = act.extremes()
+        for k, name in ((0, "delta_N"), (1, "delta_F")):
+            checks.append((f"{name} command", ext["max_command_deg"][k] / ext[
+                "deflection_bound_deg"][k] - 1.0, g.command_tol, "(relative, over bound)"))
+            checks.append((f"{name} rate command", ext["max_command_rate_degps"][k] / ext[
+                "rate_bound_degps"][k] - 1.0, g.command_tol, "(relative, over bound)"))
+        if g.time_reference == "plant":
+            if plant_time is None:
+                plant_time = plant_minimum_time(dive, g)
+            checks.append(("time vs the plant's own optimum", t / plant_time - 1.0
+                           if math.isfinite(plant_time) else float("inf"), g.plant_time_tol,
+                           "(relative)"))
+        else:
+            checks.append(("time", abs(t / tf_nom - 1.0), g.time_tol, "(relative)"))
         bad = [c for c in checks if not c[1] <= c[2]]
         if bad:
             status = "missed"
@@ -459,4 +514,25 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
     return GuidanceResult(dive=dive, config=g, nominal=nominal, t=T, x=X, u=U, h0=H0,
                           open_loop=ol, steps=tuple(steps), final_time=float(t), errors=err,
                           open_loop_errors=ol_err, status=status, message=message,
-                          build_time=build_time, target=target)
+                          build_time=build_time, target=target, actuators=act.extremes(),
+                          open_loop_actuators=ol_actuators,
+                          plant_time=float("nan") if plant_time is None else float(plant_time))
+
+
+def plant_minimum_time(dive: DiveConfig, g: GuidanceConfig) -> float:
+    """The oracle of "reached": the plant's own minimum time, the same dive solved with the
+    plant's TRUE parameters (its own trim) from its true start (the depth and speed offsets; a
+    pitch offset is not represented: the dive starts level), by the dive planner. NaN when that
+    solve does not converge."""
+    from dataclasses import replace
+
+    try:
+        own = DivePlanner(replace(dive, params=plant_params(dive, g))).solve(
+            depth=dive.depth - g.offset_depth_m, speed=dive.speed + g.offset_speed_mps)
+    except Exception:  # noqa: BLE001 - no oracle: the run cannot be judged on time
+        return float("nan")
+    return float(own.solution.tf) if own.success else float("nan")
+
+
+class _ForcedFailure(Exception):
+    """A step made to fail by ``GuidanceConfig.fail_windows``."""

@@ -97,8 +97,14 @@ class GuidanceConfig:
     # what a step without a new plan flies: "lqr" (the previous plan with the time-varying LQR
     # of its linearisation, guidance.policy) or "hold" (the previous plan open loop, as before)
     fallback: str = "lqr"
+    # s, the fallback's feedback period: below the control period an inner loop re-measures
+    # and corrects this often (measured on a forced 0.3 s failure, docs/guidance.md: 10 ms did
+    # not hold the plant closer to the plan than 50 ms; the default is the control period)
+    fallback_period: float = 0.05
     # fault injection: steps starting in [start, start + duration) [s] get no new plan (tests)
     fail_windows: tuple = ()
+    # s, the loop stops here (status "missed", tests and diagnosis; None: at its end)
+    stop_at_s: float | None = None
     actuator_lag_s: float = 0.0
     actuator_quantum_deg: float = 0.0
     cavity: str = "delayed"  # the planner in the loop: "delayed" or "quasi-steady"
@@ -150,6 +156,9 @@ class GuidanceConfig:
     # attempt gets min(this, max_solve_cpu_s), the retry what is left (in whole 10 ms, so that a
     # bounded number of IPOPT instances is made) and none when under 20 ms is left
     max_step_cpu_s: float | None = None
+    # with max_step_cpu_s: keep one IPOPT iteration's CPU time (a running estimate) back from
+    # the step's cap, so that no iteration starts that cannot end before the deadline
+    predictive_cap: bool = True
     # IPOPT iteration cap of an in-flight attempt (unbounded cold retries ran up to 40 s)
     max_iter: int = 60
     # an in-flight attempt also stops at IPOPT's "acceptable" level: acceptable_tol on the
@@ -222,6 +231,9 @@ class GuidanceConfig:
         _finite(self.actuator_delay_s, "actuator_delay_s", 0.0, 0.5)
         _finite(self.actuator_lag_s, "actuator_lag_s", 0.0, 0.5)
         _finite(self.actuator_quantum_deg, "actuator_quantum_deg", 0.0, 1.0)
+        if self.stop_at_s is not None:
+            _finite(self.stop_at_s, "stop_at_s", 0.0, 100.0, lo_open=True)
+        _finite(self.fallback_period, "fallback_period", 0.001, 1.0)
         if self.fallback not in ("lqr", "hold"):
             raise ValueError(f"fallback: must be 'lqr' or 'hold', got {self.fallback!r}")
         try:
@@ -229,7 +241,7 @@ class GuidanceConfig:
         except (TypeError, ValueError):
             raise ValueError("fail_windows: must be [start_s, duration_s] pairs") from None
         object.__setattr__(self, "fail_windows", fw)
-        for k in ("actuator_saturate", "bound_controls"):
+        for k in ("actuator_saturate", "bound_controls", "predictive_cap"):
             if not isinstance(getattr(self, k), bool):
                 raise ValueError(f"{k}: must be true or false, got {getattr(self, k)!r}")
         if self.cavity not in ("delayed", "quasi-steady"):

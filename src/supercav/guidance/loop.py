@@ -257,6 +257,7 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                       g.noise_angle_deg * _DEG, g.noise_rate_degps * _DEG])
     cmd = _Command(u_trim)
     act = Actuators(ActuatorModel.for_dive(dive, g), u_trim)
+    it_cpu = None  # s, running estimate of the CPU time of one in-flight IPOPT iteration
     lin = None  # the fallback's linearisation (built at the first step without a new plan)
     feedback = None  # the fallback's time-varying LQR of the plan being held
     plan = None  # the plan being applied (a Solution in local time) and its start time
@@ -339,7 +340,15 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
             # level flight): no CPU cap; in flight every attempt is capped
             caps = [c for c in (g.max_solve_cpu_s, g.max_step_cpu_s) if c is not None]
             if steps:
-                horizon.set_limits(min(caps) if caps else None, g.max_iter, acceptable)
+                cap = min(caps) if caps else None
+                iters = g.max_iter
+                if g.max_step_cpu_s is not None and g.predictive_cap and it_cpu is not None:
+                    # the predictive cap: no iteration is started that cannot end before the
+                    # step's deadline (one iteration's CPU time, a running estimate, is kept
+                    # back from the cap; the iteration count likewise)
+                    cap = max(0.01, math.floor((cap - it_cpu) * 100) / 100)
+                    iters = max(1, min(iters, int((g.max_step_cpu_s - it_cpu) / it_cpu)))
+                horizon.set_limits(cap, iters, acceptable)
             else:
                 horizon.set_limits(None, 1000)
             sol = horizon.solve(p, guess)
@@ -415,6 +424,9 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
             sol, ok, st, its = None, False, f"exception: {exc}", -1
         solve_s = time.perf_counter() - tic
         solve_cpu_s = time.process_time() - cpu0
+        if steps and its > 0:  # running estimate of one IPOPT iteration's CPU time
+            one = solve_cpu_s / its
+            it_cpu = one if it_cpu is None else 0.8 * it_cpu + 0.2 * one
         if record is not None:  # for diagnosis: what each step solved
             record.append({"t": t, "parameters": p, "guess": guess, "solution": sol,
                            "x_true": x_now.copy(), "x_meas": x_meas.copy(),
@@ -431,8 +443,8 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
             try:
                 if feedback is None:
                     lin = Linearisation(horizon) if lin is None else lin
-                    feedback = PlanFeedback(lin, plan, plan_t0, plan_params, g.period, t,
-                                            dive.bounds)
+                    feedback = PlanFeedback(lin, plan, plan_t0, plan_params,
+                                            min(g.fallback_period, g.period), t, dive.bounds)
                 piece, v_fb = feedback.piece(t, x_est, u_cmd)
                 cmd.add(t, t + piece.tf, piece)
                 action = "fallback: previous plan + LQR"
@@ -453,25 +465,48 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
         if t_next >= t_max:
             t_next, done = t_max, True
             status, message = "missed", f"the loop reached {t_max:.3f} s without ending"
+        if g.stop_at_s is not None and t_next >= g.stop_at_s and not done:
+            t_next, done = g.stop_at_s, True
+            status, message = "missed", f"stopped at {g.stop_at_s:g} s (stop_at_s)"
         if t_next <= t + 1e-9:
             t_next = t + 1e-6
-        try:
-            res = simulate(act.fly(cmd, t, t_next, degree),
-                           None if t > 0 else x0, (t, t_next),
-                           history=hist if t > 0 else history0, **sim_kw)
-        except Exception as exc:  # noqa: BLE001
-            status, message = "failed", f"plant simulation raised at t = {t:.3f} s: {exc}"
+        # the plant over [t, t_next]; while the fallback flies, its feedback is updated every
+        # fallback_period (an inner loop: measure, correct, fly)
+        sub = [t, t_next]
+        if action.startswith("fallback") and g.fallback_period < g.period:
+            n_sub = max(1, int(round((t_next - t) / g.fallback_period)))
+            sub = list(np.linspace(t, t_next, n_sub + 1))
+        failed_sim = False
+        for k_sub, (ta, tb) in enumerate(zip(sub[:-1], sub[1:], strict=True)):
+            if k_sub > 0:  # re-measure and correct (the first sub-step's command is set)
+                x_sub = x_now + noise * rng.standard_normal(6)
+                x_sub[0] = x_now[0]
+                try:
+                    piece, v_fb = feedback.piece(ta, x_sub, act.delta)
+                    cmd.add(ta, ta + piece.tf, piece)
+                except Exception:  # noqa: BLE001 - keep the last correction
+                    pass
+            try:
+                res = simulate(act.fly(cmd, ta, tb, degree),
+                               None if ta > 0 else x0, (ta, tb),
+                               history=hist if ta > 0 else history0, **sim_kw)
+            except Exception as exc:  # noqa: BLE001
+                status, message = "failed", f"plant simulation raised at t = {ta:.3f} s: {exc}"
+                failed_sim = True
+                break
+            if not res.success:
+                status, message = "failed", f"plant simulation failed at t = {ta:.3f} s: " \
+                                            f"{res.message}"
+                failed_sim = True
+                break
+            sl = slice(1, None) if ts else slice(None)
+            ts.append(res.t[sl])
+            xs.append(res.x[sl])
+            us.append(res.u[sl])
+            hs.append(res.h0[sl])
+            hist, t, x_now = res.history, float(res.t[-1]), res.x[-1].copy()
+        if failed_sim:
             break
-        if not res.success:
-            status, message = "failed", f"plant simulation failed at t = {t:.3f} s: " \
-                                        f"{res.message}"
-            break
-        sl = slice(1, None) if ts else slice(None)
-        ts.append(res.t[sl])
-        xs.append(res.x[sl])
-        us.append(res.u[sl])
-        hs.append(res.h0[sl])
-        hist, t, x_now = res.history, float(res.t[-1]), res.x[-1].copy()
 
     T = np.concatenate(ts) if ts else np.zeros(0)
     X = np.concatenate(xs) if xs else np.zeros((0, 6))

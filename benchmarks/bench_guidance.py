@@ -17,7 +17,10 @@ Run with one core: ``OMP_NUM_THREADS=1 python benchmarks/bench_guidance.py [--ca
 [--baseline-rev REV | --no-baseline] [--mesh-baseline] [--step-budget S] [--json]``. The baseline
 child runs with the same environment (set SUPERCAV_JIT=1 to compile its kernels too: older code
 reads only that; the current loop compiles them by default, ``GuidanceConfig.jit``).
-Target (issue 9): median <= 50 ms, max <= 200 ms per step.
+Targets (issue 21, CPU per in-flight step, 50 ms period, one core): median <= 10 ms, 99th
+percentile <= 40 ms, max <= 50 ms; each row says which hold. ``--step-budget 0.05`` runs the
+loop under that deadline (the predictive iteration cap, and the fallback when a step runs out of
+time): the step's CPU time is then bounded by the budget plus one IPOPT iteration at most.
 """
 
 from __future__ import annotations
@@ -38,6 +41,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if not os.environ.get("SUPERCAV_BENCH_CHILD"):  # a baseline child runs the code of PYTHONPATH
     sys.path.insert(0, str(ROOT / "src"))
 
+# (the shim supercav.manoeuvres.guidance: a baseline revision from before the guidance package
+# has the same names there)
 from supercav.manoeuvres.dive import DiveConfig, DivePlanner  # noqa: E402
 from supercav.manoeuvres.guidance import GuidanceConfig, run_guidance  # noqa: E402
 
@@ -50,9 +55,17 @@ CASES = {
 def _q(a) -> dict:
     a = np.asarray(a, dtype=float) * 1e3
     if not a.size or np.all(np.isnan(a)):
-        return {"median": None, "p95": None, "max": None}
+        return {"median": None, "p95": None, "p99": None, "max": None}
     return {"median": round(float(np.median(a))), "p95": round(float(np.percentile(a, 95))),
-            "max": round(float(np.max(a)))}
+            "p99": round(float(np.percentile(a, 99))), "max": round(float(np.max(a)))}
+
+
+#: ms, the issue's CPU targets per in-flight step
+TARGETS = {"median": 10, "p99": 40, "max": 50}
+
+
+def _targets(cpu: dict) -> dict:
+    return {k: (None if cpu.get(k) is None else bool(cpu[k] <= v)) for k, v in TARGETS.items()}
 
 
 def _row(name: str, r) -> dict:
@@ -60,9 +73,20 @@ def _row(name: str, r) -> dict:
     cpu = np.array([getattr(s, "solve_cpu_s", float("nan")) for s in r.steps[1:]])
     its = [s.iterations for s in r.steps[1:]]
     s = r.summary()
-    return {"mesh": name, "steps": len(wall), "failed": s["failed_steps"],
+    cpu_q = _q(cpu)
+    extra = {}
+    if "fallback_steps" in s:  # the code of this branch (a baseline may predate these)
+        a = s["actuators"]
+        extra = {"fallback_steps": s["fallback_steps"],
+                 "max_command_deg": [round(v, 3) for v in a["max_command_deg"]],
+                 "max_command_rate_degps": [round(v, 2) for v in a["max_command_rate_degps"]],
+                 "max_flown_rate_degps": [round(v, 2) for v in a["max_flown_rate_degps"]],
+                 "plant_time_ratio": round(s["plant_time_ratio"], 4),
+                 "message": s["message"]}
+    return {"mesh": name, "steps": len(wall), "failed": s["failed_steps"], **extra,
+            "cpu_targets_met": _targets(cpu_q),
             "prelaunch_ms": round(float(r.solve_times[0] * 1e3)),
-            "wall_ms": _q(wall), "cpu_ms": _q(cpu),
+            "wall_ms": _q(wall), "cpu_ms": cpu_q,
             "median_iterations": float(np.median(its)), "max_iterations": int(np.max(its)),
             "status": s["status"], "final_time_s": round(s["final_time_s"], 4),
             "time_ratio": round(s["time_ratio"], 4),

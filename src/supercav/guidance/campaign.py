@@ -59,7 +59,7 @@ from .config import (
 
 __all__ = ["CampaignSpec", "campaign_spec_from_dict", "load_campaign", "dive_campaign",
            "draw", "run_one", "run_campaign", "read_campaign", "summarise",
-           "clopper_pearson", "ISSUE_DISTRIBUTIONS"]
+           "clopper_pearson", "campaign_figures", "ISSUE_DISTRIBUTIONS"]
 
 NOISE_KEYS = {"depth_m": "noise_depth_m", "speed_mps": "noise_speed_mps",
               "angle_deg": "noise_angle_deg", "rate_degps": "noise_rate_degps"}
@@ -450,7 +450,7 @@ def summarise(table) -> dict:
 def run_campaign(spec: CampaignSpec | str | Path, runs: int | None = None,
                  seed: int | None = None, out: str | Path | None = None,
                  resume: bool = False, workers: int = 2, scheduler: str | None = None,
-                 client=None, progress: bool = False) -> dict:
+                 client=None, progress: bool = False, figures: bool = True) -> dict:
     """Run a campaign; return its summary (:func:`summarise`) with the rows under ``"rows"``.
 
     ``spec``: a CampaignSpec or the path of a campaign TOML; ``runs`` / ``seed`` override its
@@ -460,6 +460,7 @@ def run_campaign(spec: CampaignSpec | str | Path, runs: int | None = None,
     may grow) and run only the missing ones; without it ``out`` must hold no results.
     ``workers``: processes of a local Dask cluster; ``scheduler``: the address of an existing
     one (or ``client``, a ``distributed.Client``); ``workers=0`` runs in this process (no Dask).
+    ``progress``: a tqdm bar on stderr; ``figures``: :func:`campaign_figures` into ``out``.
     ValueError for bad input, before any work."""
     if not isinstance(spec, CampaignSpec):
         spec = load_campaign(spec)
@@ -554,4 +555,72 @@ def run_campaign(spec: CampaignSpec | str | Path, runs: int | None = None,
         from ..io import write_json_atomic
 
         write_json_atomic(out_dir / "summary.json", summary)
+        if figures and rows:
+            import pyarrow as pa
+
+            campaign_figures(out_dir, pa.Table.from_pylist(rows, schema=_schema()))
     return {**summary, "rows": rows}
+
+
+# -------------------------------------------------------------------------------- figures
+def campaign_figures(out, table=None) -> list[Path]:
+    """The campaign's figures under ``out``: ``end_errors.png`` (depth against pitch error per
+    run, by status, with the tolerance box), ``time_ratio.png`` (histogram of the time over the
+    plant's own optimum, the 1.05 limit marked) and ``step_times.png`` (histogram of the runs'
+    in-flight step CPU median / p99 / max, log axis, the 10 / 40 / 50 ms targets marked)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    rows = (read_campaign(out) if table is None else table).to_pylist()
+    paths = []
+    colours = {"reached": "tab:green", "missed": "tab:orange", "failed": "tab:red"}
+    fig, ax = plt.subplots(figsize=(5.5, 4.2))
+    for st, c in colours.items():
+        sel = [r for r in rows if r["status"] == st]
+        ax.scatter([r["depth_error_m"] for r in sel], [r["pitch_error_deg"] for r in sel], s=14,
+                   c=c, label=f"{st} ({len(sel)})")
+    ax.add_patch(plt.Rectangle((-0.1, -0.2), 0.2, 0.4, fill=False, ls="--", color="k"))
+    ax.set_xlabel("end depth error [m]")
+    ax.set_ylabel("end pitch error [deg]")
+    ax.set_xscale("symlog", linthresh=0.1)
+    ax.set_yscale("symlog", linthresh=0.2)
+    ax.legend(fontsize=8)
+    ax.set_title(f"end errors, {len(rows)} runs")
+    fig.tight_layout()
+    paths.append(out / "end_errors.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    v = [r["time_ratio_plant"] for r in rows if r["time_ratio_plant"] is not None
+         and np.isfinite(r["time_ratio_plant"])]
+    if v:
+        ax.hist(v, bins=max(5, min(40, len(v))), color="tab:blue")
+    ax.axvline(1.05, color="k", ls="--", label="1.05 x the plant's optimum")
+    ax.set_xlabel("closed-loop time / the plant's own minimum time")
+    ax.set_ylabel("runs")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    paths.append(out / "time_ratio.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    for key, c in (("step_cpu_median_s", "tab:green"), ("step_cpu_p99_s", "tab:orange"),
+                   ("step_cpu_max_s", "tab:red")):
+        v = np.array([r[key] for r in rows if r[key] is not None and np.isfinite(r[key])
+                      and r[key] > 0]) * 1e3
+        if v.size:
+            ax.hist(v, bins=np.logspace(0, 4, 41), alpha=0.6, color=c, label=key[9:-2])
+    for ms in (10, 40, 50):
+        ax.axvline(ms, color="k", ls=":", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_xlabel("in-flight step CPU time per run [ms] (targets 10 / 40 / 50 ms)")
+    ax.set_ylabel("runs")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    paths.append(out / "step_times.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    return paths

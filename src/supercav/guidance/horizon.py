@@ -70,7 +70,7 @@ class RecedingHorizon:
                  breaks=(0.0, 1.0), bound_points: int = 0, max_cpu_s: float | None = None,
                  bias_time: float | None = None, max_iter: int = 60,
                  rate_weight: float = 0.0, jit: bool | None = None,
-                 bound_controls: bool = False):
+                 bound_controls: bool = False, elastic: dict | None = None):
         if config.formulation != "rate":
             raise ValueError("formulation: guidance needs the rate formulation (continuous "
                              "deflections)")
@@ -129,28 +129,90 @@ class RecedingHorizon:
 
         scale = [max(cfg.speed * 3.0, 1.0), max(depth, 1.0), cfg.speed, 0.05, 0.05, 0.5,
                  b.delta_N_max, b.delta_F_max]
+
+        def final_state(p):
+            return [None, p["y_target"], cfg.final_speed, 0.0, 0.0, 0.0, p["delta_N_trim"],
+                    p["delta_F_trim"]]
+
+        def path(t, x, u, p):
+            # |alpha| <= alpha_max, relaxed near "now" by the measured excess (decaying with
+            # ALPHA_RELAX_S): a plant flying just outside the bound must not make the problem
+            # infeasible at its first node
+            return [(x[4] - x[3]) * b.alpha_max
+                    / (b.alpha_max + p["alpha_excess"] * ca.exp(-t / ALPHA_RELAX_S))]
+
+        path_lo, path_hi = [-b.alpha_max], [b.alpha_max]
+        def terminal(t0, xa, tf, xb, p):
+            return tf
+
+        self._base_final = final_state
+        self.elastic = None
+        if elastic:
+            # exact l1 elastic end conditions (docs/guidance.md "Always feasible"): for each
+            # end condition i (weight w_i per unit of its scale) two more states, e_i with
+            # e_i' = x_i' and e_i(tf) = target_i (so x_i - e_i = c_i, the end violation, is
+            # constant), and the slack a_i >= 0 with a_i' = 0; the path rows a_i -+ (x_i - e_i)
+            # >= 0 make a_i >= |c_i|, and J += sum w_i a_i / scale_i. Exact (a solution of
+            # the hard problem is one of the elastic problem) when w_i exceeds |nu_i| scale_i,
+            # nu_i the hard problem's end-condition multiplier
+            idx = tuple(sorted(int(i) for i in elastic))
+            wts = [float(elastic[i]) for i in idx]
+            k = len(idx)
+            self.elastic = dict(zip(idx, wts, strict=True))
+            base_dyn, base_hist, base_final, base_bounds = dynamics, history, final_state, \
+                state_bounds
+            base_path = path
+
+            def dynamics(t, x, u, past, p):  # noqa: F811 - the elastic wrapper
+                f = list(base_dyn(t, x, u, past, p))
+                return f + [f[i] for i in idx] + [0.0] * k
+
+            def history(s, p):  # noqa: F811
+                return list(base_hist(s, p)) + [0.0 * s] * (2 * k)
+
+            def final_state(p):  # noqa: F811
+                fs = list(base_final(p))
+                tg = [fs[i] for i in idx]
+                for i in idx:
+                    fs[i] = None
+                return fs + tg + [None] * k
+
+            def state_bounds(p):  # noqa: F811
+                lo, hi = base_bounds(p)
+                return list(lo) + [None] * k + [0.0] * k, list(hi) + [None] * (2 * k)
+
+            def path(t, x, u, p):  # noqa: F811
+                rows = list(base_path(t, x, u, p))
+                for j, i in enumerate(idx):
+                    c = x[i] - x[n + j]
+                    rows += [x[n + k + j] - c, x[n + k + j] + c]
+                return rows
+
+            path_lo = path_lo + [0.0] * (2 * k)
+            path_hi = path_hi + [None] * (2 * k)
+
+            def terminal(t0, xa, tf, xb, p):  # noqa: F811
+                return tf + sum(w * xb[n + k + j] / scale[i]
+                                for j, (i, w) in enumerate(zip(idx, wts, strict=True)))
+
+            scale = scale + [scale[i] for i in idx] + [scale[i] for i in idx]
+        n_all = len(scale)
+        self.n_states = n_all
         self.problem = OptimalControlProblem(
-            n_states=n, n_controls=2, dynamics=dynamics, history=history,
-            terminal_cost=lambda t0, xa, tf, xb, p: tf,
+            n_states=n_all, n_controls=2, dynamics=dynamics, history=history,
+            terminal_cost=terminal,
             # optional regularisation: rate_weight x the integral of the squared normalised
             # deflection rates (0: pure minimum time)
             running_cost=(lambda t, x, u, p: rate_weight * ((u[0] / b.rate_N_max) ** 2
                                                             + (u[1] / b.rate_F_max) ** 2))
             if rate_weight else None,
             t0=0.0, tf=(1e-3, b.tf_max),
-            initial_state=lambda p: [p[f"x0_{i}"] for i in range(n)],
-            final_state=lambda p: [None, p["y_target"], cfg.final_speed, 0.0, 0.0, 0.0,
-                                   p["delta_N_trim"], p["delta_F_trim"]],
+            initial_state=lambda p: [p[f"x0_{i}"] for i in range(n)] + [None] * (n_all - n),
+            final_state=final_state,
             state_bounds=state_bounds,
             control_bounds=lambda p: ([-p["rate_N_max"], -p["rate_F_max"]],
                                       [p["rate_N_max"], p["rate_F_max"]]),
-            # |alpha| <= alpha_max, relaxed near "now" by the measured excess (decaying with
-            # ALPHA_RELAX_S): a plant flying just outside the bound must not make the problem
-            # infeasible at its first node
-            path_constraints=lambda t, x, u, p: [
-                (x[4] - x[3]) * b.alpha_max
-                / (b.alpha_max + p["alpha_excess"] * ca.exp(-t / ALPHA_RELAX_S))],
-            path_bounds=([-b.alpha_max], [b.alpha_max]),
+            path_constraints=path, path_bounds=(path_lo, path_hi),
             state_scale=scale, control_scale=[b.rate_N_max, b.rate_F_max],
             parameters=defaults)
         self.defaults = defaults
@@ -166,12 +228,49 @@ class RecedingHorizon:
         self.max_cpu_s = max_cpu_s
         tic = time.perf_counter()
         self.mesh = Mesh(breaks=tuple(breaks), nodes=nodes)
-        self.solver = Solver(self.problem, self.mesh, guess=sol, options=options,
+        self.solver = Solver(self.problem, self.mesh, guess=self.augment(sol),
+                             options=options,
                              parameters=self.defaults, bound_points=int(bound_points),
                              bound_controls=bool(bound_controls), jit=jit)
         self.build_time = time.perf_counter() - tic
         self.nodes = int(sum(self.mesh.nodes))
         self.max_degree = int(max(np.atleast_1d(self.mesh.nodes)))
+
+    def augment(self, guess, params: dict | None = None):
+        """``guess`` (a Solution or a guess dict of the 8 vehicle states) with the elastic
+        states added (e_i = x_i shifted to end on its target, a_i = |its end violation|); the
+        guess itself without elastic end conditions or when it has them already."""
+        if not self.elastic:
+            return guess
+        if isinstance(guess, dict):
+            tt, xs = np.asarray(guess["t"], dtype=float), np.asarray(guess["x"], dtype=float)
+            us, tf = np.asarray(guess["u"], dtype=float), float(guess["tf"])
+        else:
+            if np.asarray(guess.state(0.0)).size == self.n_states:
+                return guess
+            tf = float(guess.tf)
+            tt = np.linspace(0.0, tf, 8 * int(np.sum(self.mesh.nodes)) + 1)
+            xs = np.asarray(guess.state(tt), dtype=float).reshape(tt.size, -1)
+            us = np.asarray(guess.control(tt), dtype=float).reshape(tt.size, -1)
+        xs = xs[:, :8]
+        fs = self._base_final(self.defaults if params is None else params)
+        xend = xs[-1]
+        es, as_ = [], []
+        for i in self.elastic:
+            c = float(xend[i]) - float(fs[i])
+            es.append(xs[:, i] - c)
+            as_.append(np.full(tt.size, abs(c)))
+        return {"t": tt, "x": np.column_stack([xs, *es, *as_]), "u": us, "tf": tf}
+
+    def end_violation(self, sol) -> dict:
+        """The elastic end conditions' violations x_i(tf) - target_i and slacks a_i of a
+        solution (empty without elastic end conditions)."""
+        if not self.elastic:
+            return {}
+        xf = np.asarray(sol.final_state, dtype=float).reshape(-1)
+        k = len(self.elastic)
+        return {i: {"violation": float(xf[i] - xf[8 + j]), "slack": float(xf[8 + k + j])}
+                for j, i in enumerate(self.elastic)}
 
     def _solve_until(self, pk: dict, guess, cpu_end: float | None):
         """One solve at ``pk`` from ``guess``; with ``cpu_end`` (the process time by which it

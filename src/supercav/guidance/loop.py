@@ -332,7 +332,7 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
         elif plan is None:
             guess = nominal.solution
         tic, cpu0 = time.perf_counter(), time.process_time()
-        forced = steps and any(a <= t < a + d for a, d in g.fail_windows)
+        forced = steps and any(a - 1e-9 <= t < a + d - 1e-9 for a, d in g.fail_windows)
         try:
             if forced:  # fault injection (tests, docs): this step has no new plan
                 raise _ForcedFailure("forced failure (fail_windows)")

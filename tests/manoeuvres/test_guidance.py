@@ -24,6 +24,11 @@ from supercav.manoeuvres.guidance import (
 from supercav.vehicle import DEFAULT, trim
 
 _DEG = math.pi / 180.0
+#: the loop as it was before issue 21 (no actuator saturation, bounds at the nodes only, the held
+#: plan flown open loop, time judged against the nominal optimum): the slow tests below measure
+#: that loop; the new defaults are tested in tests/guidance/
+LEGACY = {"actuator_saturate": False, "bound_points": 0, "bound_controls": False,
+          "fallback": "hold", "time_reference": "nominal"}
 
 
 # ---------------------------------------------------------------------------- configuration
@@ -147,7 +152,7 @@ def test_failed_solves_hold_the_plan(nominal20, cap):
     plan, checked against an independent simulation; no exception. (Without model error the
     pre-launch plan, made from the measured 0.3 m offset, is good enough to reach the end.)"""
     dive, nom = nominal20
-    g = GuidanceConfig(**{cap: 1e-6}, offset_depth_m=0.3)
+    g = GuidanceConfig(**{cap: 1e-6}, offset_depth_m=0.3, **LEGACY)
     rec: list = []
     r = run_guidance(dive, g, nominal=nom, record=rec)
     assert r.status in ("reached", "missed")
@@ -173,7 +178,7 @@ def test_offset_start_reaches_the_end_state(nominal20):
     """No model error, the plant starts 0.3 m deep: the loop reaches the end conditions; the
     open-loop plan misses by the offset."""
     dive, nom = nominal20
-    r = run_guidance(dive, GuidanceConfig(offset_depth_m=0.3), nominal=nom)
+    r = run_guidance(dive, GuidanceConfig(offset_depth_m=0.3, **LEGACY), nominal=nom)
     s = r.summary()
     assert s["open_loop"]["depth_error_m"] == pytest.approx(-0.3, abs=0.02)
     assert abs(s["depth_error_m"]) < 0.1
@@ -202,7 +207,7 @@ def test_mismatch_case_reaches_the_end_state_near_the_plants_own_optimum(nominal
     its own minimum time (solved with its true parameters) is more than 3 % over the nominal;
     the loop's time is within 3 % of that plant optimum."""
     dive, nom = nominal20
-    g = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3)
+    g = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3, **LEGACY)
     s = run_guidance(dive, g, nominal=nom).summary()
     assert abs(s["open_loop"]["depth_error_m"]) > 1.0
     assert abs(s["depth_error_m"]) < 0.1
@@ -227,7 +232,7 @@ def test_disturbance_and_noise_case(nominal20, seed):
     asserted: the noisy runs take 1.18-1.23 x the plant's own optimum (docs/guidance.md,
     "Results")."""
     dive, nom = nominal20
-    g = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3,
+    g = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3, **LEGACY,
                        disturbances=(ForcePulse(1.5, 0.2, 200.0),), noise_depth_m=0.001,
                        noise_speed_mps=0.01, noise_angle_deg=0.01, noise_rate_degps=0.05,
                        seed=seed)
@@ -267,7 +272,7 @@ def test_staged_retry_flies_plans_from_the_measured_state(nominal20):
     with one BLAS thread this case ends 0.11 mm / -0.041 deg off, with two 0.26 m off
     (docs/guidance.md: the staged retry is an option, not the default)."""
     dive, nom = nominal20
-    g = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3, retry="staged",
+    g = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3, retry="staged", **LEGACY,
                        disturbances=(ForcePulse(1.5, 0.2, 200.0),))
     rec: list = []
     r = run_guidance(dive, g, nominal=nom, record=rec)

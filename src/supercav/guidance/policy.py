@@ -38,6 +38,8 @@ _DEG = math.pi / 180.0
 #: deviation scales of the LQR's state weight (y, V, Theta, theta, omega, delta_N, delta_F)
 Q_SCALE = np.array([0.01, 0.1, 0.05 * _DEG, 0.05 * _DEG, 0.5 * _DEG, 0.1 * _DEG, 0.1 * _DEG])
 TERMINAL_WEIGHT = 10.0
+#: the control weight R = diag(1 / (R_SCALE x rate bound)^2)
+R_SCALE = 1.0
 
 
 class Linearisation:
@@ -117,7 +119,7 @@ class PlanFeedback:
             Phis.append(Phi)
             Gams.append(Gam)
         Q = np.diag(1.0 / Q_SCALE ** 2)
-        R = np.diag(1.0 / np.array([bounds.rate_N_max, bounds.rate_F_max]) ** 2)
+        R = np.diag(1.0 / (R_SCALE * np.array([bounds.rate_N_max, bounds.rate_F_max])) ** 2)
         self.K = tvlqr_gains(Phis, Gams, Q, R, TERMINAL_WEIGHT * Q)
 
     def gain(self, t: float) -> np.ndarray:

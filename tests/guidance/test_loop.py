@@ -26,11 +26,12 @@ def test_forced_failure_flies_the_previous_plan_with_feedback(nominal20):
     0.5 to 0.8 s is made to fail: those steps fly the previous plan with the LQR correction
     (recorded as fallback steps), the loop re-plans after, every flown deflection and rate is
     inside its bound. Over the failure the plant stays within 1 cm in depth of the plan it flies
-    (measured 8.1 mm) and within 0.3 deg in pitch (measured 0.254 deg: the issue's 0.1 deg is
-    NOT met; with the plan held open loop 6.9 mm / 0.239 deg, docs/guidance.md)."""
+    (measured 2.48 mm) and within 0.3 deg in pitch (measured 0.241 deg: the issue's 0.1 deg is
+    NOT met, and the plan held open loop stays closer, 0.89 mm / 0.131 deg: docs/guidance.md
+    "When a step has no plan")."""
     dive, nom = nominal20
     g = GuidanceConfig(mass=0.05, sigma=0.1, offset_depth_m=0.3, fail_windows=((0.5, 0.3),),
-                       stop_at_s=0.85)
+                       stop_at_s=0.85, fallback="lqr")
     rec: list = []
     r = run_guidance(dive, g, nominal=nom, record=rec)
     forced = [s for s in r.steps if 0.5 - 1e-9 <= s.t < 0.8 - 1e-9]

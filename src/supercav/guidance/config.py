@@ -95,8 +95,12 @@ class GuidanceConfig:
     # none)
     actuator_saturate: bool = True
     # what a step without a new plan flies: "lqr" (the previous plan with the time-varying LQR
-    # of its linearisation, guidance.policy) or "hold" (the previous plan open loop, as before)
-    fallback: str = "lqr"
+    # of its linearisation, guidance.policy) or "hold" (the previous plan open loop, as before).
+    # "hold" is the default: on a forced 0.3 s failure the LQR held the plant 2.8x farther from
+    # the plan than the held plan, and its distance shrank to the held plan's as its gains went
+    # to zero (docs/guidance.md "Never open loop": the quasi-steady linearisation is not the
+    # delayed plant)
+    fallback: str = "hold"
     # s, the fallback's feedback period: below the control period an inner loop re-measures
     # and corrects this often (measured on a forced 0.3 s failure, docs/guidance.md: 10 ms did
     # not hold the plant closer to the plan than 50 ms; the default is the control period)

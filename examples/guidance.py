@@ -19,8 +19,8 @@ from dataclasses import replace
 from pathlib import Path
 
 from supercav import plots
+from supercav.guidance import ForcePulse, GuidanceConfig, run_guidance
 from supercav.manoeuvres.dive import DiveBounds, DiveConfig, DivePlanner
-from supercav.manoeuvres.guidance import ForcePulse, GuidanceConfig, run_guidance
 
 _DEG = math.pi / 180.0
 KEYS = ("status", "final_time_s", "time_ratio", "depth_error_m", "pitch_error_deg",

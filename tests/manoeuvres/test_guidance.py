@@ -28,7 +28,7 @@ _DEG = math.pi / 180.0
 #: plan flown open loop, time judged against the nominal optimum): the slow tests below measure
 #: that loop; the new defaults are tested in tests/guidance/
 LEGACY = {"actuator_saturate": False, "bound_points": 0, "bound_controls": False,
-          "fallback": "hold", "time_reference": "nominal"}
+          "fallback": "hold", "time_reference": "nominal", "deflection_margin": 0.0}
 
 
 # ---------------------------------------------------------------------------- configuration

@@ -73,6 +73,11 @@ class GuidanceConfig:
     # bounds everywhere, not only at the nodes
     bound_points: int = 3
     bound_controls: bool = True
+    # the planner's deflection bounds are held this much (relative) inside the vehicle's, where
+    # the actuators saturate: the plan's deflections may exceed its bounds between the bound
+    # points, and a plan that counts on more deflection than the fins fly teaches the model
+    # correction a false model error (docs/guidance.md "Actuators that are real")
+    deflection_margin: float = 0.03
     history_degree: int = 6  # Chebyshev degree of the parametric past over [-2L/V_min, 0]
     final_hold: float = 1.5  # the last plan is applied to its end when <= this x period remains
     mass: float = 0.0
@@ -234,6 +239,7 @@ class GuidanceConfig:
             raise ValueError(f"seed: must be an integer >= 0, got {self.seed!r}")
         _finite(self.actuator_delay_s, "actuator_delay_s", 0.0, 0.5)
         _finite(self.actuator_lag_s, "actuator_lag_s", 0.0, 0.5)
+        _finite(self.deflection_margin, "deflection_margin", 0.0, 0.5)
         _finite(self.actuator_quantum_deg, "actuator_quantum_deg", 0.0, 1.0)
         if self.stop_at_s is not None:
             _finite(self.stop_at_s, "stop_at_s", 0.0, 100.0, lo_open=True)

@@ -322,6 +322,11 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
         p = horizon.parameters(state8, horizon.fit_past(past),
                                *corr.coefficients("telescoped" if g.correction_shrink and
                                                   g.shrink_telescoped else g.correction_shrink))
+        if g.deflection_margin > 0:
+            # the planner's deflection bounds held back by the margin (the plan's deflections
+            # may exceed them between the bound points; the actuators saturate at the full
+            # bounds); the fins' measured positions moved inside them
+            _margin(p, state8, dive.bounds, g.deflection_margin)
         pred_state8 = None
         if pred_now is not None:
             pred_state8 = horizon.clip_state(np.concatenate([pred_now[:6], u_cmd]))
@@ -567,6 +572,18 @@ def plant_minimum_time(dive: DiveConfig, g: GuidanceConfig) -> float:
     except Exception:  # noqa: BLE001 - no oracle: the run cannot be judged on time
         return float("nan")
     return float(own.solution.tf) if own.success else float("nan")
+
+
+def _margin(p: dict, state8, bounds, margin: float) -> None:
+    """Hold the planner's deflection bounds ``margin`` (relative) inside the vehicle's (in the
+    parameter mapping ``p``) and move the initial deflections of ``state8`` and ``p`` inside."""
+    for i, key, full in ((6, "delta_N_max", bounds.delta_N_max),
+                         (7, "delta_F_max", bounds.delta_F_max)):
+        lim = full * (1.0 - margin)
+        p[key] = lim
+        v = min(max(float(state8[i]), -lim * (1 - 1e-6)), lim * (1 - 1e-6))
+        state8[i] = v
+        p[f"x0_{i}"] = v
 
 
 class _ForcedFailure(Exception):

@@ -68,16 +68,17 @@ class GuidanceConfig:
     nodes: int | tuple[int, ...] = (4, 4, 5, 6)
     breaks: tuple[float, ...] = (0.0, 0.05, 0.15, 0.4, 1.0)
     # state bounds (the deflections among them) also imposed at this many points inside each
-    # segment, and the rate bounds on the Bernstein coefficients of each segment's rate
-    # interpolant (the engine's bounds between the nodes): the plan's command respects its
-    # bounds everywhere, not only at the nodes
-    bound_points: int = 3
+    # segment (default 0: measured, 3 points made 60 of 73 steps fail on the acceptance case,
+    # docs/guidance.md), and the rate bounds on the Bernstein coefficients of each segment's
+    # rate interpolant (the engine's bounds between the nodes): the plan's rate commands
+    # respect their bounds everywhere, not only at the nodes
+    bound_points: int = 0
     bound_controls: bool = True
     # the planner's deflection bounds are held this much (relative) inside the vehicle's, where
     # the actuators saturate: the plan's deflections may exceed its bounds between the bound
     # points, and a plan that counts on more deflection than the fins fly teaches the model
     # correction a false model error (docs/guidance.md "Actuators that are real")
-    deflection_margin: float = 0.03
+    deflection_margin: float = 0.025
     history_degree: int = 6  # Chebyshev degree of the parametric past over [-2L/V_min, 0]
     final_hold: float = 1.5  # the last plan is applied to its end when <= this x period remains
     mass: float = 0.0

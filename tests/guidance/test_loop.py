@@ -26,9 +26,9 @@ def test_forced_failure_flies_the_previous_plan_with_feedback(nominal20):
     0.5 to 0.8 s is made to fail: those steps fly the previous plan with the LQR correction
     (recorded as fallback steps), the loop re-plans after, every flown deflection and rate is
     inside its bound. Over the failure the plant stays within 1 cm in depth of the plan it flies
-    (measured 2.48 mm) and within 0.3 deg in pitch (measured 0.241 deg: the issue's 0.1 deg is
-    NOT met, and the plan held open loop stays closer, 0.89 mm / 0.131 deg: docs/guidance.md
-    "When a step has no plan")."""
+    (measured 2.34 mm) and within 0.3 deg in pitch (measured 0.257 deg: the issue's 0.1 deg is
+    NOT met, and the plan held open loop stays closer, 0.79 mm / 0.122 deg: docs/guidance.md
+    "Never open loop")."""
     dive, nom = nominal20
     g = GuidanceConfig(mass=0.05, sigma=0.1, offset_depth_m=0.3, fail_windows=((0.5, 0.3),),
                        stop_at_s=0.85, fallback="lqr")

@@ -110,7 +110,8 @@ def test_files_are_written(success):
     saved = json.loads((out / "result.json").read_text())
     assert saved["status"] == "optimal" and saved["failed"] is False
     assert saved["final_time_s"] == json.loads(stdout)["final_time_s"]
-    assert sorted(saved["files"]) == sorted([*PNGS, "trajectory.csv", "result.json"])
+    assert sorted(saved["files"]) == sorted([*PNGS, "trajectory.csv", "report.html",
+                                             "result.json"])
     # Bounds in degrees, labelled: the DiveBounds defaults (radians) converted here.
     b, ref = saved["config"]["bounds"], DiveBounds()
     assert b["delta_N_max_deg"] == pytest.approx(math.degrees(ref.delta_N_max), rel=1e-12)

@@ -129,3 +129,36 @@ def test_a_full_disk_is_one_line_and_keeps_the_old_output(tmp_path, command):
     else:
         assert verify_set(out) and read_set(out)["run_id"] == run_id
     assert not [p for p in tmp_path.iterdir() if ".tmp" in p.name], list(tmp_path.iterdir())
+
+
+def test_a_campaign_from_the_command_line_resumes_and_guards_its_folder(tmp_path):
+    """`supercav guide SPEC.toml --monte-carlo N` (the smoke spec: 0.15 s flights): rows,
+    summary, figures and report.html; a resume flies nothing again; a user's file stops it."""
+    import json
+
+    from supercav.guidance.campaign import read_campaign
+
+    spec = Path(__file__).resolve().parents[1] / "examples" / "guidance" / "smoke_campaign.toml"
+    out = tmp_path / "c"
+    argv = ["guide", str(spec), "--monte-carlo", "2", "--workers", "0", "--out", str(out),
+            "--json"]
+    proc = _start(argv)
+    stdout, err = proc.communicate(timeout=600)
+    assert proc.returncode == 1, err  # the smoke flights stop at 0.15 s: "missed" by design
+    summary = json.loads(stdout)
+    assert summary["runs"] == 2 and summary["counts"]["missed"] == 2
+    for name in ("summary.json", "campaign.json", "run.json", "report.html", "end_errors.png"):
+        assert (out / name).is_file(), name
+    rows = read_campaign(out).to_pylist()
+    proc = _start([*argv, "--resume"])
+    proc.communicate(timeout=600)
+    again = read_campaign(out).to_pylist()
+
+    def key(r):
+        return r["case_id"], r["status"], r["depth_error_m"], r["plant_time_s"]
+
+    assert sorted(map(key, again)) == sorted(map(key, rows))  # nothing flown twice or lost
+    (out / "notes.md").write_text("mine")
+    proc = _start(argv)
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 2 and "notes.md" in err

@@ -509,6 +509,17 @@ def test_cli_guide_writes_result(tmp_path, capsys):
         assert key in rec
     assert set(rec["open_loop"]) >= {"depth_error_m", "pitch_error_deg"}
     assert set(rec["step_solve_s"]) == {"median", "p95", "max"}
-    for name in ("result.json", "trajectory.csv", "guidance.png", "solve_times.png"):
+    for name in ("result.json", "trajectory.csv", "guidance.png", "solve_times.png",
+                 "report.html"):
         assert (out / name).is_file()
-    assert json.loads((out / "result.json").read_text())["status"] == rec["status"]
+    saved = json.loads((out / "result.json").read_text())
+    assert saved["status"] == rec["status"]
+    # the record reproduces the run (issue 18): every input of the flight, the versions
+    g = saved["guidance_config"]
+    assert g["offset_depth_m"] == 0.3 and g["seed"] == 1 and g["mass"] == 0.0
+    assert {"disturbances", "noise_depth_m", "period", "cavity"} <= set(g)
+    assert saved["provenance"]["argv"][1:4] == ["guide", "--offset", "depth=0.3"]
+    assert "casadi" in saved["provenance"]["versions"]
+    from supercav.export import verify_set
+
+    assert verify_set(out)

@@ -24,8 +24,26 @@ NOISE_LIMITS = {"noise_depth_m": (1.0, "m"), "noise_speed_mps": (5.0, "m/s"),
                 "noise_angle_deg": (5.0, "deg"), "noise_rate_degps": (50.0, "deg/s")}
 
 
+CAMPAIGN_FILES = ("campaign.json", "summary.json", "run.json", "report.html", "end_errors.png",
+                  "time_ratio.png", "step_times.png")
+
+
 def setup(p: argparse.ArgumentParser) -> None:
     from supercav.manoeuvres.config import MAX_DEPTH_M, MIN_DEPTH_M
+
+    p.add_argument("spec", nargs="?", metavar="SPEC.toml", default=None,
+                   help="a campaign spec ([dive], [guidance], [monte_carlo] distributions; "
+                        "examples/guidance/dive20_campaign.toml): runs a Monte Carlo campaign")
+    p.add_argument("--monte-carlo", metavar="N", default=None, type=integer(1, 100_000),
+                   help="run a Monte Carlo campaign of N flights (of SPEC.toml, or of the "
+                        "--depth dive with the issue's distributions), one Parquet row each")
+    p.add_argument("--workers", metavar="K", default=None, type=integer(0, 64),
+                   help="campaign: worker processes of a local Dask cluster (default 2; 0: "
+                        "in this process)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="campaign: address of an existing Dask scheduler (trusted completely)")
+    p.add_argument("--resume", action="store_true",
+                   help="campaign: keep the runs already in --out, fly only the missing ones")
 
     p.add_argument("--depth", metavar="M", default=20.0,
                    type=number(MIN_DEPTH_M, MAX_DEPTH_M, "m"),
@@ -132,6 +150,13 @@ def run(args: argparse.Namespace) -> int:
     from supercav.manoeuvres.checks import check_dive_physics
     from supercav.manoeuvres.dive import DiveConfig
 
+    if args.spec is not None or args.monte_carlo is not None:
+        return run_campaign(args)
+    for name in ("workers", "scheduler"):
+        if getattr(args, name) is not None:
+            raise CliError(f"--{name} belongs to a campaign (--monte-carlo N)")
+    if args.resume:
+        raise CliError("--resume belongs to a campaign (--monte-carlo N)")
     inputs: dict[str, bytes] = {}
     g = guidance_config(args, inputs)
     dive = DiveConfig(depth=args.depth, mesh="paper")  # the horizon is built on the paper dive
@@ -210,3 +235,103 @@ def _config_record(g) -> dict[str, Any]:
             v = None
         rec[f.name] = v
     return rec
+
+
+# ----------------------------------------------------------------------------- the campaign
+def run_campaign(args: argparse.Namespace) -> int:
+    """``supercav guide [SPEC.toml] --monte-carlo N``: a Monte Carlo campaign on the sweep
+    engine (supercav.guidance.campaign: Dask, one atomic Parquet part per run, resume without
+    loss or duplicates, summary.json with the Clopper-Pearson bound, figures, report.html)."""
+    from supercav.guidance import campaign as cp
+
+    from .sweep import probe_scheduler
+
+    if args.scheduler is not None and args.workers is not None:
+        raise CliError("--workers starts a local cluster; it cannot be used with --scheduler")
+    for name in ("mismatch", "offset", "period", "nodes", "cavity", "config"):
+        if getattr(args, name) is not None:
+            raise CliError(f"--{name} does not apply to a campaign: its [guidance] and "
+                           "[monte_carlo] tables set the flights")
+    inputs: dict[str, bytes] = {}
+    try:
+        if args.spec is not None:
+            table, inputs["spec"] = read_toml(args.spec, "SPEC.toml")
+            spec = cp.campaign_spec_from_dict(table)
+        else:
+            spec = cp.dive_campaign(depth=args.depth, runs=args.monte_carlo or 300,
+                                    seed=1 if args.seed is None else args.seed)
+    except ValueError as exc:
+        raise CliError(f"{args.spec or '--depth'}: {exc}") from None
+    if args.scheduler is not None:
+        probe_scheduler(args.scheduler)
+    out, lock = _claim_campaign(args.out if args.out != "out/guide" else "out/campaign",
+                                args.force)
+    runs = args.monte_carlo or spec.runs
+    with lock:
+        if args.check:
+            print(f"{PROG}: inputs OK (campaign of {runs} flights, --out {out})")
+            return 0
+        limit = (GUIDE_MAX_WALL_S * runs, "supercav.cli.guide.GUIDE_MAX_WALL_S x runs")
+        return supervised(lambda: _campaign_work(args, spec, runs, out, inputs),
+                          limits={"flying": limit}, grace=15.0)
+
+
+def _claim_campaign(text: str, force: bool):
+    """A campaign folder holds results/, its JSON files and figures; anything else is a user's
+    file (exit 2 unless --force); one campaign writes there at a time (the lock)."""
+    from pathlib import Path
+
+    from supercav.export import OutputLock
+
+    out = Path(text)
+    try:
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"--out must be a directory, {text!r} is a file")
+        if out.is_dir() and not force:
+            foreign = [p.name for p in out.iterdir()
+                       if p.name not in CAMPAIGN_FILES and p.name != "results"
+                       and not (p.name.startswith(".") and p.name.endswith(".tmp"))]
+            if foreign:
+                raise ValueError(f"--out {text!r} holds {sorted(foreign)[0]!r}, which is not "
+                                 "part of a campaign's output: choose another --out, or pass "
+                                 "--force")
+        return out, OutputLock(out)
+    except OSError as exc:
+        raise CliError(f"--out {text!r}: {exc.strerror or exc}") from None
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+
+
+def _campaign_work(args, spec, runs: int, out, inputs) -> int:
+    set_phase("flying")
+    from supercav import report_html
+    from supercav.guidance import campaign as cp
+    from supercav.io import write_json_atomic
+
+    from .common import provenance
+
+    res = cp.run_campaign(spec, runs=runs, seed=args.seed, out=out, resume=args.resume,
+                          workers=2 if args.workers is None else args.workers,
+                          scheduler=args.scheduler, progress=not output.progress_quiet(args))
+    set_phase("writing")
+    rows = res.pop("rows")
+    write_json_atomic(out / "run.json", json_safe({
+        "provenance": provenance(RUN.get("argv", []), inputs)}))
+    pngs = {p.name: p.read_bytes() for p in out.glob("*.png")}
+    config = inputs["spec"].decode("utf-8") if "spec" in inputs else None
+    report_html.write_report(out / "report.html", report_html.campaign_report(
+        res, pngs, rows=rows, config=config))
+    set_phase("done")
+    counts = res.get("counts", {})
+    if args.json:
+        print(json.dumps(json_safe(res)))
+    else:
+        print(f"Campaign of {res.get('runs')} flights: "
+              + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())))
+        rate = res.get("success_rate")
+        if rate is not None:
+            print(f"  success rate           {rate:.3f} (95 % Clopper-Pearson "
+                  f"{res.get('success_rate_ci95')})")
+        print(f"  files  {out}/: results/, summary.json, campaign.json, run.json, "
+              f"{', '.join(sorted(pngs))}, report.html")
+    return 0 if counts.get("reached", 0) == res.get("runs") else 1

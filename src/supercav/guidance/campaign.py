@@ -256,8 +256,8 @@ def _nominal(spec: CampaignSpec):
 
     key = (spec.depth, spec.speed)
     if key not in _NOMINAL:
-        dive = DiveConfig(depth=spec.depth) if spec.speed is None else \
-            DiveConfig(depth=spec.depth, speed=spec.speed)
+        dive = DiveConfig(depth=spec.depth, mesh="paper") if spec.speed is None else \
+            DiveConfig(depth=spec.depth, speed=spec.speed, mesh="paper")
         _NOMINAL[key] = (dive, DivePlanner(dive).solve())
     return _NOMINAL[key]
 

@@ -210,7 +210,7 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
     reuse them between runs (their dive config must be ``dive``). ``plant_time``: the plant's
     own minimum time (:func:`plant_minimum_time`; computed when needed and not given). Never
     raises for a failed solve or simulation: the status says so."""
-    dive = DiveConfig(depth=20.0) if dive is None else dive
+    dive = DiveConfig(depth=20.0, mesh="paper") if dive is None else dive
     g = GuidanceConfig() if config is None else config
     tic = time.perf_counter()
     if nominal is None:

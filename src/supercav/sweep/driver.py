@@ -22,8 +22,10 @@ __all__ = ["run", "local_cluster"]
 def local_cluster(n_workers: int = 2, quiet: bool = False):
     """A LocalCluster of ``n_workers`` single-threaded worker processes, with the scheduler set
     to give up on a task after the first worker death (the sweep retries it once itself).
-    ``quiet``: the cluster logs nothing below CRITICAL and its worker processes ignore SIGINT
-    (a terminal's Ctrl-C reaches the driver, which closes the cluster; the CLI's choice)."""
+    Its HTTP endpoints take a free port (":0": the default 8787 warns when another cluster
+    holds it). ``quiet``: the cluster logs nothing below CRITICAL and its worker processes
+    ignore SIGINT (a terminal's Ctrl-C reaches the driver, which closes the cluster; the CLI's
+    choice)."""
     import logging
     import signal
 
@@ -35,7 +37,7 @@ def local_cluster(n_workers: int = 2, quiet: bool = False):
     try:  # processes spawned while SIGINT is ignored keep ignoring it
         with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
             return LocalCluster(n_workers=n_workers, processes=True, threads_per_worker=1,
-                                dashboard_address=None, **kw)
+                                dashboard_address=":0", **kw)
     finally:
         if old is not None:
             signal.signal(signal.SIGINT, old)

@@ -11,7 +11,7 @@ import math
 from collections.abc import Iterable
 from typing import Any
 
-__all__ = ["real", "integer", "boolean", "choice", "range_text", "angle_key_error"]
+__all__ = ["real", "integer", "boolean", "choice", "range_text", "angle_key_error", "toml_file"]
 
 
 def range_text(lo: float | None, hi: float | None, unit: str = "", *, lo_open: bool = False,
@@ -84,3 +84,22 @@ def angle_key_error(prefix: str, key: str, suffix: str = "_deg") -> ValueError:
         ("an angle", "degrees")
     return ValueError(f"{prefix}{key} is {kind}: give it in {unit} as {prefix}{key}{suffix} "
                       f"(the bare name would be radians and is refused)")
+
+
+def toml_file(path: Any, what: str, data: bytes | None = None) -> dict:
+    """The table of a TOML file (``data``: its bytes as already read), the one reader of every
+    settings file: ValueError ``cannot read <what> PATH: ...`` / ``<what> PATH is not UTF-8
+    text`` / ``<what> PATH is not valid TOML: ...``."""
+    import tomllib
+
+    try:
+        if data is None:
+            with open(path, "rb") as fh:
+                data = fh.read()
+        return tomllib.loads(data.decode("utf-8"))
+    except OSError as exc:
+        raise ValueError(f"cannot read {what} {path}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{what} {path} is not UTF-8 text (a TOML file)") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{what} {path} is not valid TOML: {exc}") from None

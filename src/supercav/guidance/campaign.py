@@ -37,10 +37,8 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 import sys
 import time
-import tomllib
 import uuid
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -48,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import _validate as V
 from .config import (
     MISMATCH_KEYS,
     OFFSET_KEYS,
@@ -196,13 +195,7 @@ def campaign_spec_from_dict(data: dict) -> CampaignSpec:
 
 def load_campaign(path) -> CampaignSpec:
     """Read a campaign TOML (module docstring)."""
-    try:
-        with open(Path(path), "rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as exc:
-        raise ValueError(f"spec: cannot read {path}: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"spec: {path} is not valid TOML: {exc}") from None
+    data = V.toml_file(path, "campaign spec")
     return campaign_spec_from_dict(data)
 
 
@@ -362,19 +355,11 @@ def _schema():
 def _write_part(results: Path, row: dict) -> Path:
     """One row as its own Parquet part, atomically (temporary file, fsync, rename)."""
     import pyarrow as pa
-    import pyarrow.parquet as pq
 
-    name = f"part-{row['index']:06d}-{time.time_ns():020d}-{uuid.uuid4().hex[:8]}.parquet"
-    tmp = results / f".{name}.tmp"
-    try:
-        pq.write_table(pa.Table.from_pylist([row], schema=_schema()), tmp)
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, results / name)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return results / name
+    from ..sweep.files import _write_part as write_part
+
+    return write_part(results, pa.Table.from_pylist([row], schema=_schema()),
+                      tag=f"{row['index']:06d}-")
 
 
 def read_campaign(out) -> Any:

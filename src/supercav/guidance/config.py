@@ -5,11 +5,10 @@ field and its range)."""
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, fields, replace
-from pathlib import Path
 from typing import Any
 
+from .. import _validate as V
 from ..manoeuvres.dive import DiveConfig
 
 _DEG = math.pi / 180.0
@@ -391,13 +390,7 @@ def guidance_config_from_dict(data: dict, base: GuidanceConfig | None = None) ->
 
 def load_guidance_config(path, base: GuidanceConfig | None = None) -> GuidanceConfig:
     """Read a TOML guidance configuration (see :func:`guidance_config_from_dict`)."""
-    try:
-        with open(Path(path), "rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as exc:
-        raise ValueError(f"config: cannot read {path}: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"config: {path} is not valid TOML: {exc}") from None
+    data = V.toml_file(path, "guidance config file")
     return guidance_config_from_dict(data, base)
 
 

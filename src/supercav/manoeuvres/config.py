@@ -13,7 +13,6 @@ what solves is in ``docs/config.md``.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -429,15 +428,7 @@ def config_from_dict(data: dict, base: DiveConfig | None = None) -> DiveConfig:
 
 def load_config(path: str | Path, base: DiveConfig | None = None) -> DiveConfig:
     """Read a dive configuration TOML file (see ``config_from_dict``)."""
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as exc:
-        raise ValueError(f"cannot read config file {path}: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"config file {path} is not UTF-8 text (a TOML file)") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"config file {path} is not valid TOML: {exc}") from None
+    data = V.toml_file(path, "config file")
     return config_from_dict(data, base)
 
 

@@ -15,7 +15,6 @@ are given in degrees (``_deg`` keys), rates in deg/s
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -537,17 +536,7 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
 def load_spec(path: str | Path, data: bytes | None = None) -> ManoeuvreSpec:
     """Read a manoeuvre spec TOML file (see :func:`spec_from_dict`); ``data``: its bytes as
     already read (the CLI reads a file once, records that text and plans what it read)."""
-    try:
-        if data is None:
-            with open(path, "rb") as fh:
-                data = fh.read()
-        data = tomllib.loads(data.decode("utf-8"))
-    except OSError as exc:
-        raise ValueError(f"cannot read spec file {path}: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"spec file {path} is not UTF-8 text (a TOML file)") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"spec file {path} is not valid TOML: {exc}") from None
+    data = V.toml_file(path, "spec file", data)
     return spec_from_dict(data, name=Path(path).stem)
 
 

@@ -81,8 +81,10 @@ def _dedupe(table: pa.Table) -> pa.Table:
     return table.sort_by("index")
 
 
-def _write_part(results: Path, table: pa.Table) -> Path:
-    name = f"part-{time.time_ns():020d}-{uuid.uuid4().hex[:8]}.parquet"
+def _write_part(results: Path, table: pa.Table, tag: str = "") -> Path:
+    """``table`` as one new Parquet part under ``results``, written atomically (temporary file,
+    fsync, rename): ``part-<tag><ns>-<random>.parquet`` (the sweep and the campaign)."""
+    name = f"part-{tag}{time.time_ns():020d}-{uuid.uuid4().hex[:8]}.parquet"
     tmp = results / f".{name}.tmp"
     try:
         pq.write_table(table, tmp)

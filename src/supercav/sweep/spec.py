@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .. import _validate as V
 from .keys import DiveKeys, SpecKeys, _flatten, _kind, flatten_any
 
 __all__ = ["Case", "SweepSpec", "spec_from_dict", "load_spec"]
@@ -258,12 +259,6 @@ def spec_from_dict(data: dict, root: str | Path = "") -> SweepSpec:
 
 def load_spec(path: str | Path) -> SweepSpec:
     """Read and validate a sweep TOML file (see docs/sweep.md)."""
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as exc:
-        raise ValueError(f"cannot read sweep file {path}: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"sweep file {path} is not valid TOML: {exc}") from None
+    data = V.toml_file(path, "sweep file")
     return spec_from_dict(data, root=Path(path).parent)
 

@@ -67,7 +67,9 @@ def test_guide_interrupted_exits_with_the_signal_and_keeps_the_old_set(tmp_path,
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 128 + sig, err
-    lines = [ln for ln in err.strip().splitlines() if ln]
+    # a first run on a machine compiles the horizon's kernels and says so on its own line
+    lines = [ln for ln in err.strip().splitlines()
+             if ln and not ln.startswith("supercav: compiling")]
     assert len(lines) == 1 and "interrupted" in lines[0], err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err
     if moment == "flight":

@@ -4,10 +4,10 @@
 
 ``supercav dive`` (a :class:`~supercav.manoeuvres.config.DiveConfig`), ``supercav plan`` (a
 :class:`~supercav.manoeuvres.spec.ManoeuvreSpec`) and the sweep worker call :func:`run` (or its
-steps) and get one :class:`Outcome`; the command then writes ``outcome.files`` and
-``outcome.record`` with ``export.write_set`` (the atomic set writer) and prints
-``outcome.summary_lines()``. The earned status is ``report.assess`` (one rule: IPOPT's status,
-the forward replay's thresholds and every bound held between the nodes to 1 %).
+steps) and get one :class:`Outcome`; the command then writes ``set_files(outcome.result,
+record)`` (with report.html) and the record with ``export.write_set`` (the atomic set writer)
+and prints ``outcome.summary_lines()``. The earned status is ``report.assess`` (one rule:
+IPOPT's status, the forward replay's thresholds and every bound held between the nodes to 1 %).
 
 Nothing here parses arguments, prints or writes: the CLI owns those (docs/architecture.md).
 """

@@ -276,30 +276,17 @@ def run_campaign(args: argparse.Namespace) -> int:
                           limits={"flying": limit}, grace=15.0)
 
 
+def _foreign_in_campaign(out) -> list[str]:
+    """Entries of a campaign folder that a campaign did not write (sorted)."""
+    return sorted(p.name for p in out.iterdir()
+                  if p.name not in CAMPAIGN_FILES and p.name != "results"
+                  and not (p.name.startswith(".") and p.name.endswith(".tmp")))
+
+
 def _claim_campaign(text: str, force: bool):
     """A campaign folder holds results/, its JSON files and figures; anything else is a user's
     file (exit 2 unless --force); one campaign writes there at a time (the lock)."""
-    from pathlib import Path
-
-    from supercav.export import OutputLock
-
-    out = Path(text)
-    try:
-        if out.exists() and not out.is_dir():
-            raise ValueError(f"--out must be a directory, {text!r} is a file")
-        if out.is_dir() and not force:
-            foreign = [p.name for p in out.iterdir()
-                       if p.name not in CAMPAIGN_FILES and p.name != "results"
-                       and not (p.name.startswith(".") and p.name.endswith(".tmp"))]
-            if foreign:
-                raise ValueError(f"--out {text!r} holds {sorted(foreign)[0]!r}, which is not "
-                                 "part of a campaign's output: choose another --out, or pass "
-                                 "--force")
-        return out, OutputLock(out)
-    except OSError as exc:
-        raise CliError(f"--out {text!r}: {exc.strerror or exc}") from None
-    except ValueError as exc:
-        raise CliError(str(exc)) from None
+    return output.claim_folder(text, force, _foreign_in_campaign, "a campaign's output")
 
 
 def _campaign_work(args, spec, runs: int, out, inputs) -> int:

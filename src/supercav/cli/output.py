@@ -48,6 +48,35 @@ def claim(text: str, force: bool, siblings: Iterable[str] = STATUS_SUFFIXES):
     return out, lock
 
 
+def claim_folder(text: str, force: bool, foreign: Callable[[Path], list[str]], what: str):
+    """Before any work, for a folder a command fills piece by piece (a sweep's or a campaign's
+    Parquet parts, not one set): it names a directory that is writable, holds nothing that
+    ``foreign(folder)`` names as not written by ``what`` (exit 2 unless ``force``), and no other
+    run writes there now. Returns (path, lock)."""
+    import os
+
+    from supercav.export import OutputLock
+
+    try:
+        out = out_path(text)
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"--out must be a directory, {text!r} is a file")
+        if out.is_dir() and not force:
+            found = foreign(out)
+            if found:
+                raise ValueError(f"--out {text!r} holds {found[0]!r}, which is not part of "
+                                 f"{what}: choose another --out, or pass --force")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        if not os.access(out.parent, os.W_OK | os.X_OK) or (
+                out.is_dir() and not os.access(out, os.W_OK | os.X_OK)):
+            raise ValueError(f"--out {text!r} is not writable")
+        return out, OutputLock(out)
+    except OSError as exc:
+        raise CliError(f"--out {text!r}: {exc.strerror or exc}") from None
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+
+
 def write(dest: Path, files: Mapping[str, Callable[[Path], Any]], record: dict[str, Any],
           force: bool) -> dict[str, Any]:
     """Write the set (phase 'writing'); a full or read-only disk is one line, exit 1."""
@@ -74,13 +103,6 @@ def progress_quiet(args: argparse.Namespace) -> bool:
         return not sys.stderr.isatty()
     except (AttributeError, ValueError):
         return True
-
-
-def figure_writer(make: Callable[[], Any], dpi: int = 120) -> Callable[[Path], None]:
-    """A set file writer that draws a figure and saves it as PNG (the usual file mode)."""
-    def write_png(path: Path) -> None:
-        make().savefig(path, format="png", dpi=dpi)
-    return write_png
 
 
 def with_provenance(record: dict[str, Any], argv: list[str], inputs: dict[str, bytes],

@@ -53,9 +53,7 @@ class Interrupted(BaseException):
 def set_phase(phase: str) -> None:
     """Name what the command is doing now (the interrupt line and the time limits use it)."""
     check_signal()
-    RUN["phase"] = phase
-    if RUN["shared"] is not None:
-        RUN["shared"].value = PHASES.index(phase)
+    set_phase_quiet(phase)
 
 
 def _on_signal(signum: int, frame: Any) -> None:
@@ -90,6 +88,7 @@ class Deferred:
 
 
 def set_phase_quiet(phase: str) -> None:
+    """The phase, without first acting on a pending signal (inside the final rename)."""
     RUN["phase"] = phase
     if RUN["shared"] is not None:
         RUN["shared"].value = PHASES.index(phase)
@@ -247,10 +246,6 @@ def _child(work, conn, shared) -> None:
         pass
 
 
-def _phase_limit(limits: dict[str, tuple[float, str]] | None, phase: str):
-    return None if not limits else limits.get(phase)
-
-
 def supervised(work, limits: dict[str, tuple[float, str]] | None = None,
                grace: float = GRACE_S) -> int:
     """Run ``work`` in a forked child (see the module docstring); in-process where fork is not
@@ -294,7 +289,7 @@ def supervised(work, limits: dict[str, tuple[float, str]] | None = None,
                     proc.kill()  # stuck in C++: nothing written yet
                     break
                 continue
-            limit = _phase_limit(limits, PHASES[shared.value])
+            limit = (limits or {}).get(PHASES[shared.value])
             if limit is not None and time.monotonic() - phase_since > limit[0]:
                 over = (PHASES[shared.value], limit)
                 proc.kill()

@@ -10,7 +10,8 @@ import os
 import sys
 from pathlib import Path
 
-from .common import PROG, CliError, integer, json_safe, out_path, read_toml, warn
+from . import output
+from .common import PROG, CliError, integer, json_safe, read_toml, warn
 from .supervisor import RUN, set_phase, supervised
 
 HELP = "envelope sweep of dives on a Dask cluster (docs/sweep.md)"
@@ -72,27 +73,7 @@ def foreign_in_sweep_out(out: Path) -> list[str]:
 
 
 def claim(text: str, force: bool):
-    from supercav.export import OutputLock
-
-    try:
-        out = out_path(text)
-        if out.exists() and not out.is_dir():
-            raise ValueError(f"--out must be a directory, {text!r} is a file")
-        if out.is_dir() and not force:
-            foreign = foreign_in_sweep_out(out)
-            if foreign:
-                raise ValueError(f"--out {text!r} holds {foreign[0]!r}, which is not part of a "
-                                 "sweep's output: choose another --out, or pass --force")
-        out.parent.mkdir(parents=True, exist_ok=True)
-        if not os.access(out.parent, os.W_OK | os.X_OK) or (
-                out.is_dir() and not os.access(out, os.W_OK | os.X_OK)):
-            raise ValueError(f"--out {text!r} is not writable")
-        lock = OutputLock(out)
-    except OSError as exc:
-        raise CliError(f"--out {text!r}: {exc.strerror or exc}") from None
-    except ValueError as exc:
-        raise CliError(str(exc)) from None
-    return out, lock
+    return output.claim_folder(text, force, foreign_in_sweep_out, "a sweep's output")
 
 
 def load(path: str):

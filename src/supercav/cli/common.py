@@ -121,22 +121,23 @@ def read_toml(path: str | os.PathLike[str], what: str) -> tuple[dict, bytes]:
         raise CliError(f"{what}: {path} is not valid TOML: {exc}") from None
 
 
-def check_input_file(path: str | None, what: str) -> None:
-    """The size and kind check of :func:`read_input` for a file a library reader opens itself."""
-    if path is not None:
-        read_input(path, what)
+def load_vehicle(name_or_path: str | None, inputs: dict[str, bytes] | None = None) -> Any:
+    """A preset name (paper, dk2003) or a TOML file of overrides; None: the paper's vehicle. A
+    file is read once (size-checked); its bytes go to ``inputs["vehicle"]`` for the record."""
+    from pathlib import Path
 
-
-def load_vehicle(name_or_path: str | None) -> Any:
-    """A preset name (paper, dk2003) or a TOML file of overrides; None: the paper's vehicle."""
-    from supercav.vehicle.params import DEFAULT
+    from supercav.vehicle.params import DEFAULT, load_params
     from supercav.vehicle.presets import PRESETS, resolve_vehicle
 
     if name_or_path is None:
         return DEFAULT
-    if name_or_path not in PRESETS:
-        check_input_file(name_or_path, "--vehicle")
-    return resolve_vehicle(name_or_path)
+    path = Path(name_or_path)
+    if name_or_path in PRESETS or not (path.suffix.lower() == ".toml" or path.is_file()):
+        return resolve_vehicle(name_or_path)  # a preset, or its unknown-preset error
+    data = read_input(path, "--vehicle")
+    if inputs is not None:
+        inputs["vehicle"] = data
+    return load_params(path, data)
 
 
 def to_degrees(key: str, value: Any) -> tuple[str, Any]:

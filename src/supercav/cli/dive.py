@@ -10,7 +10,7 @@ import sys
 from typing import Any
 
 from . import output
-from .common import PROG, CliError, ascii_int, number, read_input, read_toml
+from .common import PROG, CliError, ascii_int, number, read_toml
 from .supervisor import RUN, set_phase, supervised
 from .trim import SPEED_MAX
 
@@ -129,9 +129,7 @@ def dive_config(args: argparse.Namespace, inputs: dict[str, bytes]) -> Any:
         from .common import load_vehicle
 
         try:
-            if args.vehicle.endswith(".toml"):
-                inputs["vehicle"] = read_input(args.vehicle, "--vehicle")
-            cfg = dataclasses.replace(cfg, params=load_vehicle(args.vehicle))
+            cfg = dataclasses.replace(cfg, params=load_vehicle(args.vehicle, inputs))
         except ValueError as exc:
             raise CliError(f"--vehicle: {exc}") from None
     for key in ("depth", "speed", "nodes", "samples", "formulation", "cavity", "mesh",

@@ -210,11 +210,14 @@ def params_from_dict(d: dict[str, Any]) -> VehicleParams:
     return VehicleParams(**kw)
 
 
-def load_params(path: str | Path) -> VehicleParams:
-    """Read a flat TOML file of parameter overrides (keys = VehicleParams field names)."""
+def load_params(path: str | Path, data: bytes | None = None) -> VehicleParams:
+    """Read a flat TOML file of parameter overrides (keys = VehicleParams field names);
+    ``data``: its bytes as already read (the CLI reads an input once and records it)."""
     try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
+        if data is None:
+            with open(path, "rb") as fh:
+                data = fh.read()
+        data = tomllib.loads(data.decode("utf-8"))
     except OSError as exc:
         raise ValueError(f"path: cannot read vehicle parameter file {path!s}: "
                          f"{exc.strerror}") from None

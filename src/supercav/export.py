@@ -145,10 +145,14 @@ class OutputLock:
     """An exclusive lock on an output folder for the life of one run: a second run that asks for
     the same folder gets ValueError naming the first one's pid. The lock is ``flock`` on
     ``.<name>-supercav.lock`` beside the folder, so it ends with the process however it ends;
-    the small lock file stays."""
+    the small lock file stays. A lock still held is waited for ``WAIT_S`` (the supervised child
+    of a run killed a moment ago dies with it, PR_SET_PDEATHSIG, but not in the same instant)."""
+
+    WAIT_S = 2.0
 
     def __init__(self, target: str | os.PathLike[str], option: str = "--out") -> None:
         import fcntl
+        import time
 
         target = Path(target)
         self.path = target.parent / f".{target.name}-supercav.lock"
@@ -158,16 +162,23 @@ class OutputLock:
         except OSError as exc:
             raise ValueError(f"{option} {str(target)!r} is not writable: cannot create "
                              f"{str(self.path)!r} ({exc.strerror or exc})") from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+
+        deadline = time.monotonic() + self.WAIT_S
+        while True:  # a run that was just killed releases the lock when its child is gone
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except OSError:
+                if time.monotonic() < deadline:
+                    time.sleep(0.05)
+                    continue
             try:
                 other = os.read(fd, 32).decode("ascii", "replace").strip() or "unknown"
             finally:
                 os.close(fd)
             raise ValueError(f"{option} {str(target)!r} is in use by another supercav run "
                              f"(pid {other}); wait for it to end or choose another "
-                             f"{option}") from None
+                             f"{option}")
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()}\n".encode())
         self._fd = fd

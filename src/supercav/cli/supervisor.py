@@ -98,7 +98,7 @@ def interrupted_line(signum: int, phase: str | None = None) -> str:
     name = signal.Signals(signum).name
     phase = RUN["phase"] if phase is None else phase
     if phase == "done":
-        return f"interrupted ({name}) after the output was written"
+        return f"interrupted ({name}) after the output set was written"
     tail = ("--out keeps its previous content" if phase == "writing"
             else "nothing written (--out keeps its previous content)")
     return f"interrupted ({name}) {_WHAT.get(phase, phase)}; {tail}"

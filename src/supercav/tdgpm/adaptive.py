@@ -665,7 +665,8 @@ def adaptive_solve(ocp: OptimalControlProblem, tolerance: float = 1e-6, initial_
                    grid_points: int = GRID_POINTS, parameters: dict | None = None,
                    scaling: dict | None = None, check_controls: bool = True,
                    bound_points: int = 0, bound_controls: bool = False, bound_path: bool = False,
-                   jit: bool | None = None, backend: str = "ipopt") -> AdaptiveResult:
+                   jit: bool | None = None, backend: str = "ipopt",
+                   bound_states=()) -> AdaptiveResult:
     """Solve ``ocp`` on an hp-adaptive mesh refined until every segment meets ``tolerance``.
 
     Parameters
@@ -690,6 +691,8 @@ def adaptive_solve(ocp: OptimalControlProblem, tolerance: float = 1e-6, initial_
     bound_points : passed to the default ``solve_fn`` (state bounds between the nodes).
     bound_controls, bound_path : passed to the default ``solve_fn`` (control bounds on the
         interpolant's Bernstein coefficients; path constraints at the bound points).
+    bound_states : passed to the default ``solve_fn`` (state indices bounded on their
+        polynomials' Bernstein coefficients).
     jit : passed to the default ``solve_fn`` (compiled kernels; None: SUPERCAV_JIT).
     backend : passed to the default ``solve_fn`` ("ipopt" or "fatrop", :class:`Solver`).
 
@@ -714,7 +717,7 @@ def adaptive_solve(ocp: OptimalControlProblem, tolerance: float = 1e-6, initial_
             return solve_fixed(ocp, mesh, guess=guess, options=options, parameters=parameters,
                                scaling=scaling, bound_points=bound_points,
                                bound_controls=bound_controls, bound_path=bound_path, jit=jit,
-                               backend=backend)
+                               backend=backend, bound_states=bound_states)
     ev = ProblemEvaluator(ocp, parameters)
     dl = []
     for d in (ev.constant_delays if delays is None else delays):

@@ -1,6 +1,7 @@
 """The kernels of the bounds between the nodes (``bound_points``, ``bound_controls``,
-``bound_path``; docs/tdgpm.md, "Bounds between the nodes"): the state polynomial at interior
-points, the Bernstein coefficients of the control interpolant, the path constraints at interior
+``bound_states``, ``bound_path``; docs/tdgpm.md, "Bounds between the nodes"): the state
+polynomial at interior points, the Bernstein coefficients of the control interpolant and of
+chosen states' polynomials, the path constraints at interior
 points (with the past read straight from the window's polynomials). A mixin of
 :class:`~supercav.tdgpm.transcription.Transcription` (it uses the transcription's symbols,
 windows and delayed-value polynomials)."""
@@ -14,7 +15,26 @@ from .grid import lin
 from .kernels import Block
 from .nodes import bernstein_from_nodes, legendre_basis
 
-__all__ = ["BetweenNodes"]
+__all__ = ["BetweenNodes", "check_bound_states"]
+
+
+def check_bound_states(bound_states, problem) -> tuple:
+    """``bound_states`` as a sorted tuple of distinct state indices of ``problem`` (an
+    OptimalControlProblem or a MultiPhaseProblem); ValueError naming the allowed range."""
+    n = (problem.phases[0] if hasattr(problem, "phases") else problem).n_states
+    if bound_states is None:
+        return ()
+    if isinstance(bound_states, (bool, str)) or not hasattr(bound_states, "__iter__"):
+        raise ValueError(f"bound_states must be a sequence of state indices in [0, {n - 1}], "
+                         f"got {bound_states!r}")
+    out = []
+    for i in bound_states:
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < n:
+            raise ValueError(f"bound_states must be state indices in [0, {n - 1}], got {i!r}")
+        out.append(int(i))
+    if len(set(out)) != len(out):
+        raise ValueError(f"bound_states must be distinct state indices, got {tuple(out)}")
+    return tuple(sorted(out))
 
 
 class BetweenNodes:
@@ -49,6 +69,22 @@ class BetweenNodes:
         d, p = ca.SX.sym("d", 0), ca.SX.sym("p", self.ocp.n_parameters)
         return ca.Function(f"k_ubound{N}", [ca.vec(Us), d, p],
                            [ca.vec(ca.mtimes(Us, ca.DM(bernstein_from_nodes(s.tau)).T))])
+
+    def _state_bound_kernel(self, N: int) -> ca.Function:
+        """v = vec(Xs_seg) (the ``bound_states`` rows x (N+1): start and LG nodes) -> the
+        interior Bernstein coefficients 1..N-1 of each chosen state's degree-N polynomial on
+        the segment ((N-1) per state, scaled). With the bounds of the segment's start and end
+        points (coefficients 0 and N: the polynomial's values at tau = -1 and +1, the end point
+        equal to it at every feasible point by the quadrature row) the polynomial lies in its
+        bounds EVERYWHERE in the segment (convex hull). The map is invertible, so the rows are
+        independent, and the LG-node bounds of those states are dropped (implied)."""
+        s = next(sg for sg in self.segs if sg.N == N)
+        ns = len(self.bound_states)
+        Xs = ca.SX.sym("Xs", ns, N + 1)
+        d, p = ca.SX.sym("d", 0), ca.SX.sym("p", self.ocp.n_parameters)
+        B = bernstein_from_nodes(np.concatenate([[-1.0], s.tau]))[1:N]  # (N-1, N+1)
+        return ca.Function(f"k_xbound{N}", [ca.vec(Xs), d, p],
+                           [ca.vec(ca.mtimes(Xs, ca.DM(B).T))])
 
     def _path_bound_kernel(self, N: int, k: int) -> ca.Function:
         """v = [T, vec(Xs_seg) (n x (N+1)), vec(Us_seg) (m x N)], d = [a coef, b coef] -> the

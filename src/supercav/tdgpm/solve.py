@@ -17,7 +17,8 @@ __all__ = ["solve", "Solver", "initial_guess"]
 def solve(ocp, mesh=20, guess=None, options: dict | None = None,
           scaling: dict | None = None, parameters: dict | None = None,
           tolerance: float | None = None, bound_points: int = 0, bound_controls: bool = False,
-          bound_path: bool = False, jit: bool | None = None, backend: str = "ipopt", **adaptive):
+          bound_path: bool = False, jit: bool | None = None, backend: str = "ipopt",
+          bound_states=(), **adaptive):
     """Solve ``ocp`` by the (time-delay) Gauss pseudospectral method with IPOPT (one call: builds
     a :class:`Solver` and solves once; ``timings["build"]`` is its build time).
 
@@ -41,6 +42,8 @@ def solve(ocp, mesh=20, guess=None, options: dict | None = None,
     bound_points : state bounds also at this many equally spaced points inside every segment.
     bound_controls : the control bounds on the Bernstein coefficients of the control
         interpolant of every segment (so they hold everywhere in it) instead of at the nodes.
+    bound_states : state indices whose bounds are held on the Bernstein coefficients of their
+        segment polynomials (so they hold everywhere in every segment; node bounds dropped).
     bound_path : the path constraints also at the ``bound_points`` interior points (an
         integer >= 1: at that many equally spaced points per segment).
     jit : compiled kernels (see :class:`Solver`; None: SUPERCAV_JIT, default off); with
@@ -56,7 +59,7 @@ def solve(ocp, mesh=20, guess=None, options: dict | None = None,
                              guess=guess, options=options, scaling=scaling,
                              parameters=parameters, bound_points=bound_points,
                              bound_controls=bound_controls, bound_path=bound_path, jit=jit,
-                             backend=backend, **adaptive)
+                             backend=backend, bound_states=bound_states, **adaptive)
         sol = res.solution
         status = sol.status if res.success or not sol.success else "Mesh_Tolerance_Not_Met"
         return replace(sol, success=bool(res.success), status=status,
@@ -67,4 +70,4 @@ def solve(ocp, mesh=20, guess=None, options: dict | None = None,
     return solve_fixed(ocp, mesh, guess=guess, options=options, scaling=scaling,
                        parameters=parameters, bound_points=bound_points,
                        bound_controls=bound_controls, bound_path=bound_path, jit=jit,
-                       backend=backend)
+                       backend=backend, bound_states=bound_states)

@@ -103,7 +103,9 @@ class Solver:
     e.g. fewer for path constraints that read the past); ``bound_controls`` bounds the
     Bernstein coefficients of each segment's control interpolant, so the control bounds hold
     everywhere in the segment (for a state driven by its rate, x' = u, this bounds the flown
-    rate between the nodes).
+    rate between the nodes); ``bound_states=(i, j, ...)`` bounds the Bernstein coefficients of
+    those states' segment polynomials (linear rows in the points), so their bounds hold
+    everywhere in every segment, exactly and conservatively (docs/tdgpm.md).
     ``jit``: compiled kernels (C, cached on disk; docs/tdgpm.md); None: the environment variable
     SUPERCAV_JIT (default off). ``backend``: "ipopt" (default) or "fatrop" (the stage layout of
     :mod:`supercav.tdgpm.stages` solved by CasADi's FATROP plugin, ``fatrop_options`` passed to
@@ -115,7 +117,8 @@ class Solver:
                  scaling: dict | None = None, margin: int = 1, parameters: dict | None = None,
                  bound_points: int = 0, bound_controls: bool = False,
                  bound_path: bool | int = False, jit: bool | None = None,
-                 backend: str = "ipopt", fatrop_options: dict | None = None):
+                 backend: str = "ipopt", fatrop_options: dict | None = None,
+                 bound_states=()):
         if not isinstance(problem, (OptimalControlProblem, MultiPhaseProblem)):
             raise ValueError("ocp must be an OptimalControlProblem or a MultiPhaseProblem")
         if backend not in BACKENDS:
@@ -139,7 +142,7 @@ class Solver:
         self.rebuilds = 0
         tic = time.perf_counter()
         self.transcription = tr = Transcription(problem, mesh, scaling, bound_points,
-                                                       bound_controls, bound_path)
+                                                bound_controls, bound_path, bound_states)
         self.jit = tr.jit = jit_enabled(jit)
         self.mesh = tr.mesh
         opts.setdefault("ipopt.mumps_pivot_order", 0 if tr.n_w <= _ORDERING_SWITCH else 5)
@@ -491,13 +494,13 @@ class Solver:
 def solve_fixed(ocp, mesh=20, guess=None, options: dict | None = None,
                 scaling: dict | None = None, parameters: dict | None = None,
                 bound_points: int = 0, bound_controls: bool = False, bound_path: bool = False,
-                jit: bool | None = None, backend: str = "ipopt"):
+                jit: bool | None = None, backend: str = "ipopt", bound_states=()):
     """One solve on a fixed mesh (a :class:`Solver` built and solved once; ``timings["build"]``
     includes its build time); :func:`supercav.tdgpm.solve` with a mesh that is not "auto"."""
     solver = Solver(ocp, mesh, guess=guess, options=options, scaling=scaling,
                     parameters=parameters, bound_points=bound_points,
                     bound_controls=bound_controls, bound_path=bound_path, jit=jit,
-                    backend=backend)
+                    backend=backend, bound_states=bound_states)
     sol = solver.solve(parameters=parameters, guess=guess)
     sol.timings["build"] = solver.build_time + sol.timings["build"]
     return sol

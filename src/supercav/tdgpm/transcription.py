@@ -27,7 +27,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from .between import BetweenNodes
+from .between import BetweenNodes, check_bound_states
 from .grid import TIME_GAP, Grid, Segment, lin
 from .guess import initial_guess
 from .kernels import Assembled, Block, assemble
@@ -57,7 +57,8 @@ class Transcription(Grid, TranscriptionValues, BetweenNodes):
     """
 
     def __init__(self, problem, mesh, scaling: dict | None = None, bound_points: int = 0,
-                 bound_controls: bool = False, bound_path: bool = False):
+                 bound_controls: bool = False, bound_path: bool = False,
+                 bound_states=()):
         if isinstance(bound_points, bool) or not isinstance(bound_points, int) or \
                 bound_points < 0:
             raise ValueError(f"bound_points must be an integer >= 0, got {bound_points!r}")
@@ -69,6 +70,7 @@ class Transcription(Grid, TranscriptionValues, BetweenNodes):
                              f"segment), got {bound_path!r}")
         self.bound_points = bound_points
         self.bound_controls = bound_controls
+        self.bound_states = check_bound_states(bound_states, problem)
         # the path constraints at path_points interior points per segment: True = the
         # bound_points, an integer = that many (fewer for costly path constraints)
         self.path_points = (bound_points if bound_path is True else
@@ -426,6 +428,24 @@ class Transcription(Grid, TranscriptionValues, BetweenNodes):
                 blocks.append(Block(f"ubound{N}",
                                     self._kernel(("ubound", N),
                                                  lambda N=N: self._control_bound_kernel(N)),
+                                    np.array(rows_idx), np.zeros((len(ks), 0))))
+        # state bounds on the state polynomial's interior Bernstein coefficients, grouped by N
+        self.state_bound_rows = {}
+        if self.bound_states:
+            ns = len(self.bound_states)
+            rx = np.array(self.bound_states, dtype=np.int64)
+            for N, ks in groups_n.items():
+                if N < 2:  # degree 1: the polynomial is between its end points' bounds
+                    continue
+                rows_idx = []
+                for k in ks:
+                    start, nodes, _end, _lgi = idx[k]
+                    rows_idx.append(self.ix[rx][:, [start, *nodes]].T.ravel())
+                    self.state_bound_rows[k] = row
+                    row += ns * (N - 1)
+                blocks.append(Block(f"xbound{N}",
+                                    self._kernel(("xbound", N),
+                                                 lambda N=N: self._state_bound_kernel(N)),
                                     np.array(rows_idx), np.zeros((len(ks), 0))))
         # past rows: nodes grouped by (phase, window shape, history branch)
         self.past_rows = np.full(M, -1, dtype=np.int64)

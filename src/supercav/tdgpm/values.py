@@ -99,6 +99,22 @@ class TranscriptionValues:
             lgi = idx[k][3]
             lbw[self.iu[:, lgi]] = -np.inf
             ubw[self.iu[:, lgi]] = np.inf
+        if self.bound_states:
+            rx = np.array(self.bound_states, dtype=np.int64)
+            ns = rx.size
+            idx = self.point_index()
+            for k, sg in enumerate(self.segs):
+                xb = np.array(bds[sg.phase].x, dtype=float).reshape(n, 2)[rx]
+                r = self.state_bound_rows.get(k)
+                if r is not None:  # coefficient-major: state rows inner
+                    K = sg.N - 1
+                    lbg[r:r + ns * K] = np.tile(xb[:, 0] / self.sx[rx], K)
+                    ubg[r:r + ns * K] = np.tile(xb[:, 1] / self.sx[rx], K)
+                # the LG-node values are convex combinations of the coefficients (and of the
+                # end points' values): implied, dropped to keep the active set regular
+                nodes = idx[k][1]
+                lbw[self.ix[np.ix_(rx, nodes)]] = -np.inf
+                ubw[self.ix[np.ix_(rx, nodes)]] = np.inf
         return lbw, ubw, lbg, ubg, bds
 
     # ---------------------------------------------------------------------------- numerics

@@ -18,6 +18,7 @@ from .nodes import (
     lg_nodes,
 )
 from .problem import Mesh, MultiPhaseProblem, OptimalControlProblem, ParameterValues
+from .rti import RealTimeIteration, RTIStats
 from .solution import PhasedSolution, Solution
 from .solve import solve
 from .solver import Solver
@@ -28,6 +29,8 @@ __all__ = [
     "Mesh",
     "solve",
     "Solver",
+    "RealTimeIteration",
+    "RTIStats",
     "adaptive_solve",
     "AdaptiveResult",
     "MeshRecord",

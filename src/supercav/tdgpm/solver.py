@@ -340,6 +340,23 @@ class Solver:
         did not converge or its KKT matrix is singular."""
         return parametric_sensitivity(self, solution, names)
 
+    def rti(self, parameters: dict | None = None, guess=None,
+            deadline_cpu_s: float | None = None):
+        """One real-time iteration (one exact-Hessian SQP step, :mod:`supercav.tdgpm.rti`) from
+        ``guess`` (a Solution of this solver, e.g. the previous step or a
+        :meth:`with_primal` shift of it) for ``parameters``: a Solution at the new point,
+        ``stats["rti"]`` its :class:`~supercav.tdgpm.rti.RTIStats` (KKT residual, CPU time).
+        The :class:`~supercav.tdgpm.rti.RealTimeIteration` is made once (``rti_engine``)."""
+        return self.rti_engine.step(parameters, guess, deadline_cpu_s=deadline_cpu_s)
+
+    @property
+    def rti_engine(self):
+        """This solver's :class:`~supercav.tdgpm.rti.RealTimeIteration` (made on first use)."""
+        if getattr(self, "_rti", None) is None:
+            from .rti import RealTimeIteration
+            self._rti = RealTimeIteration(self)
+        return self._rti
+
     # ------------------------------------------------------------------------------------ solve
     def solve(self, parameters: dict | None = None, guess=None, warm: bool = True,
               options: dict | None = None):

@@ -33,6 +33,18 @@ FATROP solve that does not converge falls back to IPOPT (the engine's behaviour)
 includes both; the FATROP part is reported apart (its own ``time_total`` and iterations).
 Run: ``python benchmarks/bench_tdgpm.py --backends [--fatrop-iter 30] [--segments 4,8,16,32]
 [--json]``.
+
+``--rti``: the real-time iteration (docs/tdgpm.md, "Real-time iteration"): per-call CPU of one
+RTI step (``Solver.rti``) against IPOPT's warm re-solve of the same NLP in the same process, on
+the dive's N = 5 stage, its fine stage on 8 x 5 nodes and a horizon-sized NLP (the dive problem
+on one 12-node segment: 8 states, 2 controls, delayed reads). (a) a drifting parameter (depth
+10 m + 0.05 m per call, 20 calls; RTI one step per call from its previous step, IPOPT a warm
+re-solve from its previous solution): median and max CPU per call; (b) a jump 10 -> 10.5 m:
+IPOPT's warm re-solve against RTI steps until the KKT residual is <= 1e-9, the objective
+against IPOPT's at a tight tolerance (1e-12, no bound relaxation). SX kernels and, with
+``--jit``, compiled kernels (a cached kernel directory; the first run compiles).
+Run: ``python benchmarks/bench_tdgpm.py --rti [--jit] [--cases dive5,horizon12,dive8x5]
+[--json]``.
 """
 
 from __future__ import annotations
@@ -272,8 +284,131 @@ def backends_main(argv=None) -> int:
     return 0
 
 
+RTI_CASE = r"""
+import json, resource, statistics, time, warnings
+import numpy as np
+warnings.filterwarnings("ignore")
+from supercav.manoeuvres.dive import DiveConfig, dive_parameters, dive_problem, initial_guess
+from supercav.vehicle import trim
+from supercav.tdgpm import Mesh, Solver
+case, jit = {case!r}, {jit!r}
+TIGHT = {{"ipopt.tol": 1e-12, "ipopt.bound_relax_factor": 0.0}}
+cfg = DiveConfig(depth=10.0)
+tr = trim()
+prob = dive_problem(cfg, tr)
+g0 = initial_guess(cfg, tr)
+p0 = dive_parameters(cfg, tr, 0)
+S0 = Solver(prob, cfg.nodes[0], guess=g0, parameters=p0, jit=jit)
+coarse = S0.solve(p0, guess=g0)
+if case == "dive5":
+    S, p1 = S0, p0
+else:
+    mesh = 12 if case == "horizon12" else Mesh(breaks=tuple(np.linspace(0, 1, 9)), nodes=5)
+    p1 = dive_parameters(cfg, tr, 1)
+    S = Solver(prob, mesh, guess=coarse, parameters=p1, jit=jit)
+ref = S.solve(p1, guess=coarse)
+out = {{"case": case, "jit": jit, "n_w": S.transcription.n_w, "n_g": S.transcription.n_g,
+        "ref_ok": bool(ref.success)}}
+# (a) a drifting depth, one call per value
+ip, rt, rt_eval, rt_qp, kkt, fails = [], [], [], [], [], 0
+si, sr = ref, ref
+for k in range(1, 21):
+    q = dict(p1, depth=10.0 + 0.05 * k)
+    c0 = time.process_time()
+    si = S.solve(q, guess=si)
+    ip.append(time.process_time() - c0)
+    c0 = time.process_time()
+    nr = S.rti(q, guess=sr)
+    rt.append(time.process_time() - c0)
+    st = nr.stats["rti"]
+    rt_eval.append(st.cpu_eval); rt_qp.append(st.cpu_qp); kkt.append(st.kkt_residual)
+    if nr.success:
+        sr = nr
+    else:
+        fails += 1
+final_q = dict(p1, depth=11.0)
+tight = S.solve(final_q, guess=si, options=TIGHT)
+out["a"] = {{"ipopt_med": statistics.median(ip), "ipopt_max": max(ip),
+             "rti_med": statistics.median(rt), "rti_max": max(rt),
+             "rti_eval_med": statistics.median(rt_eval), "rti_qp_med": statistics.median(rt_qp),
+             "rti_failed": fails, "kkt_last": kkt[-1], "kkt_med": statistics.median(kkt),
+             "rti_rel_obj": abs(sr.objective / tight.objective - 1),
+             "ipopt_rel_obj": abs(si.objective / tight.objective - 1)}}
+# (b) a jump 10 -> 10.5 m
+q = dict(p1, depth=10.5)
+tight = S.solve(q, guess=ref, options=TIGHT)
+c0 = time.process_time()
+w = S.solve(q, guess=ref)
+cw = time.process_time() - c0
+E = S.rti_engine
+c0 = time.process_time()
+it = E.iterate(q, guess=ref, tol=1e-9, max_steps=15)
+cr = time.process_time() - c0
+steps = it.stats.get("rti_steps", ())
+out["b"] = {{"ipopt_cpu": cw, "ipopt_iter": w.iterations, "ipopt_ok": bool(w.success),
+             "ipopt_rel_obj": abs(w.objective / tight.objective - 1),
+             "rti_cpu": cr, "rti_steps": len(steps), "rti_status": it.status,
+             "rti_rel_obj": abs(it.objective / tight.objective - 1),
+             "rti_kkt": [s.kkt_residual for s in steps]}}
+out["rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print(json.dumps(out))
+"""
+
+
+def rti_run(case: str, jit: bool, cache: str | None) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), OMP_NUM_THREADS="1",
+               OPENBLAS_NUM_THREADS="1", SUPERCAV_JIT="1" if jit else "0")
+    if cache:
+        env["SUPERCAV_CACHE"] = cache
+    code = RTI_CASE.format(case=case, jit=jit)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         timeout=3600)
+    if out.returncode != 0:
+        raise RuntimeError(out.stderr[-2000:])
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def rti_main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description="real-time iteration against IPOPT's warm re-solve")
+    ap.add_argument("--rti", action="store_true")
+    ap.add_argument("--jit", action="store_true", help="also with compiled kernels")
+    ap.add_argument("--cases", default="dive5,horizon12,dive8x5")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    load = os.getloadavg()
+    print(f"load average at start: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} "
+          f"({os.cpu_count()} cores)")
+    report = {"load_start": load}
+    variants = [False, True] if args.jit else [False]
+    print("| NLP (n_w) | kernels | (a) IPOPT warm median / max | (a) RTI step median / max "
+          "(eval, QP) | ratio (median) | RTI failed | (b) IPOPT warm | (b) RTI to 1e-9 | "
+          "rel. objective vs tight IPOPT (b: IPOPT / RTI) |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---|")
+    for case in args.cases.split(","):
+        for jit in variants:
+            r = rti_run(case, jit, None)
+            report[f"{case}{'_jit' if jit else ''}"] = r
+            a, b = r["a"], r["b"]
+            print(f"| {case} ({r['n_w']}) | {'compiled' if jit else 'SX'} | "
+                  f"{1e3 * a['ipopt_med']:.1f} / {1e3 * a['ipopt_max']:.1f} ms | "
+                  f"{1e3 * a['rti_med']:.1f} / {1e3 * a['rti_max']:.1f} ms "
+                  f"({1e3 * a['rti_eval_med']:.1f}, {1e3 * a['rti_qp_med']:.1f}) | "
+                  f"{a['rti_med'] / a['ipopt_med']:.2f} | {a['rti_failed']} / 20 | "
+                  f"{1e3 * b['ipopt_cpu']:.1f} ms ({b['ipopt_iter']} it.) | "
+                  f"{1e3 * b['rti_cpu']:.1f} ms ({b['rti_steps']} steps, {b['rti_status']}) | "
+                  f"{b['ipopt_rel_obj']:.1e} / {b['rti_rel_obj']:.1e} |", flush=True)
+    load = os.getloadavg()
+    report["load_end"] = load
+    print(f"load average at end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+    if args.json:
+        print(json.dumps(report, indent=1))
+    return 0
+
+
 
 def main(argv=None) -> int:
+    if "--rti" in (sys.argv[1:] if argv is None else argv):
+        return rti_main(argv)
     if "--backends" in (sys.argv[1:] if argv is None else argv):
         return backends_main(argv)
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -83,15 +83,18 @@ class RTIStats:
 
 def qp_active_set(H, c, A, lba, uba, lbx, ubx, lam_a=None, lam_x=None, *, max_iter: int = 60,
                   hessian_regularisation: float = 1e-10, dual_regularisation: float = 1e-12,
-                  refinement: int = 2, ordering: str = "MMD_AT_PLUS_A",
-                  pivot_threshold: float = 0.1, log: list | None = None):
+                  refinement: int = 2, ordering: str = "COLAMD",
+                  pivot_threshold: float = 1.0, cpu_limit: float | None = None,
+                  log: list | None = None):
     """Solve min 1/2 d^T H d + c^T d s.t. lba <= A d <= uba, lbx <= d <= ubx by a primal-dual
     active-set method (module docstring), started from the active set of the multipliers
     ``lam_a`` / ``lam_x`` (CasADi's signs: negative at a lower bound, positive at an upper
     one; a multiplier counts when it exceeds the slack of its row at d = 0, so an interior
     point's tiny multipliers do not). ``H`` (symmetric, both triangles) and ``A`` SciPy sparse.
-    The KKT systems are factorised with the small regularisations on their diagonal (a flat
-    direction or a redundant active row stays solvable) and solved to the unregularised
+    ``cpu_limit``: CPU seconds after which no further active-set iteration is started
+    (status "max_iter"). The KKT systems are factorised with the small regularisations on
+    their diagonal (a flat direction or a redundant active row stays solvable) and solved to
+    the unregularised
     system by ``refinement`` steps of iterative refinement (without them the step is off by
     ~ regularisation x multiplier: 6e-10 in a row, 6e-7 relative in the objective, measured
     on the dive). Returns (d, lam_a, lam_x, iterations, status) with status "solved",
@@ -120,7 +123,10 @@ def qp_active_set(H, c, A, lba, uba, lbx, ubx, lam_a=None, lam_x=None, *, max_it
     ya, yx = np.zeros(m), np.zeros(n)
     status = "max_iter"
     it = 0
+    cpu0 = time.process_time()
     for it in range(1, max_iter + 1):  # noqa: B007 (it is returned)
+        if cpu_limit is not None and it > 1 and time.process_time() - cpu0 > cpu_limit:
+            break
         fix = np.flatnonzero(sx != 0)
         free = np.flatnonzero(sx == 0)
         act = np.flatnonzero(sa != 0)
@@ -205,7 +211,8 @@ class RealTimeIteration:
     takes (multipliers zero); returns a Solution at the new point, ``status`` "RTI_Step" (or
     "RTI_QP_Failed" with the input point kept, or "RTI_Deadline" when the step was predicted
     not to finish within ``deadline_cpu_s``: the largest CPU time of the last steps exceeds
-    it), ``iterations`` 1, ``stats["rti"]`` an :class:`RTIStats`. ``success`` means the QP was
+    it; a QP still unsettled at the deadline is abandoned, "RTI_QP_Failed"), ``iterations`` 1,
+    ``stats["rti"]`` an :class:`RTIStats`. ``success`` means the QP was
     solved, NOT that the NLP converged (``stats["rti"].kkt_residual``, or :meth:`iterate`).
     """
 
@@ -275,9 +282,11 @@ class RealTimeIteration:
         infeas = max(np.maximum(np.maximum(lbg - gv, gv - ubg), 0.0).max(initial=0.0),
                      np.maximum(np.maximum(lbw - w, w - ubw), 0.0).max(initial=0.0))
         c1 = time.process_time()
+        qp_cap = None if deadline_cpu_s is None else \
+            max(float(deadline_cpu_s) - (time.process_time() - cpu0), 0.0)
         d, ya, yx, qit, qst = qp_active_set(
             H, c, A, lbg - gv, ubg - gv, lbw - w, ubw - w, lg, lx, max_iter=self.qp_max_iter,
-            hessian_regularisation=self.hessian_regularisation)
+            hessian_regularisation=self.hessian_regularisation, cpu_limit=qp_cap)
         cpu_qp = time.process_time() - c1
         if qst != "solved":
             return self._result(w, lg, lx, pvec, RTI_QP_FAILED, False, stat, infeas, math.nan,

@@ -35,8 +35,23 @@ def _problem(parametric: bool = True):
 
 @pytest.fixture()
 def cache(tmp_path, monkeypatch):
+    """A fresh, empty kernel cache (for the tests of the cache's mechanics)."""
     monkeypatch.setenv("SUPERCAV_CACHE", str(tmp_path))
     return tmp_path / "kernels"
+
+
+@pytest.fixture(scope="module")
+def _shared_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("jit-shared")
+
+
+@pytest.fixture()
+def shared_cache(_shared_dir, monkeypatch):
+    """One kernel cache for the tests of this file that check what compiled kernels compute,
+    not how the cache works: the test problem's kernels are compiled once per module, not
+    once per test."""
+    monkeypatch.setenv("SUPERCAV_CACHE", str(_shared_dir))
+    return _shared_dir / "kernels"
 
 
 def _mesh():
@@ -58,7 +73,8 @@ def _values(nlp, n_w, n_p, seed=0):
 
 
 @pytest.mark.slow
-def test_compiled_kernels_give_the_sx_derivatives(cache):
+def test_compiled_kernels_give_the_sx_derivatives(shared_cache):
+    cache = shared_cache
     from supercav.tdgpm.transcription import Transcription
 
     ocp = _problem()
@@ -83,7 +99,8 @@ def test_compiled_kernels_give_the_sx_derivatives(cache):
 
 
 @pytest.mark.slow
-def test_jit_same_optimum_cached_and_without_compiler(cache, monkeypatch):
+def test_jit_same_optimum_cached_and_without_compiler(shared_cache, monkeypatch):
+    cache = shared_cache
     from supercav.tdgpm import Solver
 
     ref = Solver(_problem(), _mesh(), jit=False).solve(parameters={"k": 0.9})
@@ -148,7 +165,7 @@ def test_corrupt_cache_file_is_rebuilt(cache):
     assert not list(cache.glob(".build-*"))  # no temporary build directories left behind
 
 
-def test_environment_switches_jit(cache, monkeypatch):
+def test_environment_switches_jit(shared_cache, monkeypatch):
     from supercav.tdgpm import Solver
     from supercav.tdgpm.kernels import jit_enabled
 
@@ -192,9 +209,12 @@ def test_reused_trace_still_rejects_an_mx_delayed_time():
 
 
 @pytest.mark.slow
-def test_dive_same_optimum_with_compiled_kernels(cache, monkeypatch):
+def test_dive_same_optimum_with_compiled_kernels(monkeypatch):
     """The dive's coarse stage (N = 5) with compiled kernels: the SX optimum (bitwise in practice;
-    asserted to 1e-12), and a re-solve for another depth the same as the SX planner's."""
+    asserted to 1e-12), and a re-solve for another depth the same as the SX planner's. It uses
+    the machine's kernel cache (SUPERCAV_CACHE or ~/.cache/supercav, as every command does), so
+    the dive's kernels are compiled once per machine (102 s under load from an empty cache) and
+    loaded afterwards; the compile and cache mechanics are tested above on a smaller problem."""
     from supercav.manoeuvres.dive import DiveConfig, DivePlanner
 
     out = {}

@@ -36,7 +36,8 @@ Run: ``python benchmarks/bench_tdgpm.py --backends [--fatrop-iter 30] [--segment
 
 ``--rti``: the real-time iteration (docs/tdgpm.md, "Real-time iteration"): per-call CPU of one
 RTI step (``Solver.rti``) against IPOPT's warm re-solve of the same NLP in the same process, on
-the dive's N = 5 stage, its fine stage on 8 x 5 nodes and a horizon-sized NLP (the dive problem
+the dive's N = 5 stage, its final N = 20 stage (``dive20``: the warm re-solve of the targets),
+its fine stage on 8 x 5 nodes and a horizon-sized NLP (the dive problem
 on one 12-node segment: 8 states, 2 controls, delayed reads). (a) a drifting parameter (depth
 10 m + 0.05 m per call, 20 calls; RTI one step per call from its previous step, IPOPT a warm
 re-solve from its previous solution): median and max CPU per call; (b) a jump 10 -> 10.5 m:
@@ -303,7 +304,8 @@ coarse = S0.solve(p0, guess=g0)
 if case == "dive5":
     S, p1 = S0, p0
 else:
-    mesh = 12 if case == "horizon12" else Mesh(breaks=tuple(np.linspace(0, 1, 9)), nodes=5)
+    mesh = {{"horizon12": 12, "dive20": cfg.nodes[1]}}.get(
+        case, Mesh(breaks=tuple(np.linspace(0, 1, 9)), nodes=5))
     p1 = dive_parameters(cfg, tr, 1)
     S = Solver(prob, mesh, guess=coarse, parameters=p1, jit=jit)
 ref = S.solve(p1, guess=coarse)

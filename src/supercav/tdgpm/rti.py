@@ -57,7 +57,8 @@ class RTIStats:
 
     ``kkt_residual`` = max(``stationarity``, ``infeasibility``) at the point the step was
     linearised at (the INPUT point: the next step reports its output's); ``stationarity`` the
-    largest entry of grad f + A^T lam_g + lam_x, ``infeasibility`` the largest bound or
+    largest entry of grad f + A^T lam_g + lam_x over the variables that are not fixed by their
+    bounds, ``infeasibility`` the largest bound or
     constraint violation; ``step`` the largest entry of the step d; ``qp_iterations`` /
     ``qp_status`` the active-set iterations and "solved" / "max_iter" / "singular";
     ``n_active`` the active constraint rows and variable bounds of the QP's solution;
@@ -278,7 +279,10 @@ class RealTimeIteration:
         Hup = Hu.sparse()
         H = (Hup + Hup.T - sp.diags(Hup.diagonal())).tocsc()
         cpu_eval = time.process_time() - c0
-        stat = np.abs(c + A.T @ lg + lx).max(initial=0.0)
+        # stationarity; a fixed variable's bound multiplier is free (any sign, any size): its
+        # row does not count
+        r_st = c + A.T @ lg + lx
+        stat = np.abs(r_st[lbw != ubw]).max(initial=0.0)
         infeas = max(np.maximum(np.maximum(lbg - gv, gv - ubg), 0.0).max(initial=0.0),
                      np.maximum(np.maximum(lbw - w, w - ubw), 0.0).max(initial=0.0))
         c1 = time.process_time()

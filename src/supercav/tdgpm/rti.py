@@ -40,6 +40,7 @@ from dataclasses import asdict, dataclass
 
 import casadi as ca
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 
@@ -49,6 +50,9 @@ RTI_STEP = "RTI_Step"  # the QP was solved and its step taken
 RTI_QP_FAILED = "RTI_QP_Failed"  # the QP's active-set iteration did not settle: point kept
 RTI_DEADLINE = "RTI_Deadline"  # the step was predicted not to fit the deadline: not started
 RTI_CONVERGED = "RTI_Converged"  # iterate(): the KKT residual met the tolerance
+# condensed QPs up to this many variables + rows are solved on dense blocks (LAPACK); ours,
+# from the 12-node horizon-sized NLP (138 + 103 after the condensing)
+DENSE_MAX = 600
 
 
 @dataclass(frozen=True)
@@ -115,9 +119,13 @@ def qp_active_set(H, c, A, lba, uba, lbx, ubx, lam_a=None, lam_x=None, *, max_it
     sx[(lam_x < 0) & np.isfinite(lbx) & (-lam_x > -lbx)] = -1
     sx[(lam_x > 0) & np.isfinite(ubx) & (lam_x > ubx)] = 1
     sx[eq_x] = -1
-    H = sp.csc_matrix(H)
-    A_csr = sp.csr_matrix(A)
-    A_csc = sp.csc_matrix(A)
+    dense = isinstance(H, np.ndarray) and isinstance(A, np.ndarray)
+    if dense:  # small condensed QPs: LAPACK on dense blocks, no sparse bookkeeping
+        A_csr = A_csc = A
+    else:
+        H = sp.csc_matrix(H)
+        A_csr = sp.csr_matrix(A)
+        A_csc = sp.csc_matrix(A)
     tol = 1e-11
     cautious_after = max_iter // 3
     d = np.zeros(n)
@@ -133,25 +141,45 @@ def qp_active_set(H, c, A, lba, uba, lbx, ubx, lam_a=None, lam_x=None, *, max_it
         act = np.flatnonzero(sa != 0)
         d = np.zeros(n)
         d[fix] = np.where(sx[fix] < 0, lbx[fix], ubx[fix])
-        Af = A_csr[act][:, free]
-        Hff = H[free][:, free]
         nf, na = free.size, act.size
-        K0 = sp.bmat([[Hff, Af.T], [Af, None]], format="csc") if na else sp.csc_matrix(Hff)
-        reg = sp.diags(np.concatenate([np.full(nf, hessian_regularisation),
-                                       np.full(na, -dual_regularisation)]))
-        K = (K0 + reg).tocsc()
+        regv = np.concatenate([np.full(nf, hessian_regularisation),
+                               np.full(na, -dual_regularisation)])
+        if dense:
+            Af = A[np.ix_(act, free)]
+            K0 = np.zeros((nf + na, nf + na))
+            K0[:nf, :nf] = H[np.ix_(free, free)]
+            K0[nf:, :nf] = Af
+            K0[:nf, nf:] = Af.T
+            K = K0 + np.diag(regv)
+            Hfx = H[np.ix_(free, fix)]
+            Afx = A[np.ix_(act, fix)]
+        else:
+            Af = A_csr[act][:, free]
+            Hff = H[free][:, free]
+            K0 = sp.bmat([[Hff, Af.T], [Af, None]], format="csc") if na else \
+                sp.csc_matrix(Hff)
+            K = (K0 + sp.diags(regv)).tocsc()
+            Hfx = H[free][:, fix]
+            Afx = A_csr[act][:, fix]
         ba = np.where(sa[act] < 0, lba[act], uba[act])
-        rhs = np.concatenate([-c[free] - (H[free][:, fix] @ d[fix] if fix.size else 0.0),
-                              ba - (A_csr[act][:, fix] @ d[fix] if fix.size else 0.0)])
+        rhs = np.concatenate([-c[free] - (Hfx @ d[fix] if fix.size else 0.0),
+                              ba - (Afx @ d[fix] if fix.size else 0.0)])
         try:
             if K.shape[0]:
-                lu = spl.splu(K, permc_spec=ordering, diag_pivot_thresh=pivot_threshold)
-                sol = lu.solve(rhs)
+                if dense:
+                    lu = sla.lu_factor(K, check_finite=False)
+
+                    def solve(b, lu=lu):
+                        return sla.lu_solve(lu, b, check_finite=False)
+                else:
+                    solve = spl.splu(K, permc_spec=ordering,
+                                     diag_pivot_thresh=pivot_threshold).solve
+                sol = solve(rhs)
                 for _ in range(refinement):  # iterative refinement against the exact KKT
-                    sol = sol + lu.solve(rhs - K0 @ sol)
+                    sol = sol + solve(rhs - K0 @ sol)
             else:
                 sol = np.zeros(0)
-        except RuntimeError:  # exactly singular
+        except (RuntimeError, ValueError, np.linalg.LinAlgError):  # exactly singular
             status = "singular"
             break
         if not np.all(np.isfinite(sol)):
@@ -201,6 +229,56 @@ def qp_active_set(H, c, A, lba, uba, lbx, ubx, lam_a=None, lam_x=None, *, max_it
     return d, ya, yx, it, status
 
 
+def _condensed_qp(elim, H, c, A, lba, uba, lbx, ubx, lam_a, lam_x, **kw):
+    """The QP of :func:`qp_active_set` with the lifted delayed values eliminated: their rows
+    R (z - past(points) = 0, equalities; Jacobian J_RE in z block-diagonal per node) give
+    d_E = e0 + M d_F with M = -J_RE^-1 J_RF, and the QP in d_F alone has the reduced Hessian
+    [M; I]^T H [M; I], gradient and rows (exact: the same QP, a smaller KKT system -- on the
+    dive's nodes 18 of 28 variables are lifted values). The multipliers of R follow from the
+    stationarity of E. Falls back to the full QP when J_RE is singular."""
+    E, R, F, O = elim
+    Ac = sp.csr_matrix(A)
+    AR = Ac[R]
+    JRE = AR[:, E].tocsc()
+    try:
+        luE = spl.splu(JRE)
+    except RuntimeError:
+        return qp_active_set(H, c, A, lba, uba, lbx, ubx, lam_a, lam_x, **kw)
+    e0 = luE.solve(np.asarray(lba, dtype=float)[R])
+    M = -luE.solve(AR[:, F].toarray())
+    Hc = sp.csr_matrix(H)
+    HE = Hc[E]
+    H_EE = HE[:, E].toarray()
+    H_EF = HE[:, F].toarray()
+    H_FF = Hc[F][:, F].toarray()
+    MtH = M.T @ H_EE
+    Hr = MtH @ M + M.T @ H_EF + H_EF.T @ M + H_FF
+    Hr = 0.5 * (Hr + Hr.T)
+    cE = c[E] + H_EE @ e0
+    cr = M.T @ cE + c[F] + H_EF.T @ e0
+    AO = Ac[O]
+    AOE = AO[:, E]
+    Ar = AOE @ M + AO[:, F].toarray()
+    shift = AOE @ e0
+    lba, uba = np.asarray(lba, dtype=float), np.asarray(uba, dtype=float)
+    lbx, ubx = np.asarray(lbx, dtype=float), np.asarray(ubx, dtype=float)
+    small = F.size + O.size <= DENSE_MAX
+    dF, yO, yxF, it, status = qp_active_set(
+        Hr if small else sp.csc_matrix(Hr), cr, np.asarray(Ar) if small else sp.csr_matrix(Ar),
+        lba[O] - shift, uba[O] - shift, lbx[F],
+        ubx[F], np.asarray(lam_a)[O], np.asarray(lam_x)[F], **kw)
+    n, m = A.shape[1], A.shape[0]
+    d = np.zeros(n)
+    d[F] = dF
+    d[E] = e0 + M @ dF
+    ya, yx = np.zeros(m), np.zeros(n)
+    ya[O], yx[F] = yO, yxF
+    # stationarity in E: H_E. d + c_E + J_RE^T y_R + A_OE^T y_O = 0
+    rhs = -(HE @ d + c[E] + AOE.T @ yO)
+    ya[R] = luE.solve(rhs, trans="T")
+    return d, ya, yx, it, status
+
+
 class RealTimeIteration:
     """One SQP step per call on ``solver``'s NLP (module docstring).
 
@@ -218,8 +296,10 @@ class RealTimeIteration:
     """
 
     def __init__(self, solver, *, hessian_regularisation: float = 1e-10,
-                 qp_max_iter: int = 60):
+                 qp_max_iter: int = 60, condense: bool = True):
         self.solver = solver
+        self.condense = bool(condense)
+        self._elim_cache = None
         self.hessian_regularisation = float(hessian_regularisation)
         self.qp_max_iter = int(qp_max_iter)
         self._built_for = None
@@ -240,6 +320,31 @@ class RealTimeIteration:
         Hu = nlp.hess_lag(w, p, 1.0, lam)  # upper triangle
         self._eval = ca.Function("tdgpm_rti_eval", [w, p, lam], [f, grad, g, J, Hu])
         self._built_for = tr.nlp
+
+    def _elimination(self, lbw, ubw, lbg, ubg):
+        """(E, R, F, O): the lifted delayed values E (unbounded variables) and their rows R
+        (equalities, one block per LG node whose Jacobian in E is square), the other variables
+        F and rows O; None when there are none or a bound forbids the elimination."""
+        tr = self.solver.transcription
+        key = (id(tr.nlp),)
+        if self._elim_cache is not None and self._elim_cache[0] == key:
+            return self._elim_cache[1]
+        out = None
+        if tr.has_delays and np.any(tr.past_rows >= 0):
+            E, R = [], []
+            for i in range(tr.n_lg):
+                nz = tr.iz[i].size
+                if nz and tr.past_rows[i] >= 0:
+                    E.extend(int(v) for v in tr.iz[i])
+                    R.extend(range(int(tr.past_rows[i]), int(tr.past_rows[i]) + nz))
+            E, R = np.asarray(E, dtype=np.int64), np.asarray(R, dtype=np.int64)
+            if E.size and E.size == R.size and np.all(np.isinf(lbw[E])) and \
+                    np.all(np.isinf(ubw[E])) and np.all(lbg[R] == ubg[R]):
+                F = np.setdiff1d(np.arange(tr.n_w), E)
+                O = np.setdiff1d(np.arange(tr.n_g), R)
+                out = (E, R, F, O)
+        self._elim_cache = (key, out)
+        return out
 
     # --------------------------------------------------------------------------- one step
     def predicted_cpu(self) -> float:
@@ -288,9 +393,17 @@ class RealTimeIteration:
         c1 = time.process_time()
         qp_cap = None if deadline_cpu_s is None else \
             max(float(deadline_cpu_s) - (time.process_time() - cpu0), 0.0)
-        d, ya, yx, qit, qst = qp_active_set(
-            H, c, A, lbg - gv, ubg - gv, lbw - w, ubw - w, lg, lx, max_iter=self.qp_max_iter,
-            hessian_regularisation=self.hessian_regularisation, cpu_limit=qp_cap)
+        elim = self._elimination(lbw, ubw, lbg, ubg) if self.condense else None
+        if elim is None:
+            d, ya, yx, qit, qst = qp_active_set(
+                H, c, A, lbg - gv, ubg - gv, lbw - w, ubw - w, lg, lx,
+                max_iter=self.qp_max_iter, hessian_regularisation=self.hessian_regularisation,
+                cpu_limit=qp_cap)
+        else:
+            d, ya, yx, qit, qst = _condensed_qp(
+                elim, H, c, A, lbg - gv, ubg - gv, lbw - w, ubw - w, lg, lx,
+                max_iter=self.qp_max_iter, hessian_regularisation=self.hessian_regularisation,
+                cpu_limit=qp_cap)
         cpu_qp = time.process_time() - c1
         if qst != "solved":
             return self._result(w, lg, lx, pvec, RTI_QP_FAILED, False, stat, infeas, math.nan,

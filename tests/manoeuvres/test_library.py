@@ -270,17 +270,18 @@ def test_start_from_the_waypoint_state_and_past_is_the_s_manoeuvre_tail():
 
 @pytest.mark.parametrize("depth", [10.0, pytest.param(20.0, marks=pytest.mark.slow)])
 def test_dive_spec_equals_solve_dive(depth):
+    # issue 19: solve_dive(cfg) is plan(dive_spec(cfg)) (one builder, one planner); the two
+    # entry points give the same optimum bit for bit, and the dive's record names its bounds
+    # as the dive always did (the old test compared two builders to 1e-6)
     cfg = DiveConfig(depth=depth, mesh="paper")
     ref = solve_dive(cfg)
     res = plan(dive_spec(cfg))
     assert ref.solver_status == res.solver_status == "converged"
-    assert abs(res.solution.tf - ref.solution.tf) < 1e-6
-    assert np.max(np.abs(np.asarray(res.solution.x) - np.asarray(ref.solution.x))) < 1e-6
-    # the same between-node violation measure as the dive's (same bounds, same grid)
+    assert res.solution.tf == ref.solution.tf
+    assert np.array_equal(np.asarray(res.solution.x), np.asarray(ref.solution.x))
     v = res.constraint_violations()
-    assert max(v["phase0.delta_N"], v["phase0.delta_F"], v["phase0.omega"],
-               v["phase0.alpha"], v["phase0.rate_N"], v["phase0.rate_F"]) == \
-        pytest.approx(ref.bound_violation(), abs=1e-9)
+    assert {"delta_N", "delta_F", "omega", "alpha", "rate_N", "rate_F"} <= set(v)
+    assert max(v.values()) == pytest.approx(ref.bound_violation(), abs=1e-15)
 
 
 # ---------------------------------------------------------------- built-in manoeuvres

@@ -14,15 +14,73 @@ from ..vehicle import level_flight_history, transom_immersion
 from ..vehicle.compiled import compiled_vehicle
 from ..vehicle.forces import EXACT
 from ..vehicle.states import DEFLECTIONS, VEHICLE_STATES, Control, State
-from .dive import StagedStatus, segment_grid
-from .planner import holds_between_nodes
+from .phases import is_dive, rate_formulation
 from .rows import box_violations
 from .spec import THRUST, ManoeuvreSpec
 from .terms import CONTACT_SCALE, _pwl, _trim_value, start_past
 
-__all__ = ["ManoeuvreResult", "trajectory_table", "assess_manoeuvre"]
+__all__ = ["ManoeuvreResult", "DiveResult", "StagedStatus", "segment_grid", "stage_nodes",
+           "trajectory_table", "assess_manoeuvre"]
 
 _DEG = math.pi / 180.0
+
+
+def segment_grid(breaks, points: int, one_sided: bool = False) -> np.ndarray:
+    """``points`` equally spaced times in every segment [a, c] of ``breaks``, both ends
+    included; ``one_sided`` pulls them in by 1e-9 of the segment, so that a piecewise control
+    (discontinuous at the breaks) is evaluated on each segment's own side of its ends."""
+    e = 1e-9 if one_sided else 0.0
+    br = np.asarray(breaks, dtype=float)
+    return np.concatenate([np.linspace(a + e * (c - a), c - e * (c - a), points)
+                           for a, c in zip(br[:-1], br[1:], strict=True)])
+
+
+class StagedStatus:
+    """The solver side of a result solved in ``stages`` (DiveResult, the manoeuvre
+    library's result): success, IPOPT status, solver status, first failed stage, and the
+    summary keys they share."""
+
+    @property
+    def success(self) -> bool:
+        """Every stage's solver succeeded (CasADi's flag: converged or acceptable level)."""
+        return all(s.success for s in self.stages)
+
+    @property
+    def status(self) -> str:
+        """IPOPT's return status of the deciding stage: the first failed one, else the last."""
+        bad = [s for s in self.stages if not s.success]
+        return str((bad[0] if bad else self.stages[-1]).status)
+
+    @property
+    def solver_status(self) -> str:
+        """"converged" (final stage Solve_Succeeded), "acceptable" (Solved_To_Acceptable_Level)
+        or "failed". Never "optimal": that needs the replay too (supercav.manoeuvres.report)."""
+        if not self.success:
+            return "failed"
+        return {"Solve_Succeeded": "converged",
+                "Solved_To_Acceptable_Level": "acceptable"}.get(self.status, "failed")
+
+    @property
+    def failed_stage(self) -> int | None:
+        """Index of the first stage whose solver failed (None if none did)."""
+        return next((k for k, s in enumerate(self.stages) if not s.success), None)
+
+    def flight_summary(self, points: int = 401) -> dict:
+        """The summary keys every staged result reports: final time, horizontal distance, peak
+        |pitch| (on ``points`` times of the final stage), final speed, solver and IPOPT status."""
+        sol = self.solution
+        x = np.asarray(sol.x)
+        xs = np.asarray(sol.state(np.linspace(sol.t0, sol.tf, points)))
+        return {
+            "final_time_s": float(sol.tf),
+            "horizontal_distance_m": float(x[-1, State.X] - x[0, State.X]),
+            "max_pitch_deg": float(np.max(np.abs(xs[:, State.PITCH])) / _DEG),
+            "final_speed_mps": float(x[-1, State.V]),
+            "status": self.solver_status,
+            "return_status": self.status,
+        }
+
+
 
 
 class _Joined:
@@ -47,17 +105,36 @@ class _Joined:
         return self._sol.control(t)
 
 
+def stage_nodes(sol) -> int:
+    """LG nodes of a stage's solution (of its first phase for a phased solution)."""
+    s = sol.phases[0] if hasattr(sol, "phases") else sol
+    return int(sum(s.mesh.nodes))
+
+
 @dataclass(frozen=True)
 class ManoeuvreResult(StagedStatus):
-    """Stages of one manoeuvre solve (``stages[k]`` a Solution or PhasedSolution). Duck-types
-    what ``verify.verify_dive`` and ``report.assess`` read (``config`` is the spec's base
-    DiveConfig, ``trim`` the start trim, ``controls(t)`` the deflections)."""
+    """Stages of one manoeuvre solve (``stages[k]`` a Solution or PhasedSolution), the one
+    result of every command (issue 19; ``DiveResult`` is the same class): ``spec`` what was
+    solved (the dive is ``dive_spec(config)``), ``trim`` the start trim, ``nodes_used`` the LG
+    nodes of each stage (per phase), ``end_trims`` the trims of 'end_trim' values; ``warmup``
+    the quasi-steady warm-up solve (``guess = "straight"``), ``warm_started`` (only the final
+    stage, warm-started from an earlier result) and ``retried`` (stages re-solved with the
+    planner's RETRY_OPTIONS after a failed attempt). Duck-types what ``verify.verify_dive`` and
+    ``report.assess`` read (``config`` is the spec's base DiveConfig, ``controls(t)`` the
+    deflections)."""
 
     spec: ManoeuvreSpec
     trim: Any
     stages: tuple
     nodes_used: tuple = ()
     end_trims: dict = field(default_factory=dict)  # phase -> Trim of its 'end_trim' values
+    warmup: Any = None
+    warm_started: bool = False
+    retried: tuple[int, ...] = ()
+
+    def __post_init__(self):
+        if not self.nodes_used:
+            object.__setattr__(self, "nodes_used", tuple(stage_nodes(s) for s in self.stages))
 
     @property
     def config(self):
@@ -78,7 +155,11 @@ class ManoeuvreResult(StagedStatus):
         return tuple(s.phases) if hasattr(s, "phases") else (s,)
 
     def controls(self, t):
+        """Deflections (delta_N, delta_F) [rad] of the final stage at times t (array (len, 2)):
+        the deflection states, or the controls in the box formulation."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
+        if not rate_formulation(self.spec):
+            return np.asarray(self.stages[-1].control(t))
         return np.asarray(self.stages[-1].state(t))[:, DEFLECTIONS]
 
     def past_history(self):
@@ -92,7 +173,10 @@ class ManoeuvreResult(StagedStatus):
 
     @property
     def bounds_between_nodes(self) -> bool:
-        """Whether the spec's mesh holds the bounds between the nodes (not paper mode)."""
+        """Whether the spec's mesh holds the bounds between the nodes (planner.holds_between_nodes;
+        False in paper mode: at the nodes only)."""
+        from .planner import holds_between_nodes
+
         return holds_between_nodes(self.spec.mesh)
 
     def thrust(self, t) -> np.ndarray:
@@ -148,7 +232,14 @@ class ManoeuvreResult(StagedStatus):
         segment of every phase), relative to its limit: the state and deflection bounds, the
         deflection (and thrust) rates and the angle of attack relative to the bound, a floor /
         ceiling relative to max(|limit|, 1 m), an end condition relative to max(|limit|, 1) in
-        SI; 0 = none."""
+        SI; 0 = none. The dive preset names its bounds without the phase (``delta_N``, ...) and
+        checks the box bounds only (its end conditions are equalities at the last node), as
+        result.json of ``supercav dive`` always did."""
+        if is_dive(self.spec):
+            sol = self.solution
+            x = np.asarray(sol.state(segment_grid(sol.breaks, points)))
+            u = np.asarray(sol.control(segment_grid(sol.breaks, points, one_sided=True)))
+            return box_violations(x, u, self.spec.phases[0].bounds, rate_formulation(self.spec))
         out: dict[str, float] = {}
 
         def put(name, v):
@@ -247,16 +338,28 @@ class ManoeuvreResult(StagedStatus):
                 out[-1]["end_state"]["thrust_N"] = float(xe[THRUST])
         return out
 
+    def bound_violation(self, points: int = 40) -> float:
+        """Largest violation of :meth:`constraint_violations` (relative to its limit; 0: none).
+        Paper mode enforces the bounds at the nodes only and its N = 20 polynomial overshoots
+        them between the nodes (docs/reproduction.md)."""
+        return self.constraint_violation_max(points)
+
     def summary(self) -> dict:
+        """result.json's solver part: the flight summary, the objective, the largest violation
+        between the nodes, each phase's end, each stage (nodes, segments, iterations, status,
+        times, adaptive mesh iterations, retried) and, with thrust control, the thrust."""
         sol = self.solution
         extra = {}
         if self.thrust_controlled:
             f = self.thrust(np.linspace(sol.t0, sol.tf, 401))
             extra["thrust"] = {"min_N": float(np.min(f)), "max_N": float(np.max(f)),
                                "final_N": float(f[-1]), "trim_N": float(self.trim.thrust)}
-        return extra | {"name": self.spec.name} | self.flight_summary() | {
+        # the dive's record names it bound_violation_rel (its bounds only), a spec's
+        # constraint_violation_max (every bound, path and end condition)
+        worst = {"bound_violation_rel" if is_dive(self.spec) else "constraint_violation_max":
+                 self.constraint_violation_max()}
+        return extra | {"name": self.spec.name} | self.flight_summary() | worst | {
             "objective": float(self.stages[-1].objective),
-            "constraint_violation_max": self.constraint_violation_max(),
             "phases": self.phases_summary(),
             "stages": [{"nodes": int(n), "segments": int(
                             (s.phases[0] if hasattr(s, "phases") else s).mesh.n_segments),
@@ -264,9 +367,16 @@ class ManoeuvreResult(StagedStatus):
                         "status": str(s.status), "success": bool(s.success),
                         "final_time_s": float(s.tf),
                         "build_time_s": float(s.timings.get("build", float("nan"))),
-                        "solve_time_s": float(s.timings.get("solve", float("nan")))}
-                       for n, s in zip(self.nodes_used, self.stages, strict=True)],
+                        "solve_time_s": float(s.timings.get("solve", float("nan"))),
+                        "mesh_iterations": len(getattr(s, "mesh_history", ())),
+                        "retried": k in self.retried}
+                       for k, (n, s) in enumerate(zip(self.nodes_used, self.stages,
+                                                      strict=True))],
         }
+
+
+#: the dive's result is the one result (issue 19); the old name stays
+DiveResult = ManoeuvreResult
 
 
 def trajectory_table(result: ManoeuvreResult, points: int | None = None):

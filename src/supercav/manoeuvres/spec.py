@@ -324,6 +324,10 @@ class ManoeuvreSpec:
     mesh_iterations: int = 15  # mesh = "auto": at most this many adaptive solves
     thrust: ThrustControl | None = None  # None: the paper's constant trim thrust
     start: StartState | None = None  # None: level trim flight at base.y0, base.speed
+    # "dive": the paper's dive (dive_spec; not a TOML key): one phase whose end depth, deflection
+    # and rate bounds are runtime parameters (DivePlanner.solve), the dive's y bounds and guess
+    # rule, the box formulation allowed (manoeuvres/builder.py)
+    preset: str = ""
 
     def __post_init__(self):
         V.integer(self.fine_segments, "fine_segments", 1, 24)
@@ -360,7 +364,13 @@ class ManoeuvreSpec:
                              f"mix or max_final_speed with a fixed final time)")
         object.__setattr__(self, "regularization",
                            V.real(self.regularization, "regularization", 0.0, 1.0, ""))
-        if self.base.formulation != "rate":
+        V.choice(self.preset, "preset", ("", "dive"))
+        if self.preset == "dive" and (len(self.phases) > 1 or self.thrust is not None
+                                      or self.start is not None
+                                      or any(ph.contact for ph in self.phases)):
+            raise ValueError("preset = 'dive' is one phase from level trim without thrust "
+                             "control or contact limits (dive_spec)")
+        if self.base.formulation != "rate" and self.preset != "dive":
             raise ValueError("formulation must be 'rate' in a manoeuvre spec")
         for k, ph in enumerate(self.phases):
             if self.thrust is None and ph.end_of(THRUST) is not None:
@@ -541,19 +551,20 @@ def load_spec(path: str | Path, data: bytes | None = None) -> ManoeuvreSpec:
 
 
 def dive_spec(config: DiveConfig | None = None) -> ManoeuvreSpec:
-    """The paper's dive (rate formulation) as a spec: one phase ending level ``depth`` deeper
-    with trim deflections, speed free unless ``final_speed``; the stages of ``config.mesh``
-    ("paper": the paper's N = 5 then N = 20; "segments": N = 5 then 8 x 5 with the bounds held
-    between the nodes, the default)."""
+    """The paper's dive as a spec (``preset = "dive"``): one phase ending level ``depth`` deeper
+    with trim deflections (rate formulation; the box formulation has no deflection states),
+    speed free unless ``final_speed``; the stages of ``config.mesh`` ("paper": the paper's
+    N = 5 then N = 20; "segments": N = 5 then 8 x 5 with the bounds held between the nodes, the
+    default). Its NLP is the one ``dive.dive_problem`` built before issue 19."""
     cfg = DiveConfig() if config is None else config
-    if cfg.formulation != "rate":
-        raise ValueError("dive_spec: formulation must be 'rate'")
     end = [(State.Y, EndCondition(cfg.depth, cfg.depth)), (State.GAMMA, EndCondition(0.0, 0.0)),
            (State.PITCH, EndCondition(0.0, 0.0)), (State.OMEGA, EndCondition(0.0, 0.0)),
            (State.DELTA_N, EndCondition(0.0, 0.0, True)),
            (State.DELTA_F, EndCondition(0.0, 0.0, True))]
+    if cfg.formulation != "rate":
+        end = end[:-2]
     if cfg.final_speed is not None:
         end.append((State.V, EndCondition(cfg.final_speed, cfg.final_speed)))
     return ManoeuvreSpec(name="dive", phases=(PhaseSpec(end=tuple(sorted(end)),
                                                         bounds=cfg.bounds),),
-                         base=cfg, mesh=cfg.mesh)
+                         base=cfg, mesh=cfg.mesh, preset="dive")

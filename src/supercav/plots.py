@@ -45,6 +45,13 @@ def depth_of(y):
     return -np.asarray(y, dtype=float)
 
 
+def _spec_of(result):
+    """The manoeuvre spec a result is drawn as, or None for the dive (its preset spec, issue 19:
+    drawn as before, by its depth change)."""
+    spec = getattr(result, "spec", None)
+    return None if spec is None or getattr(spec, "preset", "") == "dive" else spec
+
+
 def _as_list(results) -> list:
     items = list(results) if isinstance(results, Sequence) else [results]
     if not items:
@@ -54,7 +61,7 @@ def _as_list(results) -> list:
 
 def _labels(items, labels) -> list[str]:
     if labels is None:
-        return [r.spec.name if getattr(r, "spec", None) is not None
+        return [r.spec.name if _spec_of(r) is not None
                 else f"Δh = {r.config.depth:g} m" for r in items]
     labels = [str(s) for s in labels]
     if len(labels) != len(items):
@@ -92,7 +99,7 @@ def trajectory_figure(results, labels: Sequence[str] | None = None) -> Figure:
         x = np.asarray(r.solution.state(_grid(r)))
         ax.plot(x[:, 0], depth_of(x[:, 1]), label=label)
     ax.invert_yaxis()
-    title = ("Optimal diving trajectories" if all(getattr(r, "spec", None) is None
+    title = ("Optimal diving trajectories" if all(_spec_of(r) is None
                                                   for r in items) else "Trajectories")
     _finish(ax, "horizontal distance x [m]", DEPTH_LABEL, title)
     return fig
@@ -531,7 +538,7 @@ _SHADE = dict(color="0.55", alpha=0.22, lw=0)
 
 
 def _short_name(result, spec=None) -> str:
-    spec = spec if spec is not None else getattr(result, "spec", None)
+    spec = spec if spec is not None else _spec_of(result)
     if spec is not None:
         return f"'{spec.name}'"
     return f"Δh = {result.config.depth:g} m"
@@ -539,7 +546,7 @@ def _short_name(result, spec=None) -> str:
 
 def _title(result, spec=None) -> str:
     """The figure title: the spec's name, its phases and objective, or the dive's depth change."""
-    spec = spec if spec is not None else getattr(result, "spec", None)
+    spec = spec if spec is not None else _spec_of(result)
     cfg = result.config
     start = f"from {float(depth_of(cfg.y0)):g} m depth at {cfg.speed:g} m/s"
     if spec is None:
@@ -550,7 +557,7 @@ def _title(result, spec=None) -> str:
 
 def _phase_list(result, spec=None) -> list[dict]:
     """Per phase: its solution, bounds, path limits and end conditions (the dive: one phase)."""
-    spec = spec if spec is not None else getattr(result, "spec", None)
+    spec = spec if spec is not None else _spec_of(result)
     sols = getattr(result, "phase_solutions", None)
     if spec is not None and sols is not None and len(sols) == len(spec.phases):
         return [{"k": k, "sol": s, "bounds": ph.bounds, "path": ph.path, "phase": ph}
@@ -560,11 +567,11 @@ def _phase_list(result, spec=None) -> list[dict]:
 
 
 def _rate_formulation(result) -> bool:
-    return getattr(result, "spec", None) is not None or result.config.formulation == "rate"
+    return _spec_of(result) is not None or result.config.formulation == "rate"
 
 
 def _thrust_control(result):
-    spec = getattr(result, "spec", None)
+    spec = _spec_of(result)
     return None if spec is None else spec.thrust
 
 
@@ -797,7 +804,7 @@ def path_figure(result, spec=None) -> Figure:
     with the forbidden side shaded (over the phase's x span; constant beyond their points, as
     in the NLP), the phase boundaries (waypoints) and every end condition on x / depth, points
     below a floor or above a ceiling marked."""
-    spec = spec if spec is not None else getattr(result, "spec", None)
+    spec = spec if spec is not None else _spec_of(result)
     series = fine_series(result, spec)
     fig = Figure(figsize=(7.5, 4.5), layout="constrained")
     FigureCanvasAgg(fig)

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["Outcome", "solve", "replay", "run", "record", "set_files", "is_spec"]
+__all__ = ["Outcome", "solve", "replay", "run", "record", "set_files", "is_spec", "spec_of"]
 
 
 def is_spec(target: Any) -> bool:
@@ -31,16 +31,22 @@ def is_spec(target: Any) -> bool:
     return isinstance(target, ManoeuvreSpec)
 
 
-def solve(target, trim_result=None):
-    """Solve a DiveConfig (``dive.solve_dive``: a DiveResult) or a ManoeuvreSpec
-    (``library.plan``: a ManoeuvreResult); never raises for non-convergence."""
+def spec_of(target):
+    """The spec of a target: a ManoeuvreSpec itself, a DiveConfig its ``dive_spec``."""
     if is_spec(target):
-        from .manoeuvres.library import plan
+        return target
+    from .manoeuvres.spec import dive_spec
 
-        return plan(target, trim_result)
-    from .manoeuvres.dive import solve_dive
+    return dive_spec(target)
 
-    return solve_dive(target, trim_result)
+
+def solve(target, trim_result=None, progress: Callable[[str], Any] | None = None):
+    """Solve a DiveConfig or a ManoeuvreSpec with the one planner (``library.plan`` of its
+    spec: a ManoeuvreResult, alias DiveResult); ``progress(text)`` hears each stage; never
+    raises for non-convergence."""
+    from .manoeuvres.library import plan
+
+    return plan(spec_of(target), trim_result, progress=progress)
 
 
 def replay(result, verify: bool = True, local: bool = True):
@@ -88,13 +94,10 @@ def set_files(result, record: dict | None = None, *,
     report.html of those figures, and with ``animate`` animation.gif."""
     from . import plots
     from .io import write_csv_atomic
-    from .manoeuvres.library import ManoeuvreResult
-    from .manoeuvres.library import trajectory_table as plan_table
-    from .manoeuvres.report import trajectory_table as dive_table
+    from .manoeuvres.result import trajectory_table
 
-    table = plan_table if isinstance(result, ManoeuvreResult) else dive_table
     files: dict[str, Callable[[Path], Any]] = {
-        "trajectory.csv": lambda path: write_csv_atomic(path, *table(result))}
+        "trajectory.csv": lambda path: write_csv_atomic(path, *trajectory_table(result))}
     pngs = plots.result_pngs(result)
     for name, data in pngs.items():
         files[name] = lambda path, data=data: path.write_bytes(data)
@@ -154,11 +157,13 @@ class Outcome:
 
 def run(target, trim_result=None, *, verify: bool = True, local: bool = True,
         spec_source: tuple[str, bytes] | None = None,
-        phase: Callable[[str], Any] | None = None) -> Outcome:
+        phase: Callable[[str], Any] | None = None,
+        progress: Callable[[str], Any] | None = None) -> Outcome:
     """The whole pipeline for one DiveConfig or ManoeuvreSpec: solve, replay (unless
     ``verify=False``; ``local=False`` skips the node-to-node check), the earned status
     (``report.assess``) and the record. ``phase(name)`` is called as each step starts
-    ("solving", "verifying", "recording": the CLI's supervisor shows it). Input checks
+    ("solving", "verifying", "recording": the CLI's supervisor shows it), ``progress(text)``
+    as each solve stage starts and ends (the CLI's progress line). Input checks
     (``check_ipopt_options``, ``check_trim``, ``library.check_start``) belong before it."""
     from .manoeuvres.report import assess
 
@@ -166,7 +171,7 @@ def run(target, trim_result=None, *, verify: bool = True, local: bool = True,
     timings: dict[str, float] = {}
     tic = time.perf_counter()
     note("solving")
-    result = solve(target, trim_result)
+    result = solve(target, trim_result, progress)
     timings["solve_s"] = time.perf_counter() - tic
     tic = time.perf_counter()
     note("verifying")

@@ -223,8 +223,9 @@ def sensitivities(result) -> dict[str, Any]:
 
 
 def run_pipeline(args, target, tr, **kw):
-    """``pipeline.run`` with the supervisor's phases and, on a terminal, one progress line
-    (the phase and the elapsed time, from the first second)."""
+    """``pipeline.run`` with the supervisor's phases and, on a terminal, one progress line on
+    stderr (the phase, the elapsed time and the planner's last stage note: "stage 2/2: 40
+    nodes", ...); nothing with --json / --quiet or when stderr is not a terminal."""
     from supercav import pipeline, progress
 
     with progress.activity("solving", quiet=output.progress_quiet(args)) as line:
@@ -232,7 +233,10 @@ def run_pipeline(args, target, tr, **kw):
             set_phase(name)
             line.set_description(name)
 
-        return pipeline.run(target, tr, phase=phase, **kw)
+        def stage(text: str) -> None:
+            line.set_postfix_str(text)
+
+        return pipeline.run(target, tr, phase=phase, progress=stage, **kw)
 
 
 def finish(args, outcome, out, inputs: dict[str, bytes], keep_good: bool = True) -> int:

@@ -30,7 +30,7 @@ from .phases import plain_guess
 from .planner import AUTO_BOUND_POINTS as AUTO_BOUND_POINTS
 from .planner import AUTO_MAX_ITERATIONS as AUTO_MAX_ITERATIONS
 from .planner import RETRY_OPTIONS as RETRY_OPTIONS
-from .planner import Planner
+from .planner import Planner as Planner
 from .result import DiveResult
 from .result import StagedStatus as StagedStatus
 from .result import segment_grid as segment_grid
@@ -105,13 +105,10 @@ class DivePlanner(Planner):
 def solve_dive(config: DiveConfig | None = None, trim_result=None, *,
                progress=None) -> DiveResult:
     """Solve the dive in stages (paper section 4: N = 5 from a plain guess, then N = 20 warm-started
-    from it) with a :class:`DivePlanner` built for ``config``. A stage that fails stops the
-    sequence; the result says so (never raises for non-convergence). The first stage's
-    ``timings["build"]`` carries the planner's build time."""
-    config = DiveConfig() if config is None else config
-    planner = Planner(dive_spec(config), trim_result, progress=progress)
-    res = planner.solve()
-    if res.stages:
-        res.stages[0].timings["build"] += planner.build_time
-    return res
+    from it): ``library.plan(dive_spec(config))``. A stage that fails stops the sequence; the
+    result says so (never raises for non-convergence). The first stage's ``timings["build"]``
+    carries the planner's build time."""
+    from .library import plan
 
+    return plan(dive_spec(DiveConfig() if config is None else config), trim_result,
+                progress=progress)

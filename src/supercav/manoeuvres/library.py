@@ -33,5 +33,10 @@ def plan(spec: ManoeuvreSpec, trim_result=None, *, progress=None) -> ManoeuvreRe
     """Solve ``spec`` in stages (see ManoeuvreSpec.mesh), each warm-started from the previous;
     a failed stage is retried once (planner.RETRY_OPTIONS) and stops the sequence. Never raises
     for non-convergence; ValueError (the field named) for a start trim that fails or a start
-    outside the thrust control's range. ``progress(text)`` hears each stage."""
-    return Planner(spec, trim_result, progress=progress).solve()
+    outside the thrust control's range. ``progress(text)`` hears each stage. The first stage's
+    ``timings["build"]`` carries the planner's build time."""
+    planner = Planner(spec, trim_result, progress=progress)
+    res = planner.solve()
+    if res.stages:
+        res.stages[0].timings["build"] += planner.build_time
+    return res

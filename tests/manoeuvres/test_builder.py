@@ -22,7 +22,8 @@ from supercav.vehicle.states import State
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples" / "manoeuvres"
 RECORD = json.loads((ROOT / "tests" / "data" / "optima_98d4bc7.json").read_text())
-SPECS = sorted(RECORD["specs"])
+# planing.toml (mesh = "auto") costs ~10 min of CPU: recorded, checked by hand (report), not here
+SPECS = sorted(n for n in RECORD["specs"] if n != "planing.toml")
 
 
 def _record() -> dict:

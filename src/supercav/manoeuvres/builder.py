@@ -40,7 +40,7 @@ from ..vehicle import (
 )
 from ..vehicle.dynamics import derivative_from_loads
 from ..vehicle.model import SUPERCAVITATING
-from ..vehicle.states import STATE_NAMES, VEHICLE_STATES, State
+from ..vehicle.states import STATE_NAMES, VEHICLE_STATES, BoxControl, Control, State
 from .phases import (
     _end_depths,
     _groups,
@@ -163,10 +163,11 @@ def _dive_functions(config):
 
     def dynamics(t, x, u, past, p):
         X, ages, track = delayed_track(config, t, x, past)
-        control = [x[State.DELTA_N], x[State.DELTA_F]] if rate else [u[0], u[1]]
+        control = ([x[State.DELTA_N], x[State.DELTA_F]] if rate
+                   else [u[BoxControl.DELTA_N], u[BoxControl.DELTA_F]])
         contact = ContactModel(p["contact_width"])
         f = MODEL.derivative(X, control, track, ages, pv, p["thrust"], contact)
-        return f + [u[0], u[1]] if rate else f
+        return f + [u[Control.RATE_N], u[Control.RATE_F]] if rate else f
 
     return dynamics, history
 
@@ -187,10 +188,10 @@ def _corrected(dynamics, correction):
 
 def _functions(spec: ManoeuvreSpec, k: int, start: ParametricStart | None = None):
     """(dynamics, history, n_states) of phase k: the dive's (8 states; 6 in the box formulation);
-    with thrust as a control the thrust T as a 9th state (T' = u[2]) that replaces the constant
-    trim thrust in the loads; with a no-contact limit in any phase the contact integral z as the
-    last state (same loads, plus h0). A parametric ``start`` may replace the past and add its
-    correction to the derivatives."""
+    with thrust as a control the thrust T as a 9th state (T' = the THRUST_RATE control) that
+    replaces the constant trim thrust in the loads; with a no-contact limit in any phase the
+    contact integral z as the last state (same loads, plus h0). A parametric ``start`` may
+    replace the past and add its correction to the derivatives."""
     dyn, hist, n = _plain_functions(spec, k, start)
     return _corrected(dyn, None if start is None else start.correction), hist, n
 
@@ -229,9 +230,9 @@ def _plain_functions(spec: ManoeuvreSpec, k: int, start: ParametricStart | None)
         T = x[THRUST] if thr else p["thrust"]
         ld = loads(X, [x[State.DELTA_N], x[State.DELTA_F]], track, ages, pv, T,
                    ContactModel(p["contact_width"]))
-        f = derivative_from_loads(X, ld, pv) + [u[0], u[1]]
+        f = derivative_from_loads(X, ld, pv) + [u[Control.RATE_N], u[Control.RATE_F]]
         if thr:
-            f.append(u[2])
+            f.append(u[Control.THRUST_RATE])
         if not contact:
             return f
         if lim is None:
@@ -396,9 +397,9 @@ def _costs(spec: ManoeuvreSpec, k: int):
     running = None
     if ew > 0.0:
         def running(t, x, u, p):
-            e = (u[0] / b.rate_N_max) ** 2 + (u[1] / b.rate_F_max) ** 2
+            e = (u[Control.RATE_N] / b.rate_N_max) ** 2 + (u[Control.RATE_F] / b.rate_F_max) ** 2
             if th is not None:
-                e = e + (u[2] / th.rate_max_N_s) ** 2
+                e = e + (u[Control.THRUST_RATE] / th.rate_max_N_s) ** 2
             return ew * e
     terminal = None
     if last and spec.objective == "max_final_speed":

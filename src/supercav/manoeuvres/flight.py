@@ -28,6 +28,7 @@ from numpy.polynomial import chebyshev as _cheb
 
 from ..dde import DDEResult, Delays, History, InitialHistory, row_value, row_width, solve_dde
 from ..vehicle.compiled import NumericFunction, compiled_vehicle
+from ..vehicle.states import VEHICLE_STATES, State
 
 __all__ = [
     "CONTROL_NAMES",
@@ -296,7 +297,7 @@ class SimulationResult:
         of attack alpha = theta - Theta from the velocity, so the body-normal component is
         -F_P_x sin(alpha) + F_P_y cos(alpha).
         """
-        alpha = self.x[:, 4] - self.x[:, 3]
+        alpha = self.x[:, State.PITCH] - self.x[:, State.GAMMA]
         return -self._key("F_P_x") * np.sin(alpha) + self._key("F_P_y") * np.cos(alpha)
 
     @property
@@ -346,13 +347,13 @@ def _sampled_rhs(cv: Any, controls: Any, k: int = 1) -> tuple[ca.Function, bool]
     if k > 1."""
     m = cv.samples
     t = ca.SX.sym("t")
-    X = ca.SX.sym("state", 6)
+    X = ca.SX.sym("state", VEHICLE_STATES)
     U = ca.SX.sym("control", 2)
-    R = ca.SX.sym("past", 6 * (m - 1))
+    R = ca.SX.sym("past", VEHICLE_STATES * (m - 1))
     T = ca.SX.sym("thrust")
     compiled = hasattr(controls, "casadi")
     u = controls.casadi(t) if compiled else U
-    A = ca.vertcat(*[2.0 * cv.params.L / X[2] * j / (m - 1) for j in range(m)])
+    A = ca.vertcat(*[2.0 * cv.params.L / X[State.V] * j / (m - 1) for j in range(m)])
     fn = ca.Function("supercav_rhs_sampled", [t, X, U, R, T],
                      [cv.rhs(X, u, ca.vertcat(X, R), A, T)],
                      ["t", "state", "control", "past", "thrust"], ["xdot"])
@@ -390,7 +391,7 @@ def _single_rhs(cv: Any, controls: Any, thrust: float, external_force: Any = Non
     def fun(t: float, y: np.ndarray, past: Any) -> np.ndarray:
         a_x[:] = y
         a_t[0] = t
-        x, r = past.rows(t - (two_L / y[2]) * jn)  # the sampled times (age 0 excluded)
+        x, r = past.rows(t - (two_L / y[State.V]) * jn)  # the sampled times (age 0 excluded)
         a_xs[:] = x
         a_rows[:] = r.reshape(-1)
         if not compiled:
@@ -403,9 +404,9 @@ def _single_rhs(cv: Any, controls: Any, thrust: float, external_force: Any = Non
         # an external force (F_x, F_y) [N] in the earth frame at the mass centre, resolved in
         # the velocity frame: m V' = F . t, m V Theta' = F . n (t, n the path tangent, normal)
         fx, fy = external_force(t)
-        c, s = math.cos(y[3]), math.sin(y[3])
-        out[2] += (fx * c + fy * s) / mass
-        out[3] += (-fx * s + fy * c) / (mass * y[2])
+        c, s = math.cos(y[State.GAMMA]), math.sin(y[State.GAMMA])
+        out[State.V] += (fx * c + fy * s) / mass
+        out[State.GAMMA] += (-fx * s + fy * c) / (mass * y[State.V])
         return out
 
     return fun
@@ -416,7 +417,7 @@ def _loads_at(cv: Any, integ: DDEResult, u: np.ndarray, thrust: float) -> dict[s
     if cv.loads is None or integ.t.size == 0:
         return {}
     t, x = integ.t, integ.y
-    ages = cv.ages(x[:, 2])  # (k, m)
+    ages = cv.ages(x[:, State.V])  # (k, m)
     s = np.minimum(t[:, None] - ages, integ.history.t_end)
     past = integ.sol(s)  # (k, m, 6)
     zero = ages == 0.0
@@ -470,8 +471,8 @@ def simulate(
     x0 = np.asarray(x0, dtype=float).reshape(-1)
     if x0.size != 6 or not np.all(np.isfinite(x0)):
         raise ValueError("x0: must be 6 finite values (x, y, V, Theta, theta, omega)")
-    if not x0[2] > 0:
-        raise ValueError(f"x0: speed V = x0[2] must be > 0 m/s, got {x0[2]}")
+    if not x0[State.V] > 0:
+        raise ValueError(f"x0: speed V must be > 0 m/s, got {x0[State.V]}")
     params = _default_params() if params is None else params
     contact = _default_contact() if contact is None else contact
     if history is None:
@@ -485,9 +486,9 @@ def simulate(
     control_at = _control_function(controls)
 
     def check(t: float, y: np.ndarray) -> str | None:
-        return None if y[2] > 0 else f"speed V = {y[2]:.6g} m/s is not > 0"
+        return None if y[State.V] > 0 else f"speed V = {y[State.V]:.6g} m/s is not > 0"
 
-    delays = Delays(lambda t, y: cv.ages(y[2]), margin=_MARGIN)
+    delays = Delays(lambda t, y: cv.ages(y[State.V]), margin=_MARGIN)
     integ = solve_dde(
         fun, (t0, float(t_span[1])), history, delays=delays, y0=x0, method=method, rtol=rtol,
         atol=atol, max_step=max_step, t_eval=t_eval, check=check,
@@ -546,7 +547,7 @@ def simulate_legs(
     K = starts.shape[0]
     if legs.shape[0] != K or K == 0:
         raise ValueError(f"legs: must be one (a, b) per start ({K}), got {legs.shape[0]}")
-    if not (np.all(np.isfinite(starts)) and np.all(starts[:, 2] > 0)):
+    if not (np.all(np.isfinite(starts)) and np.all(starts[:, State.V] > 0)):
         raise ValueError("starts: must be finite states with speed V > 0")
     if not (np.all(np.isfinite(legs)) and np.all(legs[:, 1] > legs[:, 0])):
         raise ValueError("legs: each (a, b) must be finite with b > a")
@@ -589,7 +590,7 @@ def simulate_legs(
         return run() * h_rep
 
     def lags(tau: float, z: np.ndarray) -> np.ndarray:
-        return (cv.ages(z.reshape(K, 6)[:, 2]) / h[:, None]).reshape(-1)
+        return (cv.ages(z.reshape(K, VEHICLE_STATES)[:, State.V]) / h[:, None]).reshape(-1)
 
     scale = math.sqrt(K)
     integ = solve_dde(fun, (0.0, 1.0), lambda s: starts.reshape(-1),
@@ -645,20 +646,19 @@ def simulate_from_trim(
 
 def summarize(result: SimulationResult) -> dict[str, Any]:
     """Key numbers of a simulation (SI units and radians; units in the key names)."""
-    x, t = result.x, result.t
-    final = x[-1]
+    x, t, final = result.x, result.t, result.x[-1]
     out: dict[str, Any] = {
         "success": bool(result.success),
         "message": result.message,
         "t_final_s": float(t[-1]),
         "x_final_m": float(final[0]),
-        "y_final_m": float(final[1]),
-        "V_final_mps": float(final[2]),
-        "Theta_final_rad": float(final[3]),
-        "theta_final_rad": float(final[4]),
-        "omega_final_radps": float(final[5]),
-        "max_depth_drift_m": float(np.max(np.abs(x[:, 1] - x[0, 1]))),
-        "max_abs_theta_change_rad": float(np.max(np.abs(x[:, 4] - x[0, 4]))),
+        "y_final_m": float(final[State.Y]),
+        "V_final_mps": float(final[State.V]),
+        "Theta_final_rad": float(final[State.GAMMA]),
+        "theta_final_rad": float(final[State.PITCH]),
+        "omega_final_radps": float(final[State.OMEGA]),
+        "max_depth_drift_m": float(np.max(np.abs(x[:, State.Y] - x[0, State.Y]))),
+        "max_abs_theta_change_rad": float(np.max(np.abs(x[:, State.PITCH] - x[0, State.PITCH]))),
         "thrust_N": float(np.mean(result.thrust)),  # the constant thrust (mean of a history)
         "n_steps": int(result.n_steps),
         "nfev": int(result.nfev),

@@ -115,7 +115,7 @@ def _has_contact(spec: ManoeuvreSpec) -> bool:
 
 
 def n_states(spec: ManoeuvreSpec) -> int:
-    """States of the spec's problem: the dive's 8, the thrust (index THRUST = 8) with
+    """States of the spec's problem: the dive's 8, the thrust (State.THRUST) with
     ``[controls] thrust``, then the contact integral z with a no-contact limit."""
     if not rate_formulation(spec):
         return VEHICLE_STATES

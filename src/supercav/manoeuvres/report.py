@@ -179,9 +179,9 @@ def assess(result: Any, verification: Any = None,
     local = tuple(getattr(v, "local_defect_max", ()) or ())
     growth = getattr(v, "growth_rate_per_s", float("nan"))
     if len(local) >= 5 and any(x > 0.0 for x in local):
-        local_ok = local[1] < th.depth_m and math.degrees(local[4]) < th.pitch_deg
-        checks["local_defect_y_m"] = local[1]
-        checks["local_defect_theta_deg"] = math.degrees(local[4])
+        local_ok = local[State.Y] < th.depth_m and math.degrees(local[State.PITCH]) < th.pitch_deg
+        checks["local_defect_y_m"] = local[State.Y]
+        checks["local_defect_theta_deg"] = math.degrees(local[State.PITCH])
         checks["growth_rate_per_s"] = growth
         if local_ok and math.isfinite(growth) and growth > 0.0:
             reason += (f"; the node-to-node local check is within them (y {local[1]:.2g} m, "

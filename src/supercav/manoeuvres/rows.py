@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ..vehicle.states import State
+from ..vehicle.states import BoxControl, Control, State
 
 __all__ = ["vehicle_bounds", "state_scale", "alpha_row", "box_violations",
            "POSITION_SCALE_FACTOR", "ANGLE_SCALE_RAD", "OMEGA_SCALE_RADPS"]
@@ -57,8 +57,9 @@ def box_violations(x, u, b, rate: bool, rates: tuple[Any, ...] | None = None
     """Largest violation of each bound on a grid, relative to the bound (0: none): the speed
     (min / max), path angle, pitch, pitch rate, angle of attack, the deflections (states in the
     rate formulation, controls ``u`` in the box formulation) and the controls' rates (rate
-    formulation: ``u[:, 0:2]`` against ``b.rate_*_max``, plus ``rates`` = extra (name, values,
-    limit) triples). ``x`` states (k, n) on the grid, ``u`` controls on the one-sided grid."""
+    formulation: the RATE_N / RATE_F controls against ``b.rate_*_max``, plus ``rates`` = extra
+    (name, values, limit) triples). ``x`` states (k, n) on the grid, ``u`` controls on the
+    one-sided grid."""
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
     out: dict[str, float] = {}
@@ -72,12 +73,13 @@ def box_violations(x, u, b, rate: bool, rates: tuple[Any, ...] | None = None
     put("pitch", np.abs(x[:, State.PITCH]) - b.pitch_max, b.pitch_max)
     put("omega", np.abs(x[:, State.OMEGA]) - b.omega_max, b.omega_max)
     put("alpha", np.abs(x[:, State.PITCH] - x[:, State.GAMMA]) - b.alpha_max, b.alpha_max)
-    dn, df = ((x[:, State.DELTA_N], x[:, State.DELTA_F]) if rate else (u[:, 0], u[:, 1]))
+    dn, df = ((x[:, State.DELTA_N], x[:, State.DELTA_F]) if rate
+              else (u[:, BoxControl.DELTA_N], u[:, BoxControl.DELTA_F]))
     put("delta_N", np.abs(dn) - b.delta_N_max, b.delta_N_max)
     put("delta_F", np.abs(df) - b.delta_F_max, b.delta_F_max)
     if rate:
-        put("rate_N", np.abs(u[:, 0]) - b.rate_N_max, b.rate_N_max)
-        put("rate_F", np.abs(u[:, 1]) - b.rate_F_max, b.rate_F_max)
+        put("rate_N", np.abs(u[:, Control.RATE_N]) - b.rate_N_max, b.rate_N_max)
+        put("rate_F", np.abs(u[:, Control.RATE_F]) - b.rate_F_max, b.rate_F_max)
     for name, v, lim in rates or ():
         put(name, np.abs(np.asarray(v)) - lim, lim)
     return out

@@ -28,6 +28,7 @@ from ..vehicle import (
     level_flight_history,
     sample_ages,
 )
+from ..vehicle.states import VEHICLE_STATES, State
 
 __all__ = ["cavity_snapshot", "transom_immersion", "time_of_max_immersion"]
 
@@ -38,7 +39,7 @@ def _past_function(result):
     """s -> physical state (6 entries) at time s: the collocated solution, trim flight before t0."""
     cfg, sol = result.config, result.solution
     t0 = float(sol.t0)
-    x_start = float(np.asarray(sol.initial_state, dtype=float)[0])
+    x_start = float(np.asarray(sol.initial_state, dtype=float)[State.X])
     level = level_flight_history(cfg.speed, cfg.y0, x0=x_start, t0=t0)
     given = getattr(result, "past_history", None)  # a manoeuvre's given start and its past
     if callable(given) and given() is not None:
@@ -81,7 +82,7 @@ def cavity_snapshot(result, t: float, m: int = 60) -> dict:
     p = result.config.params
     past = _past_function(result)
     X = past(t)
-    ages = [float(a) for a in sample_ages(X[2], p, m)]
+    ages = [float(a) for a in sample_ages(X[State.V], p, m)]
     cx, cy, th_n, rad = (np.empty(m) for _ in range(4))
     for j, a in enumerate(ages):
         sj = past(t - a)
@@ -91,10 +92,10 @@ def cavity_snapshot(result, t: float, m: int = 60) -> dict:
         rad[j] = float(cavity_radius(a, p, float(VN)))  # eq. 2
     nx, ny = -np.sin(th_n), np.cos(th_n)  # eq. 4: normal of the past cavitator path
     # Body: stations s behind the cavitator along the current axis, radius r(s).
-    th = X[4]
+    th = X[State.PITCH]
     tx, ty = math.cos(th), math.sin(th)
     bx, by = -ty, tx
-    xN, yN = X[0] + p.l_MC * tx, X[1] + p.l_MC * ty  # eq. 14 (cavitator at +l_MC)
+    xN, yN = X[State.X] + p.l_MC * tx, X[State.Y] + p.l_MC * ty  # eq. 14 (cavitator at +l_MC)
     s_cone = _CONE_FRACTION * p.L
     stations = np.array([0.0, s_cone, p.L, p.L, s_cone, 0.0, 0.0])
     radii = np.array([p.R_N, p.R, p.R, -p.R, -p.R, -p.R_N, p.R_N])
@@ -130,7 +131,8 @@ def transom_immersion(result, t, raw: bool = False) -> np.ndarray:
     times = np.atleast_1d(np.asarray(t, dtype=float))
     t0 = float(sol.t0)
     level = level_flight_history(cfg.speed, cfg.y0,
-                                 x0=float(np.asarray(sol.initial_state, dtype=float)[0]), t0=t0)
+                                 x0=float(np.asarray(sol.initial_state, dtype=float)[State.X]),
+                                 t0=t0)
     given = getattr(result, "past_history", None)  # a manoeuvre's given start and its past
     if callable(given) and given() is not None:
         level = given()
@@ -145,8 +147,8 @@ def transom_immersion(result, t, raw: bool = False) -> np.ndarray:
         return out
 
     X = states(times)
-    ages = cv.ages(X[:, 2])  # (k, m)
-    past = states((times[:, None] - ages).ravel()).reshape(times.size, m, 6)
+    ages = cv.ages(X[:, State.V])  # (k, m)
+    past = states((times[:, None] - ages).ravel()).reshape(times.size, m, VEHICLE_STATES)
     past[:, 0] = X
     controls = np.asarray(result.controls(times), dtype=float).reshape(times.size, 2)
     loads_k = cv.evaluate_loads(X, controls, past, ages, thrust)

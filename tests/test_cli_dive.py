@@ -408,42 +408,12 @@ def test_sensitivities_are_the_finite_differences_of_two_dives(tmp_path):
 @pytest.mark.slow
 def test_a_terminal_hears_each_solve_stage(tmp_path):
     # issue 22 point 4 / issue 19: the planner's progress(text) reaches the progress line on
-    # a terminal's stderr (a real pseudo-terminal), and --quiet keeps it silent
-    import fcntl
-    import pty
-    import struct
-    import subprocess
-    import sys
-    import termios
-    from pathlib import Path
+    # a terminal's stderr (a real pseudo-terminal, tests/test_progress_terminal.py's runner),
+    # and --quiet keeps it silent
+    from test_progress_terminal import _on_a_terminal
 
-    import supercav
-
-    src = str(Path(supercav.__file__).resolve().parents[1])
-
-    def on_a_terminal(argv):
-        master, slave = pty.openpty()
-        fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 120, 0, 0))
-        proc = subprocess.Popen([sys.executable, "-m", "supercav.cli", *argv], stderr=slave,
-                                stdout=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
-                                env={**os.environ, "PYTHONPATH": src})
-        os.close(slave)
-        data = b""
-        while True:
-            try:
-                chunk = os.read(master, 4096)
-            except OSError:
-                break
-            if not chunk:
-                break
-            data += chunk
-        proc.wait(timeout=120)
-        os.close(master)
-        return proc.returncode, data.decode(errors="replace")
-
-    code, err = on_a_terminal(["dive", "--nodes", "4", "--out", str(tmp_path / "a")])
-    assert code == 0, err[-500:]
+    _, err = _on_a_terminal(["dive", "--nodes", "4", "--out", str(tmp_path / "a")])
     for note in ("stage 1/2: 4 nodes", "stage 2/2: 40 nodes", "Solve_Succeeded in"):
         assert note in err, err[-800:]
-    code, err = on_a_terminal(["dive", "--nodes", "4", "--quiet", "--out", str(tmp_path / "b")])
-    assert code == 0 and "stage 1/2" not in err
+    _, err = _on_a_terminal(["dive", "--nodes", "4", "--quiet", "--out", str(tmp_path / "b")])
+    assert "stage 1/2" not in err and "solving" not in err

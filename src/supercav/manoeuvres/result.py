@@ -345,34 +345,39 @@ class ManoeuvreResult(StagedStatus):
         return self.constraint_violation_max(points)
 
     def summary(self) -> dict:
-        """result.json's solver part: the flight summary, the objective, the largest violation
-        between the nodes, each phase's end, each stage (nodes, segments, iterations, status,
-        times, adaptive mesh iterations, retried) and, with thrust control, the thrust."""
+        """result.json's solver part: the flight summary, the largest violation between the
+        nodes, each stage (nodes, segments, iterations, status, times, adaptive mesh iterations,
+        retried) and, for a spec, its name, objective, each phase's end and, with thrust
+        control, the thrust. The dive's record stays the dive's (its bounds as
+        ``bound_violation_rel``, no phases: the report pages and the paper comparison read
+        it as a dive)."""
+        if is_dive(self.spec):
+            return self.flight_summary() | {"bound_violation_rel": self.bound_violation(),
+                                            "stages": self._stage_summaries()}
         sol = self.solution
         extra = {}
         if self.thrust_controlled:
             f = self.thrust(np.linspace(sol.t0, sol.tf, 401))
             extra["thrust"] = {"min_N": float(np.min(f)), "max_N": float(np.max(f)),
                                "final_N": float(f[-1]), "trim_N": float(self.trim.thrust)}
-        # the dive's record names it bound_violation_rel (its bounds only), a spec's
-        # constraint_violation_max (every bound, path and end condition)
-        worst = {"bound_violation_rel" if is_dive(self.spec) else "constraint_violation_max":
-                 self.constraint_violation_max()}
-        return extra | {"name": self.spec.name} | self.flight_summary() | worst | {
+        return extra | {"name": self.spec.name} | self.flight_summary() | {
             "objective": float(self.stages[-1].objective),
+            "constraint_violation_max": self.constraint_violation_max(),
             "phases": self.phases_summary(),
-            "stages": [{"nodes": int(n), "segments": int(
-                            (s.phases[0] if hasattr(s, "phases") else s).mesh.n_segments),
-                        "iterations": int(s.iterations),
-                        "status": str(s.status), "success": bool(s.success),
-                        "final_time_s": float(s.tf),
-                        "build_time_s": float(s.timings.get("build", float("nan"))),
-                        "solve_time_s": float(s.timings.get("solve", float("nan"))),
-                        "mesh_iterations": len(getattr(s, "mesh_history", ())),
-                        "retried": k in self.retried}
-                       for k, (n, s) in enumerate(zip(self.nodes_used, self.stages,
-                                                      strict=True))],
-        }
+            "stages": self._stage_summaries()}
+
+    def _stage_summaries(self) -> list[dict]:
+        """Each stage: its nodes, segments, iterations, status, times, adaptive mesh
+        iterations and whether it was retried."""
+        return [{"nodes": int(n), "segments": int(
+                    (s.phases[0] if hasattr(s, "phases") else s).mesh.n_segments),
+                 "iterations": int(s.iterations), "status": str(s.status),
+                 "success": bool(s.success), "final_time_s": float(s.tf),
+                 "build_time_s": float(s.timings.get("build", float("nan"))),
+                 "solve_time_s": float(s.timings.get("solve", float("nan"))),
+                 "mesh_iterations": len(getattr(s, "mesh_history", ())),
+                 "retried": k in self.retried}
+                for k, (n, s) in enumerate(zip(self.nodes_used, self.stages, strict=True))]
 
 
 #: the dive's result is the one result (issue 19); the old name stays

@@ -99,8 +99,8 @@ def test_bad_arguments_exit_2_with_one_line(argv, field, capsys):
     "content, field",
     [
         ("wingspan = 3.0\n", "wingspan"),  # unknown key
-        ("m = [\n", "cannot read"),  # not TOML
-        ("m = -1.0\n", "m must be"),  # invalid value
+        ("m = [\n", "not valid TOML"),  # not TOML
+        ("m = -1.0\n", "m: must be"),  # invalid value
     ],
 )
 @pytest.mark.parametrize("command", ["trim", "simulate"])

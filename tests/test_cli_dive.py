@@ -190,7 +190,7 @@ def test_bad_options_exit_2_and_write_nothing(tmp_path, argv, words):
 @pytest.mark.parametrize("content, words", [
     (None, ["--config", "cannot read"]),  # missing file
     ("depth = \n", ["--config", "not valid TOML"]),
-    ("dpeth = 12.0\n", ["--config", "unknown key dpeth"]),
+    ("dpeth = 12.0\n", ["--config", "dpeth: unknown key"]),
     ("[bounds]\nfoo_deg = 1.0\n", ["--config", "bounds.foo_deg"]),
     ("depth = -3.0\n", ["--config", "depth"]),
     # units are unmistakable: the bare radian name is refused with the suggested key
@@ -236,9 +236,9 @@ def test_unreadable_vehicle_exit_2(tmp_path):
 
 
 @pytest.mark.parametrize("content, words", [
-    (b"m = true\n", ["--vehicle", "m must be a number", "bool"]),
-    (b'm = "heavy"\n', ["--vehicle", "m must be a number"]),
-    (b"planing = 1\n", ["--vehicle", "planing must be one of"]),
+    (b"m = true\n", ["--vehicle", "m: must be a number", "bool"]),
+    (b'm = "heavy"\n', ["--vehicle", "m: must be a number"]),
+    (b"planing = 1\n", ["--vehicle", "planing: must be one of"]),
     (b"\x89PNG\r\n\x1a\n\x00\xff\xfe", ["--vehicle", "bin.toml", "not UTF-8"]),
 ])
 def test_bad_vehicle_file_exit_2(tmp_path, content, words):

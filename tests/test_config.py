@@ -26,7 +26,7 @@ DOCS = Path(__file__).resolve().parents[1] / "docs" / "config.md"
 
 
 def test_docs_config_md_is_the_generated_reference():
-    # regenerate with: python -m supercav.manoeuvres.config docs/config.md
+    # regenerate with: python -m supercav.settings_reference docs/config.md
     assert committed_reference(DOCS) == reference_markdown()
 
 
@@ -57,8 +57,8 @@ def test_degrees_are_converted_and_checked_in_degrees():
     cfg = config_from_dict({"bounds": {"delta_N_max_deg": 2.0, "omega_max_degps": 30}})
     assert cfg.bounds.delta_N_max == pytest.approx(math.radians(2.0), rel=1e-15)
     assert cfg.bounds.omega_max == pytest.approx(math.radians(30.0), rel=1e-15)
-    with pytest.raises(ValueError, match=r"bounds.delta_N_max_deg must be in \(0, 10\] deg, "
-                                         r"got 76.8"):
+    with pytest.raises(ValueError, match=r"bounds.delta_N_max_deg: must be in \(0, 10\] deg "
+                                         r"\(got 76.8\)"):
         config_from_dict({"bounds": {"delta_N_max_deg": 76.8}})
 
 
@@ -76,9 +76,9 @@ def test_booleans_and_non_finite_values_are_refused(data, key):
 
 
 def test_vehicle_booleans_are_not_numbers():
-    with pytest.raises(ValueError, match="m must be a number"):
+    with pytest.raises(ValueError, match="m: must be a number"):
         params_from_dict({"m": True})
-    with pytest.raises(ValueError, match="planing must be one of"):
+    with pytest.raises(ValueError, match="planing: must be one of"):
         params_from_dict({"planing": 1})
     assert params_from_dict({"m": 25}).m == 25.0
 
@@ -102,11 +102,11 @@ def test_default_wall_clock_limit_is_finite_and_overridable():
 
 
 def test_cross_field_ranges():
-    with pytest.raises(ValueError, match=r"final_speed must be in \[bounds.speed_min"):
+    with pytest.raises(ValueError, match=r"final_speed: must be in \[bounds.speed_min"):
         DiveConfig(final_speed=120.0)
-    with pytest.raises(ValueError, match=r"tf_guess must be in \[bounds.tf_min"):
+    with pytest.raises(ValueError, match=r"tf_guess: must be in \[bounds.tf_min"):
         DiveConfig(tf_guess=0.1)
-    with pytest.raises(ValueError, match="speed_min must be < speed_max"):
+    with pytest.raises(ValueError, match="speed_min: must be < speed_max"):
         DiveBounds(speed_min=120.0)
 
 
@@ -122,7 +122,7 @@ def test_trim_outside_the_deflection_bound_is_refused():
 
 def test_validate_helpers():
     assert V.real(3, "x", 0, 5) == 3.0
-    with pytest.raises(ValueError, match=r"x must be in \(0, 5\] m, got 0"):
+    with pytest.raises(ValueError, match=r"x: must be in \(0, 5\] m \(got 0\)"):
         V.real(0, "x", 0, 5, "m", lo_open=True)
     with pytest.raises(ValueError, match="bool"):
         V.integer(True, "n", 2)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from supercav.manoeuvres.config import config_from_dict
+from supercav.manoeuvres.config import DiveConfig, config_from_dict
 from supercav.manoeuvres.guidance import (
     GuidanceConfig,
     guidance_config_from_dict,
@@ -43,55 +43,168 @@ def allowed(parse, data) -> set[str]:
     return {k.strip() for k in m.group(1).split(",")}
 
 
-def doc_table(md: str, heading: str) -> dict[str, str]:
-    """{key: default} of the first markdown table after the heading that starts with
-    ``heading`` (first column: the backticked key, second: its default)."""
-    start = next(i for i, line in enumerate(md.splitlines())
+def doc_rows(md: str, heading: str) -> dict[str, dict[str, str]]:
+    """{key: {column: cell}} of the first markdown table after the heading that starts with
+    ``heading`` (the key: the backticked first column)."""
+    lines = md.splitlines()
+    start = next(i for i, line in enumerate(lines)
                  if line.startswith("#") and line.lstrip("# ").startswith(heading))
-    out: dict[str, str] = {}
-    seen_table = False
-    for line in md.splitlines()[start + 1:]:
+    out: dict[str, dict[str, str]] = {}
+    header: list[str] = []
+    for line in lines[start + 1:]:
         if line.startswith("|"):
-            seen_table = True
             cells = [c.strip() for c in line.strip("|").split("|")]
+            if not header:
+                header = cells
+                continue
             m = re.fullmatch(r"`([^`]+)`", cells[0])
             if m:
-                out[m.group(1)] = cells[1]
-        elif seen_table or line.startswith("#"):
+                out[m.group(1)] = dict(zip(header, cells, strict=False))
+        elif header or line.startswith("#"):
             break
     assert out, f"no key table under {heading!r}"
     return out
 
 
-# ------------------------------------------------------------------- docs/config.md, dive part
-def test_dive_keys_documented_are_the_accepted_keys():
-    top = allowed(config_from_dict, {PROBE: 1})
-    tables = {"bounds", "acceptance", "ipopt"}
-    assert set(doc_table(CONFIG_MD, "Dive configuration")) == top - tables
-    assert set(doc_table(CONFIG_MD, "`[bounds]` table")) == allowed(
-        config_from_dict, {"bounds": {PROBE: 1}})
-    assert set(doc_table(CONFIG_MD, "`[acceptance]` table")) == allowed(
-        config_from_dict, {"acceptance": {PROBE: 1}})
-    for t in tables:
-        assert f"`[{t}]` table" in CONFIG_MD
+def doc_table(md: str, heading: str) -> dict[str, str]:
+    """{key: default} of the table under ``heading``."""
+    return {k: row["default"] for k, row in doc_rows(md, heading).items()}
+
+
+def _toml_value(text: str) -> str:
+    """A documented default as TOML ('x' -> "x"; lists, numbers, booleans as they are)."""
+    if text.startswith("'"):
+        return '"' + text.strip("'") + '"'
+    return text
+
+
+def _file_of_defaults(md: str, heading: str, skip=()) -> str:
+    """A TOML table setting every documented key to its documented default (unset, required
+    and table rows left out)."""
+    lines = []
+    for key, row in doc_rows(md, heading).items():
+        d = row["default"]
+        if key in skip or d in ("unset", "required", "(table)", "none", "{}", "[]"):
+            continue
+        lines.append(f"{key} = {_toml_value(d)}")
+    return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------ docs/config.md is generated
+def test_docs_config_md_is_the_generated_reference():
+    from supercav.settings_reference import committed_reference, reference_markdown
+
+    # regenerate with: python -m supercav.settings_reference docs/config.md
+    assert committed_reference(ROOT / "docs" / "config.md") == reference_markdown()
+
+
+# --------------------------------------- every documented key accepted, every accepted documented
+def _campaign(table):
+    from supercav.guidance.campaign import campaign_spec_from_dict
+
+    return campaign_spec_from_dict(table)
+
+
+def _sweep(table):
+    from supercav.sweep import spec_from_dict as sweep_from_dict
+
+    return sweep_from_dict(table)
+
+
+def _vehicle(table):
+    from supercav.vehicle import params_from_dict
+
+    return params_from_dict(table)
+
+
+# (heading in docs/config.md, reader, probe, keys the reader accepts that are other tables)
+KEY_TABLES = [
+    ("Dive configuration", config_from_dict, {PROBE: 1}, {"bounds", "acceptance", "ipopt"}),
+    ("`[bounds]` table", config_from_dict, {"bounds": {PROBE: 1}}, set()),
+    ("`[acceptance]` table", config_from_dict, {"acceptance": {PROBE: 1}}, set()),
+    ("Vehicle file", _vehicle, {PROBE: 1}, set()),
+    ("Guidance configuration", guidance_config_from_dict, {PROBE: 1},
+     {"mismatch", "offset", "disturbance"}),
+    ("`[mismatch]` table", guidance_config_from_dict, {"mismatch": {PROBE: 1}}, set()),
+    ("`[offset]` table", guidance_config_from_dict, {"offset": {PROBE: 1}}, set()),
+    ("`[[disturbance]]` tables", guidance_config_from_dict, {"disturbance": {PROBE: 1}}, set()),
+    ("Campaign file", _campaign, {"dive": {PROBE: 1}}, set()),
+    ("`[monte_carlo]` table", _campaign, {"monte_carlo": {PROBE: 1}},
+     {"mismatch", "offset", "noise", "pulse"}),
+    ("`[monte_carlo.mismatch]` table", _campaign, {"monte_carlo": {"mismatch": {PROBE: 1}}},
+     set()),
+    ("`[monte_carlo.offset]` table", _campaign, {"monte_carlo": {"offset": {PROBE: 1}}}, set()),
+    ("`[monte_carlo.noise]` table", _campaign, {"monte_carlo": {"noise": {PROBE: 1}}}, set()),
+    ("`[monte_carlo.pulse]` table", _campaign, {"monte_carlo": {"pulse": {PROBE: 1}}}, set()),
+    ("Sweep file (", _sweep, {"sweep": {PROBE: 1}}, set()),
+    ("Sweep file: the other tables", _sweep, {PROBE: 1}, {"sweep"}),
+]
+
+
+@pytest.mark.parametrize("heading, reader, probe, tables", KEY_TABLES,
+                         ids=[t[0] for t in KEY_TABLES])
+def test_documented_keys_are_the_accepted_keys(heading, reader, probe, tables):
+    assert set(doc_table(CONFIG_MD, heading)) == allowed(reader, probe) - tables
+    for t in tables:  # each other table is documented under its own heading
+        assert f"[{t}]" in CONFIG_MD or f"[monte_carlo.{t}]" in CONFIG_MD or \
+            f"[[{t}]]" in CONFIG_MD or f"`[{t}]`" in CONFIG_MD, t
+
+
+def test_a_file_of_the_documented_dive_defaults_reads_as_the_defaults():
+    text = _file_of_defaults(CONFIG_MD, "Dive configuration")
+    text += "[bounds]\n" + _file_of_defaults(CONFIG_MD, "`[bounds]` table")
+    text += "[acceptance]\n" + _file_of_defaults(CONFIG_MD, "`[acceptance]` table")
+    cfg = config_from_dict(tomllib.loads(text))
+    d = DiveConfig()
+    for name in ("depth", "y0", "speed", "nodes", "samples", "formulation", "cavity",
+                 "contact_width", "guess", "mesh", "tolerance", "jit", "acceptance"):
+        assert getattr(cfg, name) == getattr(d, name), name
+    for f in dataclasses.fields(d.bounds):  # degrees at the edge: 6 significant digits
+        assert getattr(cfg.bounds, f.name) == pytest.approx(getattr(d.bounds, f.name),
+                                                            rel=1e-6), f.name
+
+
+def test_a_file_of_the_documented_guidance_defaults_reads_as_the_defaults():
+    g = guidance_config_from_dict(tomllib.loads(_file_of_defaults(CONFIG_MD,
+                                                                  "Guidance configuration")))
+    assert g == GuidanceConfig()
+    # and the defaults that the file left out are the documented "unset" (None) ones
+    for key, row in doc_rows(CONFIG_MD, "Guidance configuration").items():
+        if row["default"] == "unset":
+            assert getattr(GuidanceConfig(), key) is None, key
+
+
+def test_a_file_of_the_documented_campaign_defaults_reads_as_the_defaults():
+    from supercav.guidance.campaign import CampaignSpec
+
+    text = "[dive]\n" + _file_of_defaults(CONFIG_MD, "Campaign file")
+    text += "[monte_carlo]\n" + _file_of_defaults(CONFIG_MD, "`[monte_carlo]` table")
+    text += "[monte_carlo.pulse]\n" + _file_of_defaults(CONFIG_MD, "`[monte_carlo.pulse]` table")
+    spec = _campaign(tomllib.loads(text))
+    assert (spec.depth, spec.speed, spec.runs, spec.seed) == (20.0, None, 20, 1)
+    assert spec.guidance == CampaignSpec().guidance
+    assert dict(spec.pulse) == {"probability": 0.0, "force_y_N": 0.0, "duration_s": 0.2,
+                                "window_s": (0.5, 2.5)}
+
+
+def test_every_documented_key_has_a_unit_an_allowed_range_and_a_meaning():
+    for heading, *_ in KEY_TABLES:
+        for key, row in doc_rows(CONFIG_MD, heading).items():
+            assert row["unit"] and row["meaning"], (heading, key)
+            assert row["allowed"], (heading, key)
 
 
 def test_vehicle_file_keys_documented_are_the_accepted_keys(tmp_path):
-    """Every parameter the vehicle file's parser names is documented once, under the name the
-    file takes (an angle as NAME_deg: the bare radian name is refused), and a file with each
-    documented key at its default loads to the default parameters."""
+    """Every parameter is documented once, under the name the file takes (an angle as
+    NAME_deg: the bare radian name is refused), and a file with each documented key at its
+    default loads to the default parameters."""
     import math
 
     from supercav.vehicle import VehicleParams
     from supercav.vehicle.presets import resolve_vehicle
 
     documented = set(doc_table(CONFIG_MD, "Vehicle file"))
-    bad = tmp_path / "v.toml"
-    bad.write_text(f"{PROBE} = 1.0\n")
-    with pytest.raises(ValueError) as err:
-        resolve_vehicle(str(bad))
-    names = set(re.findall(r"'(\w+)'", str(err.value).split("allowed:", 1)[1]))
-    assert names == {f.name for f in dataclasses.fields(VehicleParams)}
+    names = {f.name for f in dataclasses.fields(VehicleParams)}
     default = VehicleParams()
     lines = []
     for n in sorted(names):
@@ -101,40 +214,13 @@ def test_vehicle_file_keys_documented_are_the_accepted_keys(tmp_path):
         value = getattr(default, n)
         if key.endswith("_deg"):
             value = math.degrees(value)
+            with pytest.raises(ValueError, match=f"{n}: an angle"):
+                _vehicle({n: 0.0})
         lines.append(f"{key} = {value!r}" if not isinstance(value, str) else f'{key} = "{value}"')
     good = tmp_path / "good.toml"
     good.write_text("\n".join(lines) + "\n")
     assert resolve_vehicle(str(good)) == default
-    assert documented <= {n for n in names} | {n + "_deg" for n in names}
-
-
-# ------------------------------------------------------------ docs/config.md, guidance part
-def _guidance_default(value) -> str:
-    if value is None:
-        return "unset"
-    if isinstance(value, bool):
-        return str(value).lower()
-    if isinstance(value, str):
-        return repr(value)
-    if isinstance(value, tuple):
-        return "[" + ", ".join(str(v) for v in value) + "]"
-    return f"{value:g}" if isinstance(value, float) else str(value)
-
-
-def test_guidance_keys_documented_are_the_accepted_keys_with_their_defaults():
-    top = allowed(guidance_config_from_dict, {PROBE: 1})
-    tables = {"mismatch", "offset", "disturbance"}
-    doc = doc_table(CONFIG_MD, "Guidance configuration")
-    assert set(doc) == top - tables
-    defaults = GuidanceConfig()
-    for key, text in doc.items():
-        assert text == _guidance_default(getattr(defaults, key)), key
-    assert set(doc_table(CONFIG_MD, "`[mismatch]` table")) == allowed(
-        guidance_config_from_dict, {"mismatch": {PROBE: 1}})
-    assert set(doc_table(CONFIG_MD, "`[offset]` table")) == allowed(
-        guidance_config_from_dict, {"offset": {PROBE: 1}})
-    assert set(doc_table(CONFIG_MD, "`[[disturbance]]` tables")) == allowed(
-        guidance_config_from_dict, {"disturbance": {PROBE: 1}})
+    assert documented <= names | {n + "_deg" for n in names}
 
 
 def test_guidance_offset_table_keys_work_as_documented():

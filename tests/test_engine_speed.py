@@ -216,5 +216,5 @@ def test_jit_config_key_is_validated():
 
     assert DiveConfig().jit is False and config_from_dict({"jit": True}).jit is True
     for bad in (1, "yes", None):
-        with pytest.raises(ValueError, match="jit must be true or false"):
+        with pytest.raises(ValueError, match="jit: must be true or false"):
             config_from_dict({"jit": bad})

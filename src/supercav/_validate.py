@@ -1,8 +1,9 @@
 """One set of input checks shared by the config readers, the vehicle parameters and the CLI.
 
-Every check raises ValueError with one line naming the field, the allowed range or type and the
-value received. Booleans are never numbers here: ``True`` is refused where a number or integer is
-expected (Python counts ``bool`` as ``int``, TOML does not).
+Every check raises ValueError with one line of one form, ``name: must be ... (got value)``,
+naming the field, the allowed range or type and the value received (`supercav.fields`).
+Booleans are never numbers here: ``True`` is refused where a number or integer is expected
+(Python counts ``bool`` as ``int``, TOML does not).
 """
 
 from __future__ import annotations
@@ -11,7 +12,8 @@ import math
 from collections.abc import Iterable
 from typing import Any
 
-__all__ = ["real", "integer", "boolean", "choice", "range_text", "angle_key_error", "toml_file"]
+__all__ = ["real", "integer", "boolean", "choice", "range_text", "angle_key_error", "toml_file",
+           "show"]
 
 
 def range_text(lo: float | None, hi: float | None, unit: str = "", *, lo_open: bool = False,
@@ -27,9 +29,13 @@ def range_text(lo: float | None, hi: float | None, unit: str = "", *, lo_open: b
     return f"any finite value{u}"
 
 
-def _show(value: Any) -> str:
+def show(value: Any) -> str:
+    """A value as an error line shows it (at most 40 characters)."""
     text = repr(value)
     return text if len(text) <= 40 else text[:37] + "..."
+
+
+_show = show
 
 
 def real(value: Any, name: str, lo: float | None = None, hi: float | None = None, unit: str = "",
@@ -37,8 +43,8 @@ def real(value: Any, name: str, lo: float | None = None, hi: float | None = None
     """A finite real number (int or float, never bool) in the range; returned as float."""
     allowed = range_text(lo, hi, unit, lo_open=lo_open, hi_open=hi_open)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{name} must be a number in {allowed}, got {_show(value)} "
-                         f"({type(value).__name__})")
+        raise ValueError(f"{name}: must be a number in {allowed} (got {_show(value)}: "
+                         f"{type(value).__name__})")
     v = float(value)
     ok = math.isfinite(v)
     if ok and lo is not None:
@@ -46,34 +52,35 @@ def real(value: Any, name: str, lo: float | None = None, hi: float | None = None
     if ok and hi is not None:
         ok = v < hi if hi_open else v <= hi
     if not ok:
-        raise ValueError(f"{name} must be in {allowed}, got {_show(value)}")
+        raise ValueError(f"{name}: must be in {allowed} (got {_show(value)})")
     return v
 
 
 def integer(value: Any, name: str, lo: int | None = None, hi: int | None = None) -> int:
     """An int (never bool, never float) in [lo, hi]."""
     allowed = range_text(lo, hi)
+    allowed = f"in {allowed}" if lo is not None and hi is not None else allowed
     if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"{name} must be an integer {allowed}, got {_show(value)} "
-                         f"({type(value).__name__})")
+        raise ValueError(f"{name}: must be an integer {allowed} (got {_show(value)}: "
+                         f"{type(value).__name__})")
     if (lo is not None and value < lo) or (hi is not None and value > hi):
-        raise ValueError(f"{name} must be an integer {allowed}, got {value}")
+        raise ValueError(f"{name}: must be an integer {allowed} (got {value})")
     return int(value)
 
 
 def boolean(value: Any, name: str) -> bool:
     """A real bool (true/false in TOML); 0/1 and strings are refused."""
     if not isinstance(value, bool):
-        raise ValueError(f"{name} must be true or false, got {_show(value)} "
-                         f"({type(value).__name__})")
+        raise ValueError(f"{name}: must be true or false (got {_show(value)}: "
+                         f"{type(value).__name__})")
     return value
 
 
 def choice(value: Any, name: str, options: Iterable[str]) -> str:
     options = tuple(options)
     if not isinstance(value, str) or value not in options:
-        raise ValueError(f"{name} must be one of {', '.join(map(repr, options))}, "
-                         f"got {_show(value)}")
+        raise ValueError(f"{name}: must be one of {', '.join(map(repr, options))} "
+                         f"(got {_show(value)})")
     return value
 
 
@@ -82,14 +89,14 @@ def angle_key_error(prefix: str, key: str, suffix: str = "_deg") -> ValueError:
     suffix, e.g. ``delta_N_max`` -> ``delta_N_max_deg``."""
     kind, unit = ("an angular rate", "degrees per second") if suffix == "_degps" else \
         ("an angle", "degrees")
-    return ValueError(f"{prefix}{key} is {kind}: give it in {unit} as {prefix}{key}{suffix} "
+    return ValueError(f"{prefix}{key}: {kind}: give it in {unit} as {prefix}{key}{suffix} "
                       f"(the bare name would be radians and is refused)")
 
 
 def toml_file(path: Any, what: str, data: bytes | None = None) -> dict:
     """The table of a TOML file (``data``: its bytes as already read), the one reader of every
-    settings file: ValueError ``cannot read <what> PATH: ...`` / ``<what> PATH is not UTF-8
-    text`` / ``<what> PATH is not valid TOML: ...``."""
+    settings file: ValueError ``<what> PATH: cannot read: ...`` / ``<what> PATH: not UTF-8
+    text`` / ``<what> PATH: not valid TOML: ...``."""
     import tomllib
 
     try:
@@ -98,8 +105,8 @@ def toml_file(path: Any, what: str, data: bytes | None = None) -> dict:
                 data = fh.read()
         return tomllib.loads(data.decode("utf-8"))
     except OSError as exc:
-        raise ValueError(f"cannot read {what} {path}: {exc.strerror}") from None
+        raise ValueError(f"{what} {path}: cannot read: {exc.strerror}") from None
     except UnicodeDecodeError:
-        raise ValueError(f"{what} {path} is not UTF-8 text (a TOML file)") from None
+        raise ValueError(f"{what} {path}: not UTF-8 text (a TOML file)") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{what} {path} is not valid TOML: {exc}") from None
+        raise ValueError(f"{what} {path}: not valid TOML: {exc}") from None

@@ -75,7 +75,7 @@ def test_draws_are_seeded_per_run_and_follow_the_distributions():
     ({"monte_carlo": {"offset": {"depth": -1}}}, "monte_carlo.offset.depth"),
     ({"monte_carlo": {"pulse": {"probability": 2}}}, "monte_carlo.pulse.probability"),
     ({"dive": {"depth": 0}}, "dive.depth"),
-    ({"guidance": {"period": 0}}, "period"),
+    ({"guidance": {"period": 0}}, "guidance.period"),
     ({"colour": {}}, "colour"),
 ])
 def test_spec_errors_name_the_field(data, field):

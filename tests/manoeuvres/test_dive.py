@@ -54,7 +54,7 @@ def test_config_toml_unknown_key_and_degrees(tmp_path):
     cfg = load_config(f)
     assert cfg.depth == 20.0 and cfg.nodes == (4, 8)
     assert cfg.bounds.delta_N_max == pytest.approx(2.0 * DEG)  # degrees at the edge only
-    with pytest.raises(ValueError, match="unknown key colour"):
+    with pytest.raises(ValueError, match="colour: unknown key"):
         config_from_dict({"colour": 1})
     with pytest.raises(ValueError, match="bounds.alpha"):
         config_from_dict({"bounds": {"alpha": 1.0}})

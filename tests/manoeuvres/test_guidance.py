@@ -61,9 +61,9 @@ def test_toml_reader(tmp_path):
     assert g.mass == pytest.approx(0.05) and g.sigma == pytest.approx(0.1)
     assert g.offset_depth_m == 0.3
     assert g.disturbances == (ForcePulse(1.5, 0.2, 200.0),)
-    with pytest.raises(ValueError, match="^disturbance: unknown key 'force'"):
+    with pytest.raises(ValueError, match=r"^disturbance\.force: unknown key \(allowed: "):
         guidance_config_from_dict({"disturbance": [{"start_s": 1, "duration_s": 1, "force": 2}]})
-    with pytest.raises(ValueError, match="^colour: unknown guidance setting"):
+    with pytest.raises(ValueError, match=r"^colour: unknown key \(allowed: "):
         guidance_config_from_dict({"colour": 1})
 
 

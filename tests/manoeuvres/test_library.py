@@ -577,7 +577,7 @@ def _fixed_time_dive(tf, objective="min_effort"):
 def test_fixed_final_time_is_refused_where_it_is_minimised():
     with pytest.raises(ValueError, match="fixes it"):
         _fixed_time_dive(2.5, "min_time")
-    with pytest.raises(ValueError, match="bounds.tf_min = bounds.tf_max"):
+    with pytest.raises(ValueError, match="bounds.tf_min: equal to bounds.tf_max"):
         DiveConfig(bounds=DiveBounds(tf_min=2.0, tf_max=2.0))
 
 

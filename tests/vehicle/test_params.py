@@ -33,11 +33,11 @@ def test_unknown_key_and_unreadable_file(tmp_path):
     f.write_text("mass = 3.0\n")
     with pytest.raises(ValueError, match="mass"):
         load_params(f)
-    with pytest.raises(ValueError, match="path"):
+    with pytest.raises(ValueError, match="missing.toml: cannot read"):
         load_params(tmp_path / "missing.toml")
     bad = tmp_path / "bad.toml"
     bad.write_text("m = = 3\n")
-    with pytest.raises(ValueError, match="path"):
+    with pytest.raises(ValueError, match="bad.toml: not valid TOML"):
         load_params(bad)
     with pytest.raises(ValueError, match="wingspan"):
         params_from_dict({"wingspan": 1.0})

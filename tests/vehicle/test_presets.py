@@ -39,7 +39,7 @@ def test_dk_body_from_published_constants():
 def test_resolve_errors_and_files(tmp_path):
     with pytest.raises(ValueError, match="unknown preset 'dk2004'.*paper, dk2003"):
         resolve_vehicle("dk2004")
-    with pytest.raises(ValueError, match="path"):
+    with pytest.raises(ValueError, match="missing.toml: cannot read"):
         resolve_vehicle(str(tmp_path / "missing.toml"))
     f = tmp_path / "v.toml"
     f.write_text("m = 25.0\nfin_drag_model = \"friction+wedge\"\nfin_wedge_half_angle_deg = 5.0\n")

@@ -110,15 +110,13 @@ def read_input(path: str | os.PathLike[str], what: str) -> bytes:
 def read_toml(path: str | os.PathLike[str], what: str) -> tuple[dict, bytes]:
     """(the parsed table, the bytes as read once) of a TOML input file; CliError naming
     ``what`` and the path for a file that is not UTF-8 TOML."""
-    import tomllib
+    from supercav._validate import toml_file
 
     data = read_input(path, what)
     try:
-        return tomllib.loads(data.decode("utf-8")), data
-    except UnicodeDecodeError:
-        raise CliError(f"{what}: {path} is not UTF-8 text (a TOML file)") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise CliError(f"{what}: {path} is not valid TOML: {exc}") from None
+        return toml_file(path, what, data), data  # the one TOML reader
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
 
 
 def load_vehicle(name_or_path: str | None, inputs: dict[str, bytes] | None = None) -> Any:

@@ -124,7 +124,7 @@ def dive_config(args: argparse.Namespace, inputs: dict[str, bytes]) -> Any:
         try:
             cfg = config_from_dict(table)
         except ValueError as exc:
-            raise CliError(f"--config: {exc}") from None
+            raise CliError(f"--config {args.config}: {exc}") from None
     if args.vehicle is not None:
         from .common import load_vehicle
 

@@ -107,7 +107,7 @@ def guidance_config(args: argparse.Namespace, inputs: dict[str, bytes]):
         try:
             g = gd.guidance_config_from_dict(table, g)
         except ValueError as exc:
-            raise CliError(f"--config: {exc}") from None
+            raise CliError(f"--config {args.config}: {exc}") from None
     kw: dict[str, Any] = {}
     if args.mismatch is not None:
         kw.update(assignments(args.mismatch, gd.MISMATCH_KEYS, "--mismatch", True))

@@ -46,14 +46,12 @@ from typing import Any
 
 import numpy as np
 
-from .. import _validate as V
+from .. import fields as F
 from .config import (
-    MISMATCH_KEYS,
     OFFSET_KEYS,
     ForcePulse,
     GuidanceConfig,
-    _finite,
-    guidance_config_from_dict,
+    read_campaign_file,
 )
 
 __all__ = ["CampaignSpec", "campaign_spec_from_dict", "load_campaign", "dive_campaign",
@@ -111,92 +109,29 @@ class CampaignSpec:
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def _range(v, name: str) -> tuple[float, float]:
-    if isinstance(v, dict):
-        bad = set(v) - {"low", "high"}
-        if bad or not {"low", "high"} <= set(v):
-            raise ValueError(f"{name}: a number (uniform in +-value) or a table {{low, high}}")
-        lo, hi = _finite(v["low"], f"{name}.low"), _finite(v["high"], f"{name}.high")
-        if hi < lo:
-            raise ValueError(f"{name}: high must be >= low, got [{lo}, {hi}]")
-        return lo, hi
-    w = _finite(v, name, 0.0)
-    return -w, w
-
-
 def campaign_spec_from_dict(data: dict) -> CampaignSpec:
-    """A CampaignSpec from a parsed TOML (module docstring); ValueError naming the field."""
-    data = dict(data)
-    bad = set(data) - {"dive", "guidance", "monte_carlo"}
-    if bad:
-        raise ValueError(f"{sorted(bad)[0]}: unknown table (allowed: dive, guidance, monte_carlo)")
-    dive = dict(data.get("dive", {}))
-    bad = set(dive) - {"depth", "speed"}
-    if bad:
-        raise ValueError(f"dive.{sorted(bad)[0]}: unknown key (allowed: depth, speed)")
-    depth = _finite(dive.get("depth", 20.0), "dive.depth", 0.0, 100.0, lo_open=True)
-    speed = None if dive.get("speed") is None else _finite(dive["speed"], "dive.speed", 40.0,
-                                                           150.0)
-    g = guidance_config_from_dict(dict(data.get("guidance", {})))
-    mc = dict(data.get("monte_carlo", {}))
-    bad = set(mc) - {"runs", "seed", "mismatch", "offset", "noise", "pulse"}
-    if bad:
-        raise ValueError(f"monte_carlo.{sorted(bad)[0]}: unknown key (allowed: runs, seed, "
-                         "mismatch, offset, noise, pulse)")
-    runs = mc.get("runs", 20)
-    if isinstance(runs, bool) or not isinstance(runs, int) or not 1 <= runs <= 100000:
-        raise ValueError(f"monte_carlo.runs: must be an integer in [1, 100000], got {runs!r}")
-    seed = mc.get("seed", 1)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"monte_carlo.seed: must be an integer >= 0, got {seed!r}")
-    mism = []
-    for k, v in dict(mc.get("mismatch", {})).items():
-        if k not in MISMATCH_KEYS:
-            raise ValueError(f"monte_carlo.mismatch.{k}: unknown key "
-                             f"(allowed: {', '.join(MISMATCH_KEYS)})")
-        lo, hi = _range(v, f"monte_carlo.mismatch.{k}")
-        if lo < -0.5 or hi > 0.5:
-            raise ValueError(f"monte_carlo.mismatch.{k}: must lie in [-0.5, 0.5]")
-        mism.append((k, lo, hi))
-    off = []
-    for k, v in dict(mc.get("offset", {})).items():
-        if k not in OFFSET_KEYS:
-            raise ValueError(f"monte_carlo.offset.{k}: unknown key "
-                             f"(allowed: {', '.join(OFFSET_KEYS)})")
-        off.append((k, *_range(v, f"monte_carlo.offset.{k}")))
-    noise = []
-    for k, v in dict(mc.get("noise", {})).items():
-        if k not in NOISE_KEYS:
-            raise ValueError(f"monte_carlo.noise.{k}: unknown key "
-                             f"(allowed: {', '.join(NOISE_KEYS)})")
-        noise.append((k, _finite(v, f"monte_carlo.noise.{k}", 0.0)))
+    """A CampaignSpec from a parsed TOML (module docstring), read by the one settings reader
+    (guidance.config.CampaignFile); ValueError ``key: ...`` naming the field. The draws keep
+    the order of the file's keys."""
+    f = read_campaign_file(data)
+    mc = data.get("monte_carlo", {})
+    m = f.monte_carlo
+    mism = tuple((k, *getattr(m.mismatch, k)) for k in mc.get("mismatch", {}))
+    off = tuple((k, *getattr(m.offset, k)) for k in mc.get("offset", {}))
+    noise = tuple((k, getattr(m.noise, k)) for k in mc.get("noise", {}))
     pulse: tuple = ()
-    if "pulse" in mc:
-        pu = dict(mc["pulse"])
-        bad = set(pu) - set(PULSE_KEYS)
-        if bad:
-            raise ValueError(f"monte_carlo.pulse.{sorted(bad)[0]}: unknown key "
-                             f"(allowed: {', '.join(PULSE_KEYS)})")
-        prob = _finite(pu.get("probability", 0.0), "monte_carlo.pulse.probability", 0.0, 1.0)
-        fy = _finite(pu.get("force_y_N", 0.0), "monte_carlo.pulse.force_y_N")
-        dur = _finite(pu.get("duration_s", 0.2), "monte_carlo.pulse.duration_s", 0.0,
-                      lo_open=True)
-        win = pu.get("window_s", [0.5, 2.5])
-        if not isinstance(win, (list, tuple)) or len(win) != 2:
-            raise ValueError("monte_carlo.pulse.window_s: must be [start, end] [s]")
-        w0 = _finite(win[0], "monte_carlo.pulse.window_s", 0.0)
-        w1 = _finite(win[1], "monte_carlo.pulse.window_s", w0)
-        pulse = (("probability", prob), ("force_y_N", fy), ("duration_s", dur),
-                 ("window_s", (w0, w1)))
-    return CampaignSpec(depth=depth, speed=speed, guidance=g, runs=runs, seed=seed,
-                        mismatch=tuple(mism), offset=tuple(off), noise=tuple(noise),
+    if m.pulse is not None:
+        p = m.pulse
+        pulse = (("probability", p.probability), ("force_y_N", p.force_y_N),
+                 ("duration_s", p.duration_s), ("window_s", tuple(p.window_s)))
+    return CampaignSpec(depth=f.dive.depth, speed=f.dive.speed, guidance=f.guidance,
+                        runs=m.runs, seed=m.seed, mismatch=mism, offset=off, noise=noise,
                         pulse=pulse)
 
 
 def load_campaign(path) -> CampaignSpec:
-    """Read a campaign TOML (module docstring)."""
-    data = V.toml_file(path, "campaign spec")
-    return campaign_spec_from_dict(data)
+    """Read a campaign TOML (module docstring); errors as ``FILE: key: ...``."""
+    return F.load(path, campaign_spec_from_dict, "campaign spec")
 
 
 def dive_campaign(depth: float = 20.0, runs: int = 300, seed: int = 1,

@@ -5,11 +5,15 @@ field and its range)."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 from .. import _validate as V
+from .. import fields as F
 from ..manoeuvres.dive import DiveConfig
+
+#: the settings metadata helper (unit, range, doc: supercav.fields)
+_g = F.setting
 
 _DEG = math.pi / 180.0
 #: relative vehicle parameter errors of the plant: key -> VehicleParams field
@@ -23,14 +27,8 @@ OFFSET_KEYS = {"depth": ("offset_depth_m", "m"), "pitch": ("offset_pitch_deg", "
 
 def _finite(v: Any, name: str, lo: float | None = None, hi: float | None = None,
             lo_open: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ValueError(f"{name}: must be a finite number, got {v!r}")
-    v = float(v)
-    if lo is not None and (v <= lo if lo_open else v < lo):
-        raise ValueError(f"{name}: must be {'>' if lo_open else '>='} {lo}, got {v}")
-    if hi is not None and v > hi:
-        raise ValueError(f"{name}: must be <= {hi}, got {v}")
-    return v
+    """A finite number in [lo, hi] (supercav._validate.real: one error style)."""
+    return V.real(v, name, lo, hi, lo_open=lo_open)
 
 
 @dataclass(frozen=True)
@@ -38,17 +36,24 @@ class ForcePulse:
     """A force (F_x, F_y) [N] in the earth frame (x forward, y up) through the mass centre on
     start_s <= t < start_s + duration_s [s]."""
 
-    start_s: float
-    duration_s: float
-    force_y_N: float = 0.0
-    force_x_N: float = 0.0
+    start_s: float = _g(unit="s", lo=0.0, kind="real", doc="start of the pulse")
+    duration_s: float = _g(unit="s", lo=0.0, lo_open=True, kind="real", doc="its length")
+    force_y_N: float = _g(0.0, "N", doc="vertical force (up)")
+    force_x_N: float = _g(0.0, "N", doc="horizontal force (forward)")
 
     def __post_init__(self):
-        _finite(self.start_s, "disturbance.start_s", 0.0)
-        _finite(self.duration_s, "disturbance.duration_s", 0.0, lo_open=True)
-        _finite(self.force_y_N, "disturbance.force_y_N")
-        _finite(self.force_x_N, "disturbance.force_x_N")
+        F.check(self, "disturbance.")
 
+
+def _relative(value: Any, name: str) -> Any:
+    """A relative error as a number (0.05) or a percentage string ("+5%")."""
+    if isinstance(value, str):
+        key = name.rsplit(".", 1)[-1]
+        return parse_assignments(f"{key}={value}", [key], name.rsplit(".", 1)[0], True)[key]
+    return value
+
+
+_REL = {"lo": -0.5, "hi": 0.5}
 
 
 @dataclass(frozen=True)
@@ -59,122 +64,203 @@ class GuidanceConfig:
     (m), ``inertia`` (I_z), ``sigma`` (cavitation number), ``cavitator_drag`` (C_x0) and
     ``fin_lift`` (applied to the fin chord, which scales the fin's wetted area, hence its lift
     and its friction drag, by the same factor: the model has no separate lift slope).
+    Each field's unit, range and meaning is its metadata (supercav.fields.setting); a file
+    sets any field by name, the mismatch also in ``[mismatch]`` (``"+5%"`` allowed), the
+    offsets in ``[offset]`` and the force pulses in ``[[disturbance]]``.
     """
 
-    period: float = 0.05  # s, control period
+    period: float = _g(0.05, "s", 0.005, 1.0, doc="control period")
     # the horizon mesh: segment edges as fractions of the remaining horizon (graded: short
     # segments near "now", where the applied period lies) and LG nodes per segment
-    nodes: int | tuple[int, ...] = (4, 4, 5, 6)
-    breaks: tuple[float, ...] = (0.0, 0.05, 0.15, 0.4, 1.0)
+    nodes: int | tuple[int, ...] = _g((4, 4, 5, 6), "-", 2, 40, scalar=True,
+                                      allowed="one per segment",
+                                      doc="LG nodes per segment of the horizon mesh (one "
+                                          "integer for all segments, or one per segment)")
+    breaks: tuple[float, ...] = _g((0.0, 0.05, 0.15, 0.4, 1.0), "-", 0.0, 1.0,
+                                   allowed="increasing strictly from 0 to 1",
+                                   doc="segment edges of the horizon mesh as fractions of the "
+                                       "remaining horizon (graded: short segments near now)")
     # state bounds (the deflections among them) also imposed at this many points inside each
     # segment (default 0: measured, 3 points made 60 of 73 steps fail on the acceptance case,
     # docs/guidance.md), and the rate bounds on the Bernstein coefficients of each segment's
     # rate interpolant (the engine's bounds between the nodes): the plan's rate commands
     # respect their bounds everywhere, not only at the nodes
-    bound_points: int = 0
-    bound_controls: bool = True
+    bound_points: int = _g(0, "-", 0, 10, doc="state bounds also imposed at this many points "
+                                              "inside each segment")
+    bound_controls: bool = _g(True, doc="the horizon's deflection rates held everywhere "
+                                        "between the nodes (Bernstein bounds)")
     # the planner's deflection bounds are held this much (relative) inside the vehicle's, where
     # the actuators saturate: the plan's deflections may exceed its bounds between the bound
     # points, and a plan that counts on more deflection than the fins fly teaches the model
     # correction a false model error (docs/guidance.md "Actuators that are real")
-    deflection_margin: float = 0.025
-    history_degree: int = 6  # Chebyshev degree of the parametric past over [-2L/V_min, 0]
-    final_hold: float = 1.5  # the last plan is applied to its end when <= this x period remains
-    mass: float = 0.0
-    inertia: float = 0.0
-    sigma: float = 0.0
-    cavitator_drag: float = 0.0
-    fin_lift: float = 0.0
-    offset_depth_m: float = 0.0  # m, plant starts this much deeper
-    offset_pitch_deg: float = 0.0  # deg, plant starts pitched up by this
-    offset_speed_mps: float = 0.0  # m/s, plant starts this much faster
-    disturbances: tuple[ForcePulse, ...] = ()
-    noise_depth_m: float = 0.0  # std of the measured depth (y) [m]
-    noise_speed_mps: float = 0.0  # std of the measured speed [m/s]
-    noise_angle_deg: float = 0.0  # std of the measured path angle and pitch [deg]
-    noise_rate_degps: float = 0.0  # std of the measured pitch rate [deg/s]
-    seed: int = 1
-    actuator_delay_s: float = 0.0  # s, the fins follow the command this much later
+    deflection_margin: float = _g(0.025, "-", 0.0, 0.5,
+                                  doc="the planner's deflection bounds held this much "
+                                      "(relative) inside the actuators' saturation")
+    history_degree: int = _g(6, "-", 1, 12, doc="Chebyshev degree of the parametric past over "
+                                                "[-2L/V_min, 0]")
+    final_hold: float = _g(1.5, "-", 1.0, 10.0, doc="the last plan is applied to its end when "
+                                                    "<= this x period remains")
+    mass: float = _g(0.0, "-", **_REL, doc="relative error of the plant's mass m (same as "
+                                           "`[mismatch] mass`)")
+    inertia: float = _g(0.0, "-", **_REL, doc="relative error of the plant's pitch inertia I_z "
+                                              "(`[mismatch] inertia`)")
+    sigma: float = _g(0.0, "-", **_REL, doc="relative error of the plant's cavitation number "
+                                            "σ (`[mismatch] sigma`)")
+    cavitator_drag: float = _g(0.0, "-", **_REL,
+                               doc="relative error of the plant's cavitator drag C_x0 "
+                                   "(`[mismatch] cavitator_drag`)")
+    fin_lift: float = _g(0.0, "-", **_REL, doc="relative error of the plant's fin chord, "
+                                               "scaling fin lift and friction (`[mismatch] "
+                                               "fin_lift`)")
+    offset_depth_m: float = _g(0.0, "m", -5.0, 5.0, doc="the plant starts this much deeper "
+                                                        "(same as `[offset] depth`)")
+    offset_pitch_deg: float = _g(0.0, "deg", -5.0, 5.0,
+                                 doc="the plant starts pitched up by this (`[offset] pitch`)")
+    offset_speed_mps: float = _g(0.0, "m/s", -10.0, 10.0,
+                                 doc="the plant starts this much faster (`[offset] speed`)")
+    disturbances: tuple[ForcePulse, ...] = _g((), key="disturbance", cls=ForcePulse,
+                                              kind="tables",
+                                              doc="force pulses ([[disturbance]] tables)")
+    noise_depth_m: float = _g(0.0, "m", 0.0, doc="std of the measured depth (y)")
+    noise_speed_mps: float = _g(0.0, "m/s", 0.0, doc="std of the measured speed")
+    noise_angle_deg: float = _g(0.0, "deg", 0.0, doc="std of the measured path angle and pitch")
+    noise_rate_degps: float = _g(0.0, "deg/s", 0.0, doc="std of the measured pitch rate")
+    seed: int = _g(1, "-", 0, doc="seed of the measurement noise")
+    actuator_delay_s: float = _g(0.0, "s", 0.0, 0.5,
+                                 doc="the fins follow the command this much later")
     # the actuators (guidance.plant.ActuatorModel): saturation at the dive's deflection and rate
     # bounds (on by default), a first-order lag [s] (0: none), command quantisation [deg] (0:
     # none)
-    actuator_saturate: bool = True
+    actuator_saturate: bool = _g(True, doc="the plant's fins and cavitator saturate at the "
+                                           "deflection and rate bounds")
     # what a step without a new plan flies: "lqr" (the previous plan with the time-varying LQR
     # of its linearisation, guidance.policy) or "hold" (the previous plan open loop, as before).
     # "hold" is the default: on a forced 0.3 s failure the LQR held the plant 2.8x farther from
     # the plan than the held plan, and its distance shrank to the held plan's as its gains went
     # to zero (docs/guidance.md "Never open loop": the quasi-steady linearisation is not the
     # delayed plant)
-    fallback: str = "hold"
+    fallback: str = _g("hold", choices=("lqr", "hold"),
+                       doc='a step without a new plan flies "hold" (the previous plan open '
+                           'loop) or "lqr" (with a time-varying LQR; measured worse, '
+                           "docs/guidance.md)")
     # s, the fallback's feedback period: below the control period an inner loop re-measures
     # and corrects this often (measured on a forced 0.3 s failure, docs/guidance.md: 10 ms did
     # not hold the plant closer to the plan than 50 ms; the default is the control period)
-    fallback_period: float = 0.05
+    fallback_period: float = _g(0.05, "s", 0.001, 1.0, doc="the fallback's feedback period")
     # fault injection: steps starting in [start, start + duration) [s] get no new plan (tests)
-    fail_windows: tuple = ()
+    fail_windows: tuple = _g((), "s", kind="raw", allowed="[start_s, duration_s] pairs",
+                             doc="fault injection: [start_s, duration_s] pairs in which steps "
+                                 "get no new plan (tests)")
     # s, the loop stops here (status "missed", tests and diagnosis; None: at its end)
-    stop_at_s: float | None = None
-    actuator_lag_s: float = 0.0
-    actuator_quantum_deg: float = 0.0
-    cavity: str = "delayed"  # the planner in the loop: "delayed" or "quasi-steady"
-    plant_samples: int = 16  # cavity samples of the plant simulator
-    depth_tol_m: float = 0.1
-    pitch_tol_deg: float = 0.2
-    deflection_tol_deg: float = 0.05
-    time_tol: float = 0.03  # relative to the nominal optimum (time_reference = "nominal")
+    stop_at_s: float | None = _g(None, "s", 0.0, 100.0, lo_open=True, optional=True,
+                                 kind="real", doc='the loop stops here (status "missed"; tests '
+                                                  "and diagnosis; unset: at its end)")
+    actuator_lag_s: float = _g(0.0, "s", 0.0, 0.5,
+                               doc="first-order lag of the actuators (0: none)")
+    actuator_quantum_deg: float = _g(0.0, "deg", 0.0, 1.0, doc="command quantisation (0: none)")
+    cavity: str = _g("delayed", choices=("delayed", "quasi-steady"),
+                     doc='the planner in the loop: "delayed" or "quasi-steady"')
+    plant_samples: int = _g(16, "-", 3, 200, doc="cavity samples of the plant simulator")
+    depth_tol_m: float = _g(0.1, "m", 0.0, lo_open=True,
+                            doc='"reached": end depth within this')
+    pitch_tol_deg: float = _g(0.2, "deg", 0.0, lo_open=True,
+                              doc='"reached": end pitch within this')
+    deflection_tol_deg: float = _g(0.05, "deg", 0.0, lo_open=True,
+                                   doc='"reached": end deflections within this of trim')
+    time_tol: float = _g(0.03, "-", 0.0, lo_open=True,
+                         doc='"reached" (time_reference = "nominal"): final time within this '
+                             "fraction of the nominal optimum")
     # "reached" judges the time against the plant's own minimum time ("plant": the dive solved
     # with the plant's true parameters and start, an oracle per run; t <= (1 + plant_time_tol)
     # x that) or against the nominal optimum ("nominal": |t / t_nom - 1| <= time_tol, as before)
-    time_reference: str = "plant"
-    plant_time_tol: float = 0.05
+    time_reference: str = _g("plant", choices=("plant", "nominal"),
+                             doc='"reached" judges the time against the plant\'s own minimum '
+                                 'time ("plant", an oracle per run) or the nominal optimum '
+                                 '("nominal")')
+    plant_time_tol: float = _g(0.05, "-", 0.0, lo_open=True,
+                               doc='"reached": final time at most (1 + this) x the plant\'s '
+                                   "own minimum time")
     # every command (deflection and rate, the largest over the run) within its bound to this
     # (relative)
-    command_tol: float = 0.01
-    max_time_factor: float = 1.5  # the loop gives up after this x the nominal time
-    ipopt_tol: float = 1e-4  # measured: median 5 IPOPT iterations per step against 8 at 1e-6
+    command_tol: float = _g(0.01, "-", 0.0, lo_open=True,
+                            doc='"reached": every command within its bound to this (relative)')
+    max_time_factor: float = _g(1.5, "-", 1.0, 10.0, lo_open=True,
+                                doc="the loop gives up after this x the nominal time")
+    ipopt_tol: float = _g(1e-4, "-", 0.0, 1e-2, lo_open=True,
+                          doc="IPOPT tolerance of the in-flight solves (measured: median 5 "
+                              "iterations per step against 8 at 1e-6)")
     # model correction estimated from the loop's own prediction errors (docs/guidance.md):
     # "affine" (V', Theta', omega' += b + a alpha), "bias" (+= b) or "none"
-    correction: str = "affine"
-    correction_forgetting: float = 0.9  # per control period, of the recursive least squares
+    correction: str = _g("affine", choices=("affine", "bias", "none"),
+                         doc="model correction from the loop's own prediction errors: "
+                             '"affine" (V\', Θ\', ω\' += b + a α), "bias" (+= b) or "none"')
+    correction_forgetting: float = _g(0.9, "-", 0.5, 1.0, doc="per control period, of the "
+                                                              "recursive least squares")
     # s, the correction acts on the horizon with weight exp(-t / this) (None: constant)
-    bias_time_s: float | None = None
+    bias_time_s: float | None = _g(None, "s", 0.0, 100.0, lo_open=True, optional=True,
+                                   kind="real", doc="the correction acts on the horizon with "
+                                                    "weight exp(-t / this) (unset: constant)")
     # state estimate in front of the planner (docs/guidance.md "State filter"): "kalman" (one
     # scalar Kalman filter per measured state on the applied plan's prediction; with no
     # measurement noise configured its gain is 1, i.e. the measurement itself) or "none"
-    estimator: str = "none"
+    estimator: str = _g("none", choices=("kalman", "none"),
+                        doc='state estimate in front of the planner: "kalman" (a scalar '
+                            'Kalman filter per measured state) or "none"')
     # std of the applied plan's one-period prediction error of the plant (the filter's process
     # noise): depth [m], speed [m/s], path angle and pitch [deg], pitch rate [deg/s]
-    process_depth_m: float = 3e-4
-    process_speed_mps: float = 1e-3
-    process_path_angle_deg: float = 5e-3
-    process_pitch_deg: float = 0.05
-    process_rate_degps: float = 1.0
+    process_depth_m: float = _g(3e-4, "m", 0.0, lo_open=True,
+                                doc="std of the applied plan's one-period prediction error of "
+                                    "the depth (the filter's process noise)")
+    process_speed_mps: float = _g(1e-3, "m/s", 0.0, lo_open=True, doc="the same for the speed")
+    process_path_angle_deg: float = _g(5e-3, "deg", 0.0, lo_open=True,
+                                       doc="the same for the path angle")
+    process_pitch_deg: float = _g(0.05, "deg", 0.0, lo_open=True, doc="the same for the pitch")
+    process_rate_degps: float = _g(1.0, "deg/s", 0.0, lo_open=True,
+                                   doc="the same for the pitch rate")
     # the model correction's samples whose residual exceeds this many running standard
     # deviations are taken as a transient disturbance, not model error, and skipped -- unless
     # ``outlier_run`` of them come in a row (then the change persists: it is learned) (None: off)
-    outlier_sigma: float | None = 4.0
-    outlier_run: int = 6
+    outlier_sigma: float | None = _g(4.0, "-", 1.0, 100.0, optional=True,
+                                     doc="model-correction samples beyond this many running "
+                                         "standard deviations are taken as a transient "
+                                         "disturbance and skipped (unset: off)")
+    outlier_run: int = _g(6, "-", 1, 100, doc="that many outliers in a row are a persistent "
+                                              "change: learned")
     # compiled kernels of the horizon's NLP (C, cached on disk, docs/tdgpm.md; the first run on
     # a machine compiles them, ~8 s; without a C compiler the SX Functions stay). None: the
     # environment variable SUPERCAV_JIT decides
-    jit: bool | None = True
+    jit: bool | None = _g(True, optional=True,
+                          doc="compiled kernels of the horizon's NLP (C, cached; the first run "
+                              "compiles them, ~8 s); unset: the environment variable "
+                              "SUPERCAV_JIT decides")
     # s, IPOPT CPU cap of one in-flight solve attempt (None: none; a cap of 0.25 s made the
     # acceptance case fail 44 of 65 steps on the shared machine: failures cascade)
-    max_solve_cpu_s: float | None = None
+    max_solve_cpu_s: float | None = _g(None, "s", 0.0, 60.0, lo_open=True, optional=True,
+                                       kind="real", doc="IPOPT CPU cap of one in-flight solve "
+                                                        "attempt (unset: none)")
     # s, CPU budget of a whole in-flight step, attempt and retry together (None: none): the first
     # attempt gets min(this, max_solve_cpu_s), the retry what is left (in whole 10 ms, so that a
     # bounded number of IPOPT instances is made) and none when under 20 ms is left
-    max_step_cpu_s: float | None = None
+    max_step_cpu_s: float | None = _g(None, "s", 0.0, 60.0, lo_open=True, optional=True,
+                                      kind="real", doc="CPU budget of a whole in-flight step, "
+                                                       "attempt and retry together (unset: "
+                                                       "none)")
     # with max_step_cpu_s: keep one IPOPT iteration's CPU time (a running estimate) back from
     # the step's cap, so that no iteration starts that cannot end before the deadline
-    predictive_cap: bool = True
+    predictive_cap: bool = _g(True, doc="with max_step_cpu_s: never start an IPOPT iteration "
+                                        "that cannot finish before the deadline")
     # IPOPT iteration cap of an in-flight attempt (unbounded cold retries ran up to 40 s)
-    max_iter: int = 60
+    max_iter: int = _g(60, "-", 1, 10000, doc="IPOPT iteration cap of an in-flight attempt "
+                                              "(unbounded cold retries ran up to 40 s)")
     # an in-flight attempt also stops at IPOPT's "acceptable" level: acceptable_tol on the
     # scaled optimality error, reached acceptable_iter times in a row, with the constraint
     # violation at most ipopt_tol (None: off)
-    acceptable_tol: float | None = None
-    acceptable_iter: int = 1
+    acceptable_tol: float | None = _g(None, "-", 0.0, 1.0, lo_open=True, optional=True,
+                                      kind="real", doc="an in-flight attempt also stops at "
+                                                       "IPOPT's acceptable level on this scaled "
+                                                       "optimality error (unset: off)")
+    acceptable_iter: int = _g(1, "-", 1, 100, doc="iterations in a row at acceptable_tol that "
+                                                  "stop an in-flight attempt")
     # a failed in-flight attempt: "continuation" (default) re-solves as a continuation in all
     # the parameters from the previous plan's own prediction of now (where the shifted plan is
     # nearly optimal) to the measured state, in retry_continuation steps; "staged" re-solves
@@ -185,136 +271,55 @@ class GuidanceConfig:
     # plan; "uncorrected" retries once warm from the shift with the model correction off, "cold"
     # from a cold start (measured, docs/guidance.md: flying an uncorrected plan in the
     # mismatched plant spoils the state). When the retry fails too, the previous plan is held
-    retry: str = "continuation"
+    retry: str = _g("continuation", choices=("uncorrected", "cold", "continuation", "staged",
+                                              "none"),
+                    doc='a failed in-flight attempt: "continuation" (from the previous plan\'s '
+                        'prediction of now to the measured state), "staged", "uncorrected", '
+                        '"cold" or "none" (hold the previous plan); docs/guidance.md "When a '
+                        'solve fails"')
     # J = t_f + rate_weight x integral of the squared normalised deflection rates (0: none)
-    rate_weight: float = 0.0
+    rate_weight: float = _g(0.0, "-", 0.0, 1.0, doc="J = t_f + rate_weight x integral of the "
+                                                    "squared normalised deflection rates (0: "
+                                                    "none)")
     # the planner uses the model correction shrunk by its confidence (b * s^2 / (s^2 + var),
     # s the prior scale, var the estimate's variance from the measurement noise; a no-op
     # without measurement noise; docs/guidance.md "Planning on a confident correction")
-    correction_shrink: bool = True
+    correction_shrink: bool = _g(True, doc="plan on the model correction shrunk by its "
+                                           "confidence (docs/guidance.md \"Planning on a "
+                                           "confident correction\")")
     # steps of the in-flight continuation retry (retry = "continuation")
-    retry_continuation: int = 2
+    retry_continuation: int = _g(2, "-", 1, 20, doc="steps of the in-flight continuation retry "
+                                                    '(retry = "continuation")')
     # the shrink's variance divided by the effective number of samples, min(samples,
     # 1 / (1 - correction_forgetting)): the measurement noise of consecutive one-period
     # prediction errors telescopes (measured, not the default: docs/guidance.md "Planning on a
     # confident correction")
-    shrink_telescoped: bool = False
+    shrink_telescoped: bool = _g(False, doc="the shrink's variance divided by the effective "
+                                            "number of samples (measured, not the default)")
 
     def __post_init__(self):
-        _finite(self.period, "period", 0.005, 1.0)
-        br = tuple(self.breaks)
-        if len(br) < 2 or any(isinstance(v, bool) or not isinstance(v, (int, float))
-                              for v in br) or br[0] != 0.0 or br[-1] != 1.0 or \
+        F.check(self)
+        br = self.breaks
+        if br[0] != 0.0 or br[-1] != 1.0 or len(br) < 2 or \
                 any(b <= a for a, b in zip(br[:-1], br[1:], strict=False)):
-            raise ValueError(f"breaks: must increase strictly from 0 to 1, got {list(br)}")
-        object.__setattr__(self, "breaks", tuple(float(v) for v in br))
-        nd = (self.nodes,) * (len(br) - 1) if isinstance(self.nodes, int) else tuple(self.nodes)
-        if len(nd) != len(br) - 1 or any(isinstance(n, bool) or not isinstance(n, int)
-                                         or not 2 <= n <= 40 for n in nd):
+            raise ValueError(f"breaks: must increase strictly from 0 to 1 (got {list(br)})")
+        nd = (self.nodes,) * (len(br) - 1) if isinstance(self.nodes, int) else self.nodes
+        if len(nd) != len(br) - 1:
             raise ValueError(f"nodes: must be an integer in [2, 40] or one per segment "
-                             f"({len(br) - 1}), got {self.nodes!r}")
-        if not isinstance(self.nodes, int):
-            object.__setattr__(self, "nodes", nd)
-        if isinstance(self.bound_points, bool) or not isinstance(self.bound_points, int) or \
-                not 0 <= self.bound_points <= 10:
-            raise ValueError(f"bound_points: must be an integer in [0, 10], "
-                             f"got {self.bound_points!r}")
-        if isinstance(self.history_degree, bool) or not isinstance(self.history_degree, int) \
-                or not 1 <= self.history_degree <= 12:
-            raise ValueError(f"history_degree: must be an integer in [1, 12], "
-                             f"got {self.history_degree!r}")
-        _finite(self.final_hold, "final_hold", 1.0, 10.0)
-        for k in MISMATCH_KEYS:
-            _finite(getattr(self, k), k, -0.5, 0.5)
-        _finite(self.offset_depth_m, "offset_depth_m", -5.0, 5.0)
-        _finite(self.offset_pitch_deg, "offset_pitch_deg", -5.0, 5.0)
-        _finite(self.offset_speed_mps, "offset_speed_mps", -10.0, 10.0)
-        pulses = tuple(self.disturbances)
-        if any(not isinstance(p, ForcePulse) for p in pulses):
-            raise ValueError("disturbances: must be ForcePulse entries")
-        object.__setattr__(self, "disturbances", pulses)
-        for k in ("noise_depth_m", "noise_speed_mps", "noise_angle_deg", "noise_rate_degps"):
-            _finite(getattr(self, k), k, 0.0)
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed: must be an integer >= 0, got {self.seed!r}")
-        _finite(self.actuator_delay_s, "actuator_delay_s", 0.0, 0.5)
-        _finite(self.actuator_lag_s, "actuator_lag_s", 0.0, 0.5)
-        _finite(self.deflection_margin, "deflection_margin", 0.0, 0.5)
-        _finite(self.actuator_quantum_deg, "actuator_quantum_deg", 0.0, 1.0)
-        if self.stop_at_s is not None:
-            _finite(self.stop_at_s, "stop_at_s", 0.0, 100.0, lo_open=True)
-        _finite(self.fallback_period, "fallback_period", 0.001, 1.0)
-        if self.fallback not in ("lqr", "hold"):
-            raise ValueError(f"fallback: must be 'lqr' or 'hold', got {self.fallback!r}")
+                             f"({len(br) - 1}) (got {self.nodes!r})")
         try:
             fw = tuple((float(a), float(d)) for a, d in self.fail_windows)
         except (TypeError, ValueError):
-            raise ValueError("fail_windows: must be [start_s, duration_s] pairs") from None
+            raise ValueError("fail_windows: must be [start_s, duration_s] pairs "
+                             f"(got {V.show(self.fail_windows)})") from None
         object.__setattr__(self, "fail_windows", fw)
-        for k in ("actuator_saturate", "bound_controls", "predictive_cap"):
-            if not isinstance(getattr(self, k), bool):
-                raise ValueError(f"{k}: must be true or false, got {getattr(self, k)!r}")
-        if self.cavity not in ("delayed", "quasi-steady"):
-            raise ValueError(f"cavity: must be 'delayed' or 'quasi-steady', got {self.cavity!r}")
-        if isinstance(self.plant_samples, bool) or not isinstance(self.plant_samples, int) \
-                or not 3 <= self.plant_samples <= 200:
-            raise ValueError(f"plant_samples: must be an integer in [3, 200], "
-                             f"got {self.plant_samples!r}")
-        if self.time_reference not in ("plant", "nominal"):
-            raise ValueError(f"time_reference: must be 'plant' or 'nominal', "
-                             f"got {self.time_reference!r}")
-        for k in ("depth_tol_m", "pitch_tol_deg", "deflection_tol_deg", "time_tol",
-                  "plant_time_tol", "command_tol"):
-            _finite(getattr(self, k), k, 0.0, lo_open=True)
-        _finite(self.max_time_factor, "max_time_factor", 1.0, 10.0, lo_open=True)
-        _finite(self.ipopt_tol, "ipopt_tol", 0.0, 1e-2, lo_open=True)
-        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or \
-                not 1 <= self.max_iter <= 10000:
-            raise ValueError(f"max_iter: must be an integer in [1, 10000], got {self.max_iter!r}")
-        if self.correction not in ("affine", "bias", "none"):
-            raise ValueError(f"correction: must be 'affine', 'bias' or 'none', "
-                             f"got {self.correction!r}")
-        _finite(self.correction_forgetting, "correction_forgetting", 0.5, 1.0)
-        if self.bias_time_s is not None:
-            _finite(self.bias_time_s, "bias_time_s", 0.0, 100.0, lo_open=True)
-        if self.jit is not None and not isinstance(self.jit, bool):
-            raise ValueError(f"jit: must be true, false or None, got {self.jit!r}")
-        if self.estimator not in ("kalman", "none"):
-            raise ValueError(f"estimator: must be 'kalman' or 'none', got {self.estimator!r}")
-        for k in ("process_depth_m", "process_speed_mps", "process_path_angle_deg",
-                  "process_pitch_deg", "process_rate_degps"):
-            _finite(getattr(self, k), k, 0.0, lo_open=True)
-        if self.outlier_sigma is not None:
-            _finite(self.outlier_sigma, "outlier_sigma", 1.0, 100.0)
-        if isinstance(self.outlier_run, bool) or not isinstance(self.outlier_run, int) or \
-                not 1 <= self.outlier_run <= 100:
-            raise ValueError(f"outlier_run: must be an integer in [1, 100], "
-                             f"got {self.outlier_run!r}")
-        if self.max_solve_cpu_s is not None:
-            _finite(self.max_solve_cpu_s, "max_solve_cpu_s", 0.0, 60.0, lo_open=True)
-        if self.max_step_cpu_s is not None:
-            _finite(self.max_step_cpu_s, "max_step_cpu_s", 0.0, 60.0, lo_open=True)
-        if self.acceptable_tol is not None:
-            _finite(self.acceptable_tol, "acceptable_tol", 0.0, 1.0, lo_open=True)
-        if isinstance(self.acceptable_iter, bool) or not isinstance(self.acceptable_iter, int) \
-                or not 1 <= self.acceptable_iter <= 100:
-            raise ValueError(f"acceptable_iter: must be an integer in [1, 100], "
-                             f"got {self.acceptable_iter!r}")
-        _finite(self.rate_weight, "rate_weight", 0.0, 1.0)
-        if not isinstance(self.shrink_telescoped, bool):
-            raise ValueError(f"shrink_telescoped: must be true or false, "
-                             f"got {self.shrink_telescoped!r}")
-        if not isinstance(self.correction_shrink, bool):
-            raise ValueError(f"correction_shrink: must be true or false, "
-                             f"got {self.correction_shrink!r}")
-        if self.retry not in ("uncorrected", "cold", "none", "continuation", "staged"):
-            raise ValueError(f"retry: must be 'uncorrected', 'cold', 'continuation', 'staged' "
-                             f"or 'none', got {self.retry!r}")
-        if isinstance(self.retry_continuation, bool) or \
-                not isinstance(self.retry_continuation, int) or \
-                not 1 <= self.retry_continuation <= 20:
-            raise ValueError(f"retry_continuation: must be an integer in [1, 20], "
-                             f"got {self.retry_continuation!r}")
+
+
+#: the tables of a guidance file that set top-level fields (supercav.fields.read)
+GuidanceConfig.__file_aliases__ = {
+    "mismatch": ({k: k for k in MISMATCH_KEYS}, _relative),
+    "offset": {k: v[0] for k, v in OFFSET_KEYS.items()},
+}
 
 
 def parse_assignments(text: str, keys, name: str, relative: bool) -> dict:
@@ -338,60 +343,135 @@ def parse_assignments(text: str, keys, name: str, relative: bool) -> dict:
 
 
 def guidance_config_from_dict(data: dict, base: GuidanceConfig | None = None) -> GuidanceConfig:
-    """A GuidanceConfig from a plain dict (e.g. parsed TOML): field names as keys, plus tables
-    ``[mismatch]`` (mass, inertia, sigma, cavitator_drag, fin_lift: relative, "+5%" or 0.05),
-    ``[offset]`` (depth m, pitch deg, speed m/s) and ``[[disturbance]]`` (start_s, duration_s,
-    force_y_N, force_x_N). Unknown keys raise ValueError naming them."""
-    base = GuidanceConfig() if base is None else base
-    data = dict(data)
-    kw: dict[str, Any] = {}
-    names = {f.name for f in fields(GuidanceConfig)} - {"disturbances"}
-    mism = data.pop("mismatch", {})
-    if not isinstance(mism, dict):
-        raise ValueError("mismatch: must be a table")
-    for k, v in mism.items():
-        if k not in MISMATCH_KEYS:
-            raise ValueError(f"mismatch: unknown key {k!r} (allowed: {', '.join(MISMATCH_KEYS)})")
-        if isinstance(v, str):
-            v = parse_assignments(f"{k}={v}", MISMATCH_KEYS, "mismatch", True)[k]
-        kw[k] = v
-    off = data.pop("offset", {})
-    if not isinstance(off, dict):
-        raise ValueError("offset: must be a table")
-    for k, v in off.items():
-        if k not in OFFSET_KEYS:
-            raise ValueError(f"offset: unknown key {k!r} (allowed: {', '.join(OFFSET_KEYS)})")
-        kw[OFFSET_KEYS[k][0]] = v
-    dist = data.pop("disturbance", None)
-    if dist is not None:
-        if isinstance(dist, dict):
-            dist = [dist]
-        pulses = []
-        allowed = {f.name for f in fields(ForcePulse)}
-        for d in dist:
-            if not isinstance(d, dict):
-                raise ValueError("disturbance: must be a table or an array of tables")
-            bad = set(d) - allowed
-            if bad:
-                raise ValueError(f"disturbance: unknown key {sorted(bad)[0]!r} "
-                                 f"(allowed: {', '.join(sorted(allowed))})")
-            missing = {"start_s", "duration_s"} - set(d)
-            if missing:
-                raise ValueError(f"disturbance.{sorted(missing)[0]}: required")
-            pulses.append(ForcePulse(**d))
-        kw["disturbances"] = tuple(pulses)
-    for k, v in data.items():
-        if k not in names:
-            raise ValueError(f"{k}: unknown guidance setting (allowed: {', '.join(sorted(names))}"
-                             ", mismatch, offset, disturbance)")
-        kw[k] = v
-    return replace(base, **kw)
+    """A GuidanceConfig from a plain dict (e.g. parsed TOML) by the one settings reader
+    (supercav.fields.read): field names as keys, plus tables ``[mismatch]`` (mass, inertia,
+    sigma, cavitator_drag, fin_lift: relative, "+5%" or 0.05), ``[offset]`` (depth m, pitch
+    deg, speed m/s) and ``[[disturbance]]`` (start_s, duration_s, force_y_N, force_x_N).
+    Unknown keys and bad values raise one ValueError ``key: ...`` naming them."""
+    return F.read(GuidanceConfig, data, "", base=GuidanceConfig() if base is None else base)
 
 
 def load_guidance_config(path, base: GuidanceConfig | None = None) -> GuidanceConfig:
-    """Read a TOML guidance configuration (see :func:`guidance_config_from_dict`)."""
-    data = V.toml_file(path, "guidance config file")
-    return guidance_config_from_dict(data, base)
+    """Read a TOML guidance configuration (see :func:`guidance_config_from_dict`); errors as
+    ``FILE: key: ...``."""
+    return F.load(path, lambda t: guidance_config_from_dict(t, base), "guidance config file")
+
+
+# ------------------------------------------------------------------------------------------
+# the campaign file ([dive], [guidance], [monte_carlo]; guidance.campaign)
+# ------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CampaignDive:
+    """``[dive]`` of a campaign file: the nominal dive every run flies."""
+
+    depth: float = _g(20.0, "m", 0.0, 100.0, lo_open=True, doc="depth change of the dive")
+    speed: float | None = _g(None, "m/s", 40.0, 150.0, optional=True, kind="real",
+                             doc="start (trim) speed (unset: the dive's default, 85 m/s)")
+
+    def __post_init__(self):
+        F.check(self, "dive.")
+
+
+def _spread(doc: str, unit: str = "-", lo: float | None = None, hi: float | None = None):
+    return _g(None, unit, lo, hi, kind="spread", optional=True, doc=doc)
+
+
+@dataclass(frozen=True)
+class MismatchSpread:
+    """``[monte_carlo.mismatch]``: relative plant errors drawn uniformly per run."""
+
+    mass: tuple | None = _spread("mass m", "-", -0.5, 0.5)
+    inertia: tuple | None = _spread("pitch inertia I_z", "-", -0.5, 0.5)
+    sigma: tuple | None = _spread("cavitation number σ", "-", -0.5, 0.5)
+    cavitator_drag: tuple | None = _spread("cavitator drag coefficient C_x0", "-", -0.5, 0.5)
+    fin_lift: tuple | None = _spread("fin chord (lift and friction drag together)", "-",
+                                     -0.5, 0.5)
+
+    def __post_init__(self):
+        F.check(self, "monte_carlo.mismatch.")
+
+
+@dataclass(frozen=True)
+class OffsetSpread:
+    """``[monte_carlo.offset]``: the plant's start off the plan, drawn uniformly per run."""
+
+    depth: tuple | None = _spread("deeper", "m")
+    pitch: tuple | None = _spread("nose up", "deg")
+    speed: tuple | None = _spread("faster", "m/s")
+
+    def __post_init__(self):
+        F.check(self, "monte_carlo.offset.")
+
+
+@dataclass(frozen=True)
+class NoiseStd:
+    """``[monte_carlo.noise]``: the measurement noise of every run (standard deviations)."""
+
+    depth_m: float | None = _g(None, "m", 0.0, optional=True, kind="real",
+                               doc="std of the measured depth")
+    speed_mps: float | None = _g(None, "m/s", 0.0, optional=True, kind="real",
+                                 doc="std of the measured speed")
+    angle_deg: float | None = _g(None, "deg", 0.0, optional=True, kind="real",
+                                 doc="std of the measured path angle and pitch")
+    rate_degps: float | None = _g(None, "deg/s", 0.0, optional=True, kind="real",
+                                  doc="std of the measured pitch rate")
+
+    def __post_init__(self):
+        F.check(self, "monte_carlo.noise.")
+
+
+@dataclass(frozen=True)
+class PulseDraw:
+    """``[monte_carlo.pulse]``: a vertical force pulse in a fraction of the runs."""
+
+    probability: float = _g(0.0, "-", 0.0, 1.0, doc="fraction of the runs with the pulse")
+    force_y_N: float = _g(0.0, "N", doc="vertical force (up)")
+    duration_s: float = _g(0.2, "s", 0.0, lo_open=True, doc="its length")
+    window_s: tuple[float, ...] = _g((0.5, 2.5), "s", 0.0, allowed="[start, end], start <= end",
+                                     doc="its start, uniform in this window")
+
+    def __post_init__(self):
+        F.check(self, "monte_carlo.pulse.")
+        w = self.window_s
+        if len(w) != 2 or w[1] < w[0]:
+            raise ValueError(f"monte_carlo.pulse.window_s: must be [start, end] with "
+                             f"start <= end (got {list(w)})")
+
+
+@dataclass(frozen=True)
+class MonteCarlo:
+    """``[monte_carlo]``: how many runs, the seed, the distributions of the draws."""
+
+    runs: int = _g(20, "-", 1, 100000, doc="number of runs")
+    seed: int = _g(1, "-", 0, doc="run i draws from numpy.random.default_rng([seed, i])")
+    mismatch: MismatchSpread = _g(default_factory=MismatchSpread, cls=MismatchSpread,
+                                  doc="the [monte_carlo.mismatch] table")
+    offset: OffsetSpread = _g(default_factory=OffsetSpread, cls=OffsetSpread,
+                              doc="the [monte_carlo.offset] table")
+    noise: NoiseStd = _g(default_factory=NoiseStd, cls=NoiseStd,
+                         doc="the [monte_carlo.noise] table")
+    pulse: PulseDraw | None = _g(None, cls=PulseDraw, optional=True, kind="table",
+                                 doc="the [monte_carlo.pulse] table (unset: no pulse)")
+
+    def __post_init__(self):
+        F.check(self, "monte_carlo.")
+
+
+@dataclass(frozen=True)
+class CampaignFile:
+    """A campaign file: ``[dive]``, ``[guidance]`` (a guidance configuration) and
+    ``[monte_carlo]`` (guidance.campaign.campaign_spec_from_dict makes the CampaignSpec)."""
+
+    dive: CampaignDive = _g(default_factory=CampaignDive, cls=CampaignDive, doc="[dive]")
+    guidance: GuidanceConfig = _g(default_factory=GuidanceConfig, cls=GuidanceConfig,
+                                  doc="[guidance]")
+    monte_carlo: MonteCarlo = _g(default_factory=MonteCarlo, cls=MonteCarlo,
+                                 doc="[monte_carlo]")
+
+
+def read_campaign_file(data: Any) -> CampaignFile:
+    """The campaign file's tables, each value checked (the one settings reader)."""
+    return F.read(CampaignFile, data, "")
 
 
 def plant_params(dive: DiveConfig, gcfg: GuidanceConfig):

@@ -13,11 +13,12 @@ what solves is in ``docs/config.md``.
 from __future__ import annotations
 
 import math
-from dataclasses import MISSING, dataclass, field, fields, replace
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 from .. import _validate as V
+from .. import fields as F
 from ..vehicle import DEFAULT, VehicleParams
 
 __all__ = ["DiveBounds", "DiveConfig", "ReplayThresholds", "config_from_dict", "load_config",
@@ -58,23 +59,14 @@ def mesh_estimate(nodes: int, samples: int = 12) -> tuple[float, float]:
     return 7.7 * (nodes / 60.0) ** 2.6 * s, 0.21 * (nodes / 60.0) ** 1.3 * max(s, 1.0)
 
 
-def _spec(default: Any, unit: str, lo: float | None = None, hi: float | None = None,
-          lo_open: bool = False, hi_open: bool = False, doc: str = "", optional: bool = False,
-          choices: tuple[str, ...] = ()):
-    """A dataclass field with its unit, range and doc in the metadata (optional: None allowed)."""
-    meta = {"unit": unit, "lo": lo, "hi": hi, "lo_open": lo_open, "hi_open": hi_open, "doc": doc,
-            "optional": optional, "choices": choices}
-    return field(default=default, metadata=meta)
+#: the one metadata helper of every settings field (supercav.fields.setting)
+_spec = F.setting
 
 
 def _check_field(obj: Any, f, prefix: str = "") -> None:
-    m = f.metadata
-    v = getattr(obj, f.name)
-    if v is None and m.get("optional"):
-        return
-    V.real(v, prefix + f.name, m["lo"], m["hi"], m["unit"], lo_open=m["lo_open"],
-           hi_open=m["hi_open"])
-    object.__setattr__(obj, f.name, float(v))
+    """Check and normalise one field of ``obj`` (supercav.fields.check_value)."""
+    v = F.check_value(f, getattr(obj, f.name), prefix + f.name)
+    object.__setattr__(obj, f.name, v)
 
 
 @dataclass(frozen=True)
@@ -108,14 +100,13 @@ class DiveBounds:
     tf_max: float = _spec(20.0, "s", 0.0, 100.0, lo_open=True, doc="final-time upper bound")
 
     def __post_init__(self):
-        for f in fields(self):
-            _check_field(self, f, "bounds.")
+        F.check(self, "bounds.")
         if self.speed_min >= self.speed_max:
-            raise ValueError(f"bounds.speed_min must be < speed_max = {self.speed_max:g} m/s, "
-                             f"got {self.speed_min:g}")
+            raise ValueError(f"bounds.speed_min: must be < speed_max = {self.speed_max:g} m/s "
+                             f"(got {self.speed_min:g})")
         if self.tf_min > self.tf_max:  # equal: a fixed final time (a manoeuvre spec's phase)
-            raise ValueError(f"bounds.tf_min must be <= tf_max = {self.tf_max:g} s, "
-                             f"got {self.tf_min:g}")
+            raise ValueError(f"bounds.tf_min: must be <= tf_max = {self.tf_max:g} s "
+                             f"(got {self.tf_min:g})")
 
 
 @dataclass(frozen=True)
@@ -136,15 +127,24 @@ class ReplayThresholds:
                                   "status is 'unverified' with the limit named")
 
     def __post_init__(self):
-        for f in fields(self):
-            _check_field(self, f, "acceptance.")
+        F.check(self, "acceptance.")
 
     def as_dict(self) -> dict[str, float]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 def _opt(default, unit, lo=None, hi=None, lo_open=False, doc=""):
-    return _spec(default, unit, lo, hi, lo_open=lo_open, doc=doc, optional=True)
+    return _spec(default, unit, lo, hi, lo_open=lo_open, doc=doc, optional=True, kind="real")
+
+
+def _ipopt_table(value: Any, name: str, current: Any) -> tuple[tuple[str, Any], ...]:
+    """The [ipopt] table of a file merged over the current options (names without the
+    ``ipopt.`` prefix in the file)."""
+    if not isinstance(value, dict):
+        raise ValueError(f"{name}: must be a table of IPOPT options (got {V.show(value)})")
+    merged = dict(current)
+    merged.update({(k if "." in k else f"ipopt.{k}"): v for k, v in value.items()})
+    return tuple(merged.items())
 
 
 @dataclass(frozen=True)
@@ -175,12 +175,14 @@ class DiveConfig:
     # clips' bias on the fin and planing forces small (1 mm alone: 0.11 m replay miss at 20 m,
     # docs/reproduction.md section 4; 0.1 mm from the start fails at some depths)
     contact_width: float | tuple[float, ...] = _spec(
-        (1.0e-3, 3.0e-4), "m", 0.0, 0.01, lo_open=True,
+        (1.0e-3, 3.0e-4), "m", 0.0, 0.01, lo_open=True, scalar=True,
         doc="smoothing width of the contact clips, one per stage (the last repeats)")
     final_speed: float | None = _opt(None, "m/s", 0.0, 300.0, lo_open=True,
                                      doc="V(tf); unset leaves it free; inside the speed bounds")
-    bounds: DiveBounds = field(default_factory=DiveBounds)
-    params: VehicleParams = DEFAULT
+    bounds: DiveBounds = _spec(default_factory=DiveBounds, cls=DiveBounds,
+                               doc="the [bounds] table")
+    params: VehicleParams = _spec(DEFAULT, cls=VehicleParams, in_file=False,
+                                  doc="the vehicle (--vehicle FILE.toml, not this file)")
     tf_guess: float | None = _opt(None, "s", 0.0, 100.0, lo_open=True,
                                   doc="final-time guess; unset: the plain rule of initial_guess()")
     # "glide": straight glide with its path angle (default); "straight": the literal straight
@@ -204,62 +206,41 @@ class DiveConfig:
                           "~/.cache/supercav/kernels; the first use compiles for ~20 s; "
                           "docs/tdgpm.md); false: the environment variable SUPERCAV_JIT decides "
                           "(default off)")
-    ipopt_options: tuple[tuple[str, Any], ...] = ()
-    acceptance: ReplayThresholds = field(default_factory=ReplayThresholds)
+    ipopt_options: tuple[tuple[str, Any], ...] = _spec((), key="ipopt", kind="raw",
+                                                       parse=_ipopt_table,
+                                                       doc="the [ipopt] table")
+    acceptance: ReplayThresholds = _spec(default_factory=ReplayThresholds, cls=ReplayThresholds,
+                                         doc="the [acceptance] table")
 
     def __post_init__(self):
-        for name in ("depth", "y0", "speed", "final_speed", "tf_guess", "tolerance"):
-            _check_field(self, _FIELDS[name])
-        widths = (self.contact_width if isinstance(self.contact_width, (tuple, list))
-                  else (self.contact_width,))
-        if not widths:
-            raise ValueError("contact_width must be a number in (0, 0.01] m or a list of them")
-        for w in widths:
-            V.real(w, "contact_width", 0.0, 0.01, "m", lo_open=True)
-        object.__setattr__(self, "contact_width", tuple(float(w) for w in widths))
-        if isinstance(self.nodes, (str, bytes)) or not hasattr(self.nodes, "__iter__"):
-            raise ValueError(f"nodes must be a list of integers in [2, {MAX_NODES}], "
-                             f"got {self.nodes!r}")
-        nodes = tuple(self.nodes)
-        if not nodes:
-            raise ValueError(f"nodes must be a non-empty list of integers in [2, {MAX_NODES}]")
-        for n in nodes:
-            V.integer(n, "nodes", 2, None)
-        V.integer(self.samples, "samples", 3, MAX_SAMPLES)
-        for n in nodes:
-            if n > MAX_NODES:
-                t, gb = mesh_estimate(n, self.samples)
-                raise ValueError(
-                    f"nodes must each be in [2, {MAX_NODES}], got {n}: a stage of {n} nodes "
-                    f"would take about {t:.0f} s and {gb:.1f} GB to build and solve (measured "
-                    f"growth ~N^2.6 in time, ~N^1.3 in memory; "
-                    f"supercav.manoeuvres.config.MAX_NODES)")
-        object.__setattr__(self, "nodes", nodes)
-        V.choice(self.formulation, "formulation", _FORMULATIONS)
-        V.choice(self.cavity, "cavity", _CAVITIES)
-        V.choice(self.guess, "guess", _GUESSES)
-        V.choice(self.mesh, "mesh", _MESHES)
-        if not isinstance(self.jit, bool):
-            raise ValueError(f"jit must be true or false, got {self.jit!r}")
-        for name, cls in (("bounds", DiveBounds), ("params", VehicleParams),
-                          ("acceptance", ReplayThresholds)):
-            if not isinstance(getattr(self, name), cls):
-                raise ValueError(f"{name} must be a {cls.__name__}, "
-                                 f"got {type(getattr(self, name)).__name__}")
+        nodes = self.nodes
+        if isinstance(nodes, (list, tuple)):
+            for n in nodes:
+                if isinstance(n, int) and not isinstance(n, bool) and n > MAX_NODES:
+                    t, gb = mesh_estimate(n, self.samples if isinstance(self.samples, int)
+                                          else 12)
+                    raise ValueError(
+                        f"nodes: must each be in [2, {MAX_NODES}] (got {n}): a stage of {n} "
+                        f"nodes would take about {t:.0f} s and {gb:.1f} GB to build and solve "
+                        f"(measured growth ~N^2.6 in time, ~N^1.3 in memory; "
+                        f"supercav.manoeuvres.config.MAX_NODES)")
+        F.check(self)
+        if not isinstance(self.contact_width, tuple):
+            object.__setattr__(self, "contact_width", (self.contact_width,))
         b = self.bounds
         if self.final_speed is not None and not b.speed_min <= self.final_speed <= b.speed_max:
-            raise ValueError(f"final_speed must be in [bounds.speed_min, bounds.speed_max] = "
-                             f"[{b.speed_min:g}, {b.speed_max:g}] m/s, got {self.final_speed:g}")
+            raise ValueError(f"final_speed: must be in [bounds.speed_min, bounds.speed_max] = "
+                             f"[{b.speed_min:g}, {b.speed_max:g}] m/s (got {self.final_speed:g})")
         if not b.speed_min <= self.speed <= b.speed_max:
-            raise ValueError(f"speed must be in [bounds.speed_min, bounds.speed_max] = "
-                             f"[{b.speed_min:g}, {b.speed_max:g}] m/s, got {self.speed:g}")
+            raise ValueError(f"speed: must be in [bounds.speed_min, bounds.speed_max] = "
+                             f"[{b.speed_min:g}, {b.speed_max:g}] m/s (got {self.speed:g})")
         if b.tf_min == b.tf_max:
-            raise ValueError(f"bounds.tf_min = bounds.tf_max = {b.tf_min:g} s fixes the final "
-                             f"time, but the dive minimises it (a fixed final time needs a "
+            raise ValueError(f"bounds.tf_min: equal to bounds.tf_max ({b.tf_min:g} s) fixes the "
+                             f"final time, but the dive minimises it (a fixed final time needs a "
                              f"manoeuvre spec with another objective, docs/manoeuvres.md)")
         if self.tf_guess is not None and not b.tf_min <= self.tf_guess <= b.tf_max:
-            raise ValueError(f"tf_guess must be in [bounds.tf_min, bounds.tf_max] = "
-                             f"[{b.tf_min:g}, {b.tf_max:g}] s, got {self.tf_guess:g}")
+            raise ValueError(f"tf_guess: must be in [bounds.tf_min, bounds.tf_max] = "
+                             f"[{b.tf_min:g}, {b.tf_max:g}] s (got {self.tf_guess:g})")
         object.__setattr__(self, "ipopt_options", _ipopt_options(self.ipopt_options))
 
     def stage_width(self, k: int) -> float:
@@ -338,167 +319,38 @@ def _ipopt_options(options: Any) -> tuple[tuple[str, Any], ...]:
 # ------------------------------------------------------------------------------------------
 # dict / TOML readers
 # ------------------------------------------------------------------------------------------
-_EDGE = {"rad": ("_deg", "deg"), "rad/s": ("_degps", "deg/s")}
-
-
-def _edge_key(f) -> tuple[str, str, float]:
-    """(key in a file, unit in a file, factor file -> SI) of a field."""
-    unit = f.metadata.get("unit", "")
-    if unit in _EDGE:
-        suffix, edge_unit = _EDGE[unit]
-        return f.name + suffix, edge_unit, _DEG
-    return f.name, unit, 1.0
+_EDGE = F.EDGE_UNITS
+_edge_key = F.edge_key
 
 
 def _read_table(cls, table: Any, prefix: str) -> dict[str, Any]:
-    """Keyword arguments of ``cls`` from a file table: degrees converted, bare angle names
-    refused with the suggested key, each degree value checked in degrees."""
-    if not isinstance(table, dict):
-        raise ValueError(f"{prefix.rstrip('.')} must be a table")
-    by_key = {}
-    for f in fields(cls):
-        by_key[_edge_key(f)[0]] = f
-    kw = {}
-    for key, value in table.items():
-        f = by_key.get(key)
-        if f is None:
-            base = next((g for g in fields(cls) if key in (g.name, g.name + "_deg",
-                                                           g.name + "_degps")), None)
-            if base is not None:
-                suffix = _EDGE[base.metadata["unit"]][0]
-                if key == base.name:
-                    raise V.angle_key_error(prefix, key, suffix)
-                raise ValueError(f"{prefix}{key} has the wrong unit suffix: use "
-                                 f"{prefix}{base.name}{suffix}")
-            raise ValueError(f"unknown key {prefix}{key} (allowed: "
-                             f"{', '.join(sorted(by_key))})")
-        name, unit, factor = _edge_key(f)
-        m = f.metadata
-        if factor != 1.0:
-            lo = None if m["lo"] is None else m["lo"] / factor
-            hi = None if m["hi"] is None else m["hi"] / factor
-            value = V.real(value, prefix + name, lo, hi, unit, lo_open=m["lo_open"],
-                           hi_open=m["hi_open"]) * factor
-        kw[f.name] = value
-    return kw
-
-
-_TABLES = {"bounds", "ipopt", "acceptance"}
-_TOP = [f.name for f in fields(DiveConfig)
-        if f.name not in ("bounds", "params", "ipopt_options", "acceptance")]
+    """Keyword arguments of ``cls`` from a file table (supercav.fields.read_kw; kept for the
+    callers of the old name)."""
+    return F.read_kw(cls, table, prefix)
 
 
 def config_from_dict(data: dict, base: DiveConfig | None = None) -> DiveConfig:
-    """A DiveConfig from a plain dict (e.g. parsed TOML). Angle keys end in ``_deg`` (degrees)
-    and angular rates in ``_degps`` (degrees per second) in the ``[bounds]`` table; the
-    ``[acceptance]`` table sets the ReplayThresholds and ``[ipopt]`` the IPOPT options (names
-    without the ``ipopt.`` prefix). Unknown keys, bare radian keys, booleans for numbers and
-    out-of-range values raise ValueError naming the key."""
-    base = DiveConfig() if base is None else base
-    if not isinstance(data, dict):
-        raise ValueError("the dive configuration must be a table of keys")
-    data = dict(data)
-    kw: dict[str, Any] = {}
-    if "bounds" in data:
-        kw["bounds"] = replace(base.bounds, **_read_table(DiveBounds, data.pop("bounds"),
-                                                          "bounds."))
-    if "acceptance" in data:
-        kw["acceptance"] = replace(base.acceptance, **_read_table(
-            ReplayThresholds, data.pop("acceptance"), "acceptance."))
-    if "ipopt" in data:
-        opts = data.pop("ipopt")
-        if not isinstance(opts, dict):
-            raise ValueError("ipopt must be a table of IPOPT options")
-        merged = dict(base.ipopt_options)
-        merged.update({(k if "." in k else f"ipopt.{k}"): v for k, v in opts.items()})
-        kw["ipopt_options"] = tuple(merged.items())
-    for k, v in data.items():
-        if k not in _TOP:
-            hint = " (tables: [bounds], [acceptance], [ipopt])" if isinstance(v, dict) else ""
-            raise ValueError(f"unknown key {k} (allowed: {', '.join(sorted(_TOP))}, "
-                             f"bounds, acceptance, ipopt){hint}")
-        if k in ("nodes", "contact_width") and isinstance(v, list):
-            v = tuple(v)
-        elif k == "nodes":
-            raise ValueError(f"nodes must be a list of integers in [2, {MAX_NODES}] "
-                             f"(e.g. nodes = [5, 20]), got {v!r}")
-        kw[k] = v
-    return replace(base, **kw)
+    """A DiveConfig from a plain dict (e.g. parsed TOML), by the one settings reader
+    (supercav.fields.read). Angle keys end in ``_deg`` (degrees) and angular rates in
+    ``_degps`` (degrees per second) in the ``[bounds]`` table; the ``[acceptance]`` table sets
+    the ReplayThresholds and ``[ipopt]`` the IPOPT options (names without the ``ipopt.``
+    prefix). Unknown keys, bare radian keys, booleans for numbers and out-of-range values raise
+    one ValueError ``key: ...`` naming the key."""
+    return F.read(DiveConfig, data, "", base=DiveConfig() if base is None else base)
 
 
 def load_config(path: str | Path, base: DiveConfig | None = None) -> DiveConfig:
-    """Read a dive configuration TOML file (see ``config_from_dict``)."""
-    data = V.toml_file(path, "config file")
-    return config_from_dict(data, base)
-
-
-# ------------------------------------------------------------------------------------------
-# the reference table of docs/config.md
-# ------------------------------------------------------------------------------------------
-def _default_text(f, factor: float) -> str:
-    if f.default is not MISSING:
-        d = f.default
-    elif f.default_factory is not MISSING:  # type: ignore[misc]
-        d = f.default_factory()  # type: ignore[misc]
-    else:
-        return ""
-    if d is None:
-        return "unset"
-    if isinstance(d, bool):
-        return "true" if d else "false"
-    if isinstance(d, tuple):
-        return "[" + ", ".join(f"{x / factor:g}" if isinstance(x, float) else str(x)
-                               for x in d) + "]"
-    if isinstance(d, float):
-        return f"{d / factor:.6g}"
-    return repr(d) if isinstance(d, str) else str(d)
-
-
-def _range_text(f, factor: float) -> str:
-    m = f.metadata
-    if m.get("choices") == (False, True):
-        return "true or false"
-    if m.get("choices"):
-        return "one of " + ", ".join(f"'{c}'" for c in m["choices"])
-    if m.get("lo") is None and m.get("hi") is None:
-        return ""
-    lo = None if m["lo"] is None else m["lo"] / factor
-    hi = None if m["hi"] is None else m["hi"] / factor
-    if f.name in ("nodes", "samples"):
-        return f"integers in [{lo:g}, {hi:g}]" if f.name == "nodes" else f"integer in " \
-               f"[{lo:g}, {hi:g}]"
-    return V.range_text(lo, hi, lo_open=m["lo_open"], hi_open=m["hi_open"])
-
-
-def _rows(cls, prefix: str) -> list[str]:
-    rows = []
-    for f in fields(cls):
-        if "unit" not in f.metadata:
-            continue
-        key, unit, factor = _edge_key(f)
-        rows.append(f"| `{prefix}{key}` | {unit or '-'} | {_default_text(f, factor)} | "
-                    f"{_range_text(f, factor)} | {f.metadata['doc'].replace('|', chr(92) + '|')} |")
-    return rows
+    """Read a dive configuration TOML file (see ``config_from_dict``); errors as
+    ``FILE: key: ...``."""
+    return F.load(path, lambda t: config_from_dict(t, base), "config file")
 
 
 def reference_markdown() -> str:
-    """The generated key tables of docs/config.md (dive config, bounds, acceptance, vehicle)."""
-    from ..vehicle.params import parameter_rows
+    """The generated key tables of docs/config.md (every settings object of the package;
+    supercav.settings_reference)."""
+    from ..settings_reference import reference_markdown as _ref
 
-    head = ["| key | unit | default | allowed | meaning |", "|---|---|---|---|---|"]
-    out = ["### Dive configuration (`--config FILE.toml`, top level)", "", *head,
-           *_rows(DiveConfig, ""),
-           "", "### `[bounds]` table (angles in degrees as `NAME_deg`, angular rates in degrees "
-               "per second as `NAME_degps`)", "", *head, *_rows(DiveBounds, ""),
-           "", "### `[acceptance]` table (replay thresholds for status \"optimal\")", "", *head,
-           *_rows(ReplayThresholds, ""),
-           "", "### `[ipopt]` table", "",
-           "Any IPOPT option by name (`max_iter = 500`, `tol = 1e-8`); strings or numbers, never "
-           "booleans. The CLI checks names and types against IPOPT before solving. "
-           f"`max_wall_time` defaults to {WALL_TIME_DEFAULT_S:g} s per solve stage.",
-           "", "### Vehicle file (`--vehicle FILE.toml`, flat keys of `VehicleParams`)", "",
-           *head, *parameter_rows()]
-    return "\n".join(out)
+    return _ref()
 
 
 # ------------------------------------------------------------------------------------------
@@ -587,28 +439,19 @@ def check_ipopt_options(options: Any) -> None:
             raise ValueError(f"{key} = {value!r}: {problem}")
 
 
-_BEGIN = "<!-- generated by supercav.manoeuvres.config.reference_markdown: begin -->"
-_END = "<!-- generated: end -->"
-
-
 def update_reference(path: str | Path) -> bool:
-    """Rewrite the generated section of ``path`` (docs/config.md) from the dataclasses; True if
-    it changed. Run ``python -m supercav.manoeuvres.config docs/config.md`` after editing a
-    field."""
-    path = Path(path)
-    text = path.read_text(encoding="utf-8")
-    head, _, rest = text.partition(_BEGIN)
-    _, _, tail = rest.partition(_END)
-    new = f"{head}{_BEGIN}\n{reference_markdown()}\n{_END}{tail}"
-    if new != text:
-        path.write_text(new, encoding="utf-8")
-    return new != text
+    """Rewrite the generated section of docs/config.md (supercav.settings_reference); True if
+    it changed."""
+    from ..settings_reference import update_reference as _upd
+
+    return _upd(path)
 
 
 def committed_reference(path: str | Path) -> str:
     """The generated section as committed in ``path`` (for the drift test)."""
-    text = Path(path).read_text(encoding="utf-8")
-    return text.partition(_BEGIN)[2].partition(_END)[0].strip("\n")
+    from ..settings_reference import committed_reference as _com
+
+    return _com(path)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -21,7 +21,7 @@ from typing import Any
 
 from .. import _validate as V
 from ..vehicle.states import State
-from .config import DiveBounds, DiveConfig, _read_table, config_from_dict
+from .config import DiveBounds, DiveConfig, config_from_dict
 
 __all__ = ["EndCondition", "PathLimits", "PhaseSpec", "ManoeuvreSpec", "ThrustControl",
            "StartState",
@@ -434,8 +434,9 @@ def _phase_from_dict(data: Any, k: int, base_bounds: DiveBounds) -> PhaseSpec:
         conds.append((END_KEYS[key][0], _end_condition(key, value, prefix + "end.")))
     bounds = base_bounds
     if "bounds" in data:
-        bounds = replace(base_bounds, **_read_table(DiveBounds, data["bounds"],
-                                                    prefix + "bounds."))
+        from .. import fields as F
+
+        bounds = F.read(DiveBounds, data["bounds"], prefix + "bounds.", base=base_bounds)
     path = data.get("path", {})
     if not isinstance(path, dict):
         raise ValueError(f"{prefix}path must be a table")
@@ -536,8 +537,9 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
 def load_spec(path: str | Path, data: bytes | None = None) -> ManoeuvreSpec:
     """Read a manoeuvre spec TOML file (see :func:`spec_from_dict`); ``data``: its bytes as
     already read (the CLI reads a file once, records that text and plans what it read)."""
-    data = V.toml_file(path, "spec file", data)
-    return spec_from_dict(data, name=Path(path).stem)
+    from .. import fields as F
+
+    return F.load(path, lambda t: spec_from_dict(t, name=Path(path).stem), "spec file", data)
 
 
 def dive_spec(config: DiveConfig | None = None) -> ManoeuvreSpec:

@@ -16,6 +16,7 @@ import re
 from dataclasses import fields, replace
 from typing import Any
 
+from .. import fields as F
 from ..manoeuvres.config import DiveBounds, DiveConfig, config_from_dict
 from ..vehicle.params import VehicleParams, params_from_dict
 
@@ -32,8 +33,8 @@ _RUNTIME_KEYS = frozenset({
 
 _TOP_KEYS = ("sweep", "base", "axes", "cases")
 _SWEEP_KEYS = ("verify", "name")
-_CONFIG_KEYS = frozenset(f.name for f in fields(DiveConfig)) - {"bounds", "params",
-                                                                 "ipopt_options"}
+# the top-level keys of a dive-config file (supercav.fields: its tables are flat prefixes here)
+_CONFIG_KEYS = frozenset(F.file_keys(DiveConfig)) - {"bounds", "acceptance", "ipopt"}
 _BOUND_KEYS = frozenset(f.name for f in fields(DiveBounds))
 _PARAM_TYPES = {f.name: type(getattr(VehicleParams(), f.name)) for f in fields(VehicleParams)}
 _SUBTABLES = ("bounds", "params", "ipopt")
@@ -65,21 +66,21 @@ def _check_key(key: str, where: str) -> None:
     head, dot, tail = key.partition(".")
     if not dot:
         if key not in _CONFIG_KEYS:
-            raise ValueError(f"unknown key {key!r} (allowed: "
+            raise ValueError(f"{key}: unknown key (allowed: "
                              f"{', '.join(sorted(_CONFIG_KEYS))}, bounds.NAME[_deg|_degps], "
                              f"params.NAME, ipopt.NAME)")
     elif head == "bounds":
         name = _bound_name(tail)
         if name not in _BOUND_KEYS:
-            raise ValueError(f"unknown key {key!r} (bounds: "
+            raise ValueError(f"{key}: unknown key (bounds: "
                              f"{', '.join(sorted(_BOUND_KEYS))}; angles as NAME_deg, rates as "
                              f"NAME_degps)")
     elif head == "params":
         if tail not in _PARAM_TYPES:
-            raise ValueError(f"unknown key {key!r} (params: any VehicleParams field: "
+            raise ValueError(f"{key}: unknown key (params: any VehicleParams field: "
                              f"{', '.join(sorted(_PARAM_TYPES))})")
     elif head != "ipopt" or not tail:
-        raise ValueError(f"unknown key {key!r} (allowed: DiveConfig keys, "
+        raise ValueError(f"{key}: unknown key (allowed: DiveConfig keys, "
                          f"bounds.NAME[_deg|_degps], params.NAME, ipopt.NAME)")
 
 
@@ -87,17 +88,17 @@ def _check_value(key: str, value, where: str) -> None:
     """Types the dive readers would not name: numbers for bounds/params, a list for nodes."""
     head, _, tail = key.partition(".")
     if head == "bounds" and not _is_number(value):
-        raise ValueError(f"{where}: {key} must be a number, got {value!r}")
+        raise ValueError(f"{where}: {key}: must be a number (got {value!r})")
     if head == "params":
         want = _PARAM_TYPES[tail]
         if want is float and not _is_number(value):
-            raise ValueError(f"{where}: {key} must be a number, got {value!r}")
+            raise ValueError(f"{where}: {key}: must be a number (got {value!r})")
         if want is str and not isinstance(value, str):
-            raise ValueError(f"{where}: {key} must be a string, got {value!r}")
+            raise ValueError(f"{where}: {key}: must be a string (got {value!r})")
     if key == "nodes" and not isinstance(value, list):
-        raise ValueError(f"{where}: nodes must be a list of integers >= 2, got {value!r}")
+        raise ValueError(f"{where}: nodes: must be a list of integers >= 2 (got {value!r})")
     if head == "ipopt" and not isinstance(value, (int, float, str)):
-        raise ValueError(f"{where}: {key} must be a number or a string, got {value!r}")
+        raise ValueError(f"{where}: {key}: must be a number or a string (got {value!r})")
 
 
 def _bound_name(tail: str) -> str:

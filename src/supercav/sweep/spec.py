@@ -13,18 +13,65 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from .. import _validate as V
+from .. import fields as F
 from .keys import DiveKeys, SpecKeys, _flatten, _kind, flatten_any
 
-__all__ = ["Case", "SweepSpec", "spec_from_dict", "load_spec"]
+__all__ = ["Case", "SweepSpec", "SweepOptions", "SweepFile", "spec_from_dict", "load_spec"]
 
 _TOP_KEYS = ("sweep", "base", "axes", "cases")
 _SWEEP_KEYS = ("verify", "name")
+
+
+@dataclass(frozen=True)
+class SweepOptions:
+    """The ``[sweep]`` table of a sweep file."""
+
+    verify: bool = F.setting(True, doc="replay every case forward (status 'optimal' needs it; "
+                                       "false: converged cases are 'unverified')")
+    name: str = F.setting("sweep", doc="name of the sweep (its figures' titles and its record)")
+
+    def __post_init__(self):
+        F.check(self, "sweep.")
+
+
+def _table(value: Any, name: str, current: Any) -> dict:
+    if not isinstance(value, dict):
+        raise ValueError(f"{name}: must be a table (got {V.show(value)})")
+    return value
+
+
+def _cases(value: Any, name: str, current: Any) -> list:
+    if not isinstance(value, list):
+        raise ValueError(f"{name}: must be an array of tables ([[cases]]) (got {V.show(value)})")
+    for i, c in enumerate(value):
+        if not isinstance(c, dict):
+            raise ValueError(f"{name}[{i}]: must be a table (got {V.show(c)})")
+    return value
+
+
+@dataclass(frozen=True)
+class SweepFile:
+    """A sweep file's tables (docs/sweep.md): ``[sweep]`` options, ``[base]`` (dive-config
+    keys, or ``spec = FILE`` and that spec's keys), ``[axes]`` (KEY = [values]) and
+    ``[[cases]]`` (explicit cases); the keys of the last three are checked by the base's own
+    reader when the cases are built."""
+
+    sweep: SweepOptions = F.setting(default_factory=SweepOptions, cls=SweepOptions,
+                                    doc="[sweep]")
+    base: dict = F.setting(default_factory=dict, kind="raw", parse=_table, allowed="a table",
+                           doc="dive-config keys (`depth`, `bounds.delta_N_max_deg`, "
+                               "`params.NAME`, `ipopt.NAME`), or `spec = FILE` and the spec's "
+                               "keys by path")
+    axes: dict = F.setting(default_factory=dict, kind="raw", parse=_table, allowed="a table",
+                           doc="KEY = [values]: the cases are their product")
+    cases: list = F.setting(default_factory=list, kind="raw", parse=_cases,
+                            allowed="an array of tables",
+                            doc="[[cases]] tables of keys: explicit cases after the product")
 
 
 @dataclass(frozen=True)
@@ -49,17 +96,15 @@ def _read_spec_file(path: Any, root: str) -> tuple[dict, str, str]:
     """(parsed table, file stem, SHA-256 of the bytes) of ``[base] spec``: the path as given,
     else relative to the sweep file's folder ``root``."""
     if not isinstance(path, str) or not path:
-        raise ValueError(f"base.spec must be the path of a manoeuvre spec file, got {path!r}")
+        raise ValueError(f"base.spec: must be the path of a manoeuvre spec file (got {path!r})")
     p = Path(path)
     if not p.is_absolute() and not p.exists() and root:
         p = Path(root) / p
     try:
         raw = p.read_bytes()
-        data = tomllib.loads(raw.decode("utf-8"))
     except OSError as exc:
         raise ValueError(f"base.spec: cannot read spec file {path}: {exc.strerror}") from None
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ValueError(f"base.spec: {path} is not a valid TOML file: {exc}") from None
+    data = V.toml_file(p, "base.spec", raw)
     return data, p.stem, hashlib.sha256(raw).hexdigest()
 
 
@@ -71,10 +116,10 @@ def _check_axes(keys, base: dict, axes: tuple) -> list[str]:
         where = f"axes.{n}"
         keys.check_key(n, where)
         if not vals:
-            raise ValueError(f"{where} must be a non-empty list of values")
+            raise ValueError(f"{where}: must be a non-empty list of values")
         kinds = {_kind(v) for v in vals}
         if len(kinds) > 1:
-            raise ValueError(f"{where}: values must all be of one type, got {sorted(kinds)}")
+            raise ValueError(f"{where}: values must all be of one type (got {sorted(kinds)})")
         for i, v in enumerate(vals):
             keys.check(n, v, f"{where}[{i}]")
             try:
@@ -96,7 +141,7 @@ def _overrides(keys, axes: tuple, names: list[str], cases: tuple) -> list[tuple[
     for i, c in enumerate(cases):
         where = f"cases[{i}]"
         if not isinstance(c, dict) or not c:
-            raise ValueError(f"{where} must be a non-empty table of keys")
+            raise ValueError(f"{where}: must be a non-empty table of keys")
         for k, v in c.items():
             keys.check(k, v, where)
         out.append((where, dict(c)))
@@ -147,10 +192,7 @@ class SweepSpec:
     _spec_sha: str = field(default="", init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        if not isinstance(self.verify, bool):
-            raise ValueError(f"sweep.verify must be true or false, got {self.verify!r}")
-        if not isinstance(self.name, str) or not self.name:
-            raise ValueError(f"sweep.name must be a non-empty string, got {self.name!r}")
+        SweepOptions(verify=self.verify, name=self.name)  # the [sweep] table's checks
         base = dict(self.base)
         keys: Any = DiveKeys()
         if "spec" in base:
@@ -175,7 +217,7 @@ class SweepSpec:
         for c in columns:
             ks = {_kind(case.values[c]) for case in built if case.values[c] is not None}
             if len(ks) > 1:
-                raise ValueError(f"axes.{c}: values must all be of one type, got {sorted(ks)}")
+                raise ValueError(f"axes.{c}: values must all be of one type (got {sorted(ks)})")
             kinds.append((c, ks.pop() if ks else "number"))
         object.__setattr__(self, "base", base)
         object.__setattr__(self, "axes", axes)
@@ -219,46 +261,23 @@ def _flat_table(table: dict, where: str, spec: bool) -> dict[str, Any]:
 
 def spec_from_dict(data: dict, root: str | Path = "") -> SweepSpec:
     """A SweepSpec from the parsed sweep file (tables ``[sweep]``, ``[base]``, ``[axes]``,
-    ``[[cases]]``); ValueError naming the field for anything unknown, empty or mistyped.
-    ``root``: the sweep file's folder (a relative ``base.spec`` is also looked up there)."""
-    if not isinstance(data, dict):
-        raise ValueError("the sweep file must be a TOML table")
-    for k in data:
-        if k not in _TOP_KEYS:
-            raise ValueError(f"unknown top-level key {k!r} (allowed: {', '.join(_TOP_KEYS)})")
-    opts = data.get("sweep", {})
-    if not isinstance(opts, dict):
-        raise ValueError("sweep must be a table")
-    for k in opts:
-        if k not in _SWEEP_KEYS:
-            raise ValueError(f"sweep.{k}: unknown key (allowed: {', '.join(_SWEEP_KEYS)})")
-    base = data.get("base", {})
-    if not isinstance(base, dict):
-        raise ValueError("base must be a table of dive configuration keys (or spec = FILE)")
-    spec = "spec" in base
-    axes_t = data.get("axes", {})
-    if not isinstance(axes_t, dict):
-        raise ValueError("axes must be a table of NAME = [values]")
+    ``[[cases]]``, read by the one settings reader: SweepFile); ValueError naming the field for
+    anything unknown, empty or mistyped. ``root``: the sweep file's folder (a relative
+    ``base.spec`` is also looked up there)."""
+    f = F.read(SweepFile, data, "")
+    spec = "spec" in f.base
     axes = []
-    for name, vals in _flat_table(axes_t, "axes", spec).items() if axes_t else ():
+    for name, vals in _flat_table(f.axes, "axes", spec).items() if f.axes else ():
         if not isinstance(vals, list):
-            raise ValueError(f"axes.{name} must be a list of values, got {vals!r}")
+            raise ValueError(f"axes.{name}: must be a list of values (got {V.show(vals)})")
         axes.append((name, tuple(vals)))
-    cases = data.get("cases", [])
-    if not isinstance(cases, list):
-        raise ValueError("cases must be an array of tables ([[cases]])")
-    flat_cases = []
-    for i, c in enumerate(cases):
-        if not isinstance(c, dict):
-            raise ValueError(f"cases[{i}] must be a table")
-        flat_cases.append(_flat_table(c, f"cases[{i}]", spec))
-    return SweepSpec(base=_flat_table(base, "base", spec), axes=tuple(axes),
-                     cases=tuple(flat_cases), verify=opts.get("verify", True),
-                     name=opts.get("name", "sweep"), root=str(root))
+    flat_cases = [_flat_table(c, f"cases[{i}]", spec) for i, c in enumerate(f.cases)]
+    return SweepSpec(base=_flat_table(f.base, "base", spec), axes=tuple(axes),
+                     cases=tuple(flat_cases), verify=f.sweep.verify, name=f.sweep.name,
+                     root=str(root))
 
 
 def load_spec(path: str | Path) -> SweepSpec:
     """Read and validate a sweep TOML file (see docs/sweep.md)."""
-    data = V.toml_file(path, "sweep file")
-    return spec_from_dict(data, root=Path(path).parent)
+    return F.load(path, lambda t: spec_from_dict(t, root=Path(path).parent), "sweep file")
 

@@ -136,6 +136,10 @@ KEY_TABLES = [
     ("`[monte_carlo.offset]` table", _campaign, {"monte_carlo": {"offset": {PROBE: 1}}}, set()),
     ("`[monte_carlo.noise]` table", _campaign, {"monte_carlo": {"noise": {PROBE: 1}}}, set()),
     ("`[monte_carlo.pulse]` table", _campaign, {"monte_carlo": {"pulse": {PROBE: 1}}}, set()),
+    ("Manoeuvre spec", spec_from_dict, {"controls": {"thrust": {PROBE: 1}}, "phase": ONE_PHASE},
+     set()),
+    ("`[phase.path]` table", spec_from_dict, {"phase": [{"end": {"depth": 1.0},
+                                                         "path": {PROBE: 1}}]}, set()),
     ("Sweep file (", _sweep, {"sweep": {PROBE: 1}}, set()),
     ("Sweep file: the other tables", _sweep, {PROBE: 1}, {"sweep"}),
 ]

@@ -35,7 +35,18 @@ from supercav.manoeuvres.config import (
     config_from_dict,
     load_config,
 )
+from supercav.manoeuvres.spec import PathLimits, ThrustControl, spec_from_dict
 from supercav.vehicle.params import VehicleParams, load_params, params_from_dict
+
+ONE_PHASE = [{"end": {"depth": 1.0}}]
+
+
+def _with_thrust(table: dict):
+    return spec_from_dict({**table, "phase": ONE_PHASE})
+
+
+def _with_path(table: dict):
+    return spec_from_dict({"phase": [{"end": {"depth": 1.0}, **table["phase[0]"]}]})
 
 
 def _nest(path: str, table: dict) -> dict:
@@ -57,6 +68,8 @@ OBJECTS = [
     (MonteCarlo, "monte_carlo", campaign_spec_from_dict, {}),
     (NoiseStd, "monte_carlo.noise", campaign_spec_from_dict, {}),
     (PulseDraw, "monte_carlo.pulse", campaign_spec_from_dict, {}),
+    (ThrustControl, "controls.thrust", _with_thrust, {"max_N": 5000.0, "rate_max_N_s": 1e4}),
+    (PathLimits, "phase[0].path", _with_path, {}),
 ]
 CASES = [(cls, where, reader, extra, key, f) for cls, where, reader, extra in OBJECTS
          for key, f in F.numeric_fields(cls)]
@@ -114,7 +127,8 @@ def test_a_number_inside_the_range_is_accepted(cls, where, reader, extra, key, f
     lo, hi, lo_open, hi_open = _edge_range(f)
     default = F._default(f)
     _, _, factor = F.edge_key(f)
-    values = [] if default is None else [default / factor if factor != 1.0 else default]
+    values = [] if default is None or f.metadata["required"] else \
+        [default / factor if factor != 1.0 else default]
     if f.name in ("I_z", "R_N", "l_MC", "l_F", "sigma"):
         values = values[:1]  # bounded by other fields too (I_z by m and L, R_N < R, ...)
     else:

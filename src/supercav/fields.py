@@ -54,7 +54,7 @@ def setting(default: Any = MISSING, unit: str = "", lo: float | None = None,
             doc: str = "", optional: bool = False, choices: tuple = (), kind: str | None = None,
             default_factory: Any = MISSING, key: str | None = None, cls: Any = None,
             scalar: bool = False, parse: Callable | None = None, in_file: bool = True,
-            allowed: str = "", compare: bool = True):
+            allowed: str = "", compare: bool = True, required: bool = False):
     """A dataclass field with its settings metadata.
 
     ``unit``: SI unit inside (``rad``/``rad/s`` are degrees at the edge); ``lo``/``hi``: the
@@ -62,7 +62,8 @@ def setting(default: Any = MISSING, unit: str = "", lo: float | None = None,
     allowed; ``choices``: the allowed names; ``key``: the key in a file when it is not the
     field's name (or its ``_deg`` form); ``cls``: the settings class of a ``table`` or
     ``tables`` field; ``in_file``: False for a field no file sets; ``allowed``: the text of the
-    allowed column when the class checks more than the range (e.g. ``< R``)."""
+    allowed column when the class checks more than the range (e.g. ``< R``); ``required``: a
+    file table must give it (also for a field with a placeholder default)."""
     if kind is None:
         kind = _infer_kind(default if default is not MISSING else
                            (default_factory() if default_factory is not MISSING else None),
@@ -72,7 +73,7 @@ def setting(default: Any = MISSING, unit: str = "", lo: float | None = None,
     meta = {"unit": unit, "lo": lo, "hi": hi, "lo_open": lo_open, "hi_open": hi_open,
             "doc": doc, "optional": optional, "choices": tuple(choices), "kind": kind,
             "key": key, "cls": cls, "scalar": scalar, "parse": parse, "in_file": in_file,
-            "allowed": allowed, "setting": True}
+            "allowed": allowed, "required": required, "setting": True}
     kw: dict[str, Any] = {"metadata": meta, "compare": compare}
     if default_factory is not MISSING:
         kw["default_factory"] = default_factory
@@ -277,8 +278,9 @@ def read(cls, table: Any, where: str = "", base: Any = None,
         raise ValueError(f"{where.rstrip('.') or 'the file'}: must be a table of keys "
                          f"(got {V.show(table)})")
     kw = read_kw(cls, table, where, base, aliases, drop)
-    missing = [edge_key(f)[0] for f in fields(cls) if f.init and f.default is MISSING
-               and f.default_factory is MISSING and f.name not in kw]  # type: ignore[misc]
+    missing = [edge_key(f)[0] for f in fields(cls) if f.init and f.name not in kw and (
+        _meta(f).get("required") or (f.default is MISSING
+                                     and f.default_factory is MISSING))]  # type: ignore[misc]
     if base is None and missing:
         raise ValueError(f"{where}{missing[0]}: must be given")
     try:
@@ -394,7 +396,8 @@ def default_text(f) -> str:
     _, _, factor = edge_key(f)
     m = _meta(f)
     d = _default(f)
-    if f.default is MISSING and f.default_factory is MISSING:  # type: ignore[misc]
+    if m.get("required") or (f.default is MISSING
+                             and f.default_factory is MISSING):  # type: ignore[misc]
         return "required"
     if d is None:
         return "unset"

@@ -52,6 +52,7 @@ def sections() -> list[tuple[str, list[str]]]:
         DiveConfig,
         ReplayThresholds,
     )
+    from .manoeuvres.spec import PathLimits, ThrustControl
     from .sweep.spec import SweepFile, SweepOptions
     from .vehicle.params import VehicleParams
 
@@ -93,6 +94,15 @@ def sections() -> list[tuple[str, list[str]]]:
         ("### `[monte_carlo.noise]` table (standard deviations of every run's measurements)",
          F.markdown_table(NoiseStd)),
         ("### `[monte_carlo.pulse]` table", F.markdown_table(PulseDraw)),
+        ("### Manoeuvre spec (`supercav plan SPEC.toml`, docs/manoeuvres.md): "
+         "`[controls.thrust]` table",
+         ["The spec format is in docs/manoeuvres.md; its `[solver]` table takes the dive "
+          "configuration's solver keys above (`nodes`, `samples`, `contact_width`, `cavity`, "
+          "`tolerance`, `jit`, `[solver.bounds]`, `[solver.acceptance]`, `[solver.ipopt]`), each "
+          "`[[phase]]` its `bounds` as `[bounds]` above. Thrust as a bounded control with a "
+          "rate limit:", "", *F.markdown_table(ThrustControl)]),
+        ("### `[phase.path]` table (path constraints of one phase)",
+         F.markdown_table(PathLimits)),
         ("### Sweep file (`supercav sweep FILE.toml`, docs/sweep.md): `[sweep]` table",
          F.markdown_table(SweepOptions)),
         ("### Sweep file: the other tables", F.markdown_table(SweepFile, skip=("sweep",))),

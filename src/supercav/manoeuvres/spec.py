@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import _validate as V
+from .. import fields as F
 from ..vehicle.states import State
 from .config import DiveBounds, DiveConfig, config_from_dict
 
@@ -28,6 +29,7 @@ __all__ = ["EndCondition", "PathLimits", "PhaseSpec", "ManoeuvreSpec", "ThrustCo
            "spec_from_dict", "load_spec", "END_KEYS", "OBJECTIVES", "dive_spec", "THRUST"]
 
 _DEG = math.pi / 180.0
+_s = F.setting  # the settings metadata helper (supercav.fields)
 OBJECTIVES = ("min_time", "min_effort", "mix", "max_final_speed")
 #: state index of the thrust when it is a control ([controls] thrust): after the deflections
 THRUST = State.THRUST
@@ -106,16 +108,27 @@ class PathLimits:
     bottom on the lower wall, h_+ = e_T + R - R_cT; "upper": h_-) at least h0_min; pitch and
     angle-of-attack limits are the phase's ``bounds`` (pitch_max, alpha_max)."""
 
-    floor: tuple[tuple[float, float], ...] = ()
-    ceiling: tuple[tuple[float, float], ...] = ()
-    h0_max: float | None = None  # m, transom immersion limit (0: never touch the cavity wall)
-    h0_min: float | None = None  # m, planing: the tail at least this deep in planing_wall
-    contact_limit: str = "integral"  # how h0_max is held: "integral" or "pointwise"
-    planing_wall: str = "lower"  # the wall h0_min refers to: "lower" or "upper"
+    floor: tuple[tuple[float, float], ...] = _s(
+        (), "m", kind="raw", parse=lambda v, name, cur: _points(v, name),
+        allowed="[[x_m, depth_m], ...], x increasing", doc="depth(x) <= this piecewise linear "
+        "floor (terrain, an obstacle below), constant beyond the end points")
+    ceiling: tuple[tuple[float, float], ...] = _s(
+        (), "m", kind="raw", parse=lambda v, name, cur: _points(v, name),
+        allowed="[[x_m, depth_m], ...], x increasing", doc="depth(x) >= this piecewise linear "
+        "ceiling (above)")
+    h0_max: float | None = _s(None, "m", 0.0, 0.1, optional=True, kind="real",
+                              doc="transom immersion limit (0: never touch the cavity wall)")
+    h0_min: float | None = _s(None, "m", 0.0, 0.1, lo_open=True, optional=True, kind="real",
+                              allowed="<= h0_max", doc="planing: the tail at least this deep "
+                                                       "in planing_wall")
+    contact_limit: str = _s("integral", choices=("integral", "pointwise"),
+                            doc="how h0_max is held: through the contact integral state or "
+                                "pointwise at the nodes and bound points")
+    planing_wall: str = _s("lower", choices=("lower", "upper"),
+                           doc="the wall h0_min refers to")
 
     def __post_init__(self):
-        V.choice(self.contact_limit, "path.contact_limit", ("integral", "pointwise"))
-        V.choice(self.planing_wall, "path.planing_wall", ("lower", "upper"))
+        F.check(self, "path.")
 
     @property
     def pointwise(self) -> bool:
@@ -131,33 +144,20 @@ class ThrustControl:
     bounded by +-``rate_max_N_s``; it starts at the start's trim thrust. Absent: the paper's
     constant trim thrust."""
 
-    min_N: float = 0.0
-    max_N: float = 0.0
-    rate_max_N_s: float = 0.0
+    min_N: float = _s(0.0, "N", 0.0, 1.0e6, allowed="< max_N", doc="least thrust")
+    max_N: float = _s(0.0, "N", 0.0, 1.0e6, lo_open=True, required=True, doc="largest thrust")
+    rate_max_N_s: float = _s(0.0, "N/s", 0.0, 1.0e8, lo_open=True, required=True,
+                             doc="|dT/dt|, the thrust rate bound")
 
     def __post_init__(self):
-        V.real(self.min_N, "controls.thrust.min_N", 0.0, 1.0e6, "N")
-        V.real(self.max_N, "controls.thrust.max_N", 0.0, 1.0e6, "N", lo_open=True)
-        V.real(self.rate_max_N_s, "controls.thrust.rate_max_N_s", 0.0, 1.0e8, "N/s",
-               lo_open=True)
+        F.check(self, "controls.thrust.")
         if self.min_N >= self.max_N:
-            raise ValueError(f"controls.thrust.min_N must be < max_N = {self.max_N:g} N, got "
-                             f"{self.min_N:g}")
+            raise ValueError(f"controls.thrust.min_N: must be < max_N = {self.max_N:g} N "
+                             f"(got {self.min_N:g})")
 
 
 def _thrust_from_dict(data: Any) -> ThrustControl:
-    if not isinstance(data, dict):
-        raise ValueError("controls.thrust must be a table {min_N = ..., max_N = ..., "
-                         "rate_max_N_s = ...}")
-    keys = ("min_N", "max_N", "rate_max_N_s")
-    for key in data:
-        if key not in keys:
-            raise ValueError(f"unknown key controls.thrust.{key} (allowed: {', '.join(keys)})")
-    for key in ("max_N", "rate_max_N_s"):
-        if key not in data:
-            raise ValueError(f"controls.thrust.{key} must be given (N, N/s)")
-    return ThrustControl(min_N=data.get("min_N", 0.0), max_N=data["max_N"],
-                         rate_max_N_s=data["rate_max_N_s"])
+    return F.read(ThrustControl, data, "controls.thrust.")
 
 
 @dataclass(frozen=True)
@@ -407,7 +407,6 @@ class ManoeuvreSpec:
 
 
 _PHASE_KEYS = ("end", "bounds", "path", "duration_min_s")
-_PATH_KEYS = ("floor", "ceiling", "h0_max", "h0_min", "contact_limit", "planing_wall")
 _TOP_KEYS = ("name", "objective", "time_weight", "effort_weight", "regularization", "mesh",
              "fine_segments", "tolerance", "mesh_iterations", "vehicle", "start", "solver",
              "phase", "controls")
@@ -434,30 +433,11 @@ def _phase_from_dict(data: Any, k: int, base_bounds: DiveBounds) -> PhaseSpec:
         conds.append((END_KEYS[key][0], _end_condition(key, value, prefix + "end.")))
     bounds = base_bounds
     if "bounds" in data:
-        from .. import fields as F
-
         bounds = F.read(DiveBounds, data["bounds"], prefix + "bounds.", base=base_bounds)
-    path = data.get("path", {})
-    if not isinstance(path, dict):
-        raise ValueError(f"{prefix}path must be a table")
-    for key in path:
-        if key not in _PATH_KEYS:
-            raise ValueError(f"unknown key {prefix}path.{key} (allowed: "
-                             f"{', '.join(_PATH_KEYS)})")
-    kw = {key: _points(path[key], f"{prefix}path.{key}") for key in path
-          if key in ("floor", "ceiling")}
-    if "h0_max" in path:
-        kw["h0_max"] = V.real(path["h0_max"], prefix + "path.h0_max", 0.0, 0.1, "m")
-    if "h0_min" in path:
-        kw["h0_min"] = V.real(path["h0_min"], prefix + "path.h0_min", 0.0, 0.1, "m",
-                              lo_open=True)
-    for key, allowed in (("contact_limit", ("integral", "pointwise")),
-                         ("planing_wall", ("lower", "upper"))):
-        if key in path:
-            kw[key] = V.choice(path[key], prefix + "path." + key, allowed)
+    kw = F.read_kw(PathLimits, data.get("path", {}), prefix + "path.")
     if "h0_min" in kw and kw.get("h0_max") is not None and kw["h0_max"] < kw["h0_min"]:
-        raise ValueError(f"{prefix}path.h0_max must be >= h0_min = {kw['h0_min']:g} m, got "
-                         f"{kw['h0_max']:g}")
+        raise ValueError(f"{prefix}path.h0_max: must be >= h0_min = {kw['h0_min']:g} m (got "
+                         f"{kw['h0_max']:g})")
     limits = PathLimits(**kw)
     dmin = 0.0
     if "duration_min_s" in data:
@@ -537,8 +517,6 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
 def load_spec(path: str | Path, data: bytes | None = None) -> ManoeuvreSpec:
     """Read a manoeuvre spec TOML file (see :func:`spec_from_dict`); ``data``: its bytes as
     already read (the CLI reads a file once, records that text and plans what it read)."""
-    from .. import fields as F
-
     return F.load(path, lambda t: spec_from_dict(t, name=Path(path).stem), "spec file", data)
 
 

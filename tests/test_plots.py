@@ -388,3 +388,30 @@ def test_box_formulation_controls_have_no_rate_panels():
     t = line.get_xdata()
     np.testing.assert_allclose(line.get_ydata(), np.degrees(np.asarray(
         res.solution.control(t))[:, 0]), atol=1e-9)
+
+
+def test_the_sweep_commands_maps_have_the_usual_mode(tmp_path):
+    """The four maps `supercav sweep` writes (cli.sweep._save_maps, the one writer of the sweep
+    command and of `sweep --plot`) are 0666 less the umask (issue 22: they were 0600)."""
+    import os
+
+    from supercav.cli.sweep import _save_maps
+
+    rows = [{"case_id": f"c{i}", "depth": d, "speed": v, "status": s, "final_time_s": t,
+             "max_pitch_deg": p, "planed": False, "max_immersion_m": -0.001,
+             "transom_clearance_m": None if t is None else 0.002}
+            for i, (d, v, s, t, p) in enumerate([(5.0, 80.0, "optimal", 1.7, 5.0),
+                                                  (10.0, 80.0, "optimal", 2.4, 7.0),
+                                                  (5.0, 90.0, "optimal", 1.6, 5.5),
+                                                  (10.0, 90.0, "failed", None, None)])]
+    old = os.umask(0o022)
+    try:
+        names = _save_maps(rows, tmp_path, ["depth", "speed"])
+    finally:
+        os.umask(old)
+    assert sorted(names) == ["sweep_pitch.png", "sweep_planing.png", "sweep_status.png",
+                             "sweep_time.png"]
+    for n in names:
+        p = tmp_path / n
+        assert p.read_bytes()[:8] == PNG_SIGNATURE
+        assert p.stat().st_mode & 0o777 == 0o644

@@ -371,3 +371,66 @@ def test_guidance_run_page_puts_the_status_and_message_first():
     assert "Maximum_Iterations_Exceeded" in p.text and "mass = 0.05" in p.text
     with pytest.raises(ValueError, match="status"):
         report_html.guidance_report({"final_time_s": 1.0})
+
+
+@pytest.mark.slow
+def test_a_real_campaign_page_tables_each_miss_with_its_run_and_why(tmp_path, capsys):
+    """`supercav guide SPEC.toml` on the smoke campaign (2 runs of the 20 m dive, each stopped
+    after 0.15 s: status "missed" with the reason): its report.html names every run that was not
+    reached by its case_id with the row's message, embeds the campaign's own PNGs, and renders in
+    Chromium without a network request."""
+    import json
+
+    from supercav.cli import main
+    from supercav.guidance.campaign import read_campaign
+
+    out = tmp_path / "c"
+    spec = Path(__file__).resolve().parents[1] / "examples" / "guidance" / "smoke_campaign.toml"
+    code = main(["guide", str(spec), "--monte-carlo", "2", "--workers", "0", "--out", str(out),
+                 "--json"])
+    summary = json.loads(capsys.readouterr().out)
+    assert code == (0 if summary["counts"].get("reached", 0) == 2 else 1)
+    rows = read_campaign(out).to_pylist()
+    assert len(rows) == 2
+    page = (out / "report.html").read_text(encoding="utf-8")
+    assert _external_refs(page) == []
+    p = _Refs()
+    p.feed(page)
+    i, j = p.text.index("Runs not reached, and why"), p.text.index("Every run")
+    missed = [r for r in rows if r["status"] != "reached"]
+    assert missed  # stopped at 0.15 s: never at the target
+    for r in missed:
+        k = p.text.index(r["case_id"], i, j)  # the run, then its status and its reason
+        assert r["message"] and r["message"] in p.text[k:j]
+    pngs = sorted(out.glob("*.png"))
+    assert {q.name for q in pngs} == {"end_errors.png", "time_ratio.png", "step_times.png"}
+    assert sorted(_images(page)) == sorted(q.read_bytes() for q in pngs)
+    assert all(q.stat().st_mode & 0o777 == 0o666 & ~_umask() for q in [*pngs, out / "report.html"])
+    if CHROMIUM:
+        pixels, urls = render(out / "report.html", tmp_path)
+        assert urls == []
+        _check_rendering(pixels, report_html._STATUS_COLOUR["missed"])
+
+
+@pytest.mark.slow
+def test_every_file_of_a_guide_run_has_the_usual_mode(tmp_path):
+    """`supercav guide` (a 10 m flight stopped after 0.1 s): the set it writes (trajectory.csv,
+    guidance.png, solve_times.png, report.html, result.json) is 0666 less the umask, like every
+    other command's (issue 22: its PNGs were 0600)."""
+    from supercav.cli import main
+
+    cfg = tmp_path / "g.toml"
+    cfg.write_text("stop_at_s = 0.1\njit = false\n")
+    out = tmp_path / "g"
+    old = os.umask(0o022)
+    try:
+        code = main(["guide", "--depth", "10", "--config", str(cfg), "--out", str(out),
+                     "--json"])
+    finally:
+        os.umask(old)
+    assert code == 1  # stopped: "missed"
+    sets = [d for d in tmp_path.iterdir() if d.is_dir() and (d / "result.json").exists()]
+    assert len(sets) == 1
+    names = {p.name for p in sets[0].iterdir()}
+    assert {"guidance.png", "solve_times.png", "report.html", "result.json"} <= names
+    assert all(p.stat().st_mode & 0o777 == 0o644 for p in sets[0].iterdir())

@@ -317,8 +317,8 @@ def campaign_report(summary: Mapping[str, Any], figures: Mapping[str, bytes] | N
     if rows is not None:
         rs = _as_rows(rows)
         bad = [r for r in rs if r.get("status") != "reached"]
-        cols = [c for c in ("run", "run_id", "seed", "status", "message", "reason")
-                if any(c in r for r in rs)]
+        cols = [c for c in ("case_id", "index", "run", "run_id", "seed", "status", "message",
+                            "reason") if any(c in r for r in rs)]
         body += ["<h2>Runs not reached, and why</h2>", _rows_table(bad, cols or None)]
         body += ["<h2>Every run</h2>", _rows_table(rs)]
     if config is not None:

@@ -2,12 +2,13 @@
 
 Sections (``--only`` one of them; each heavy result is computed once and reused):
 
-- ``dive``: ``dive_trajectory.png`` (the default 10 m and 20 m dives, depth positive down) and
-  the figures every run writes, for the default 10 m dive: ``result_dive_trajectory.png``,
+- ``dive``: ``dive_trajectory.png`` (the 10 m and 20 m dives in paper mode, the method of
+  docs/reproduction.md section 1; depth positive down) and the figures every run writes, for
+  the default (``segments``) 10 m dive: ``result_dive_trajectory.png``,
   ``result_dive_states.png``, ``result_dive_controls.png`` (its between-node rate overshoot
   marked), ``result_dive_cavity.png``; with ``--animate`` ``dive_animation.gif``;
-- ``reproduction`` (docs/reproduction.md, examples/reproduce.py's figures; the dive section's
-  10 / 20 m dives reused): ``dive_{pitch,cavitator,fins}.png``, ``dive_{cavitator,fins}_box.png``
+- ``reproduction`` (docs/reproduction.md section 1, paper mode; the dive section's 10 / 20 m
+  dives reused): ``dive_{pitch,cavitator,fins}.png``, ``dive_{cavitator,fins}_box.png``
   (box formulation), ``dive_pitch_quasi_steady.png``, ``dive_delay_effect_{10,20}m.png``
   (both optima replayed in the delay model);
 - ``manoeuvres``: every built-in spec of examples/manoeuvres/ (climb, s_manoeuvre, obstacle,
@@ -19,8 +20,9 @@ Sections (``--only`` one of them; each heavy result is computed once and reused)
 - ``sweep``: ``sweep_{time,pitch,planing,status}.png`` of examples/sweep_envelope.toml (20
   paper-mode dives on ``--workers`` Dask workers), or of a finished sweep folder
   (``--sweep-from DIR``, no solve);
-- ``guidance`` (docs/guidance.md; examples/guidance.py's runs, the 20 m dive reused as the
-  nominal plan): ``guidance_20m_mismatch.png``, ``guidance_solve_times.png``,
+- ``guidance`` (docs/guidance.md; examples/guidance.py's runs on the paper-mode dive that
+  `supercav guide` flies, the 20 m one reused as the nominal plan):
+  ``guidance_20m_mismatch.png``, ``guidance_solve_times.png``,
   ``guidance_20m_disturbance.png``, ``guidance_delay_vs_quasi.png``;
 - ``campaign``: ``guidance_campaign_{end_errors,time_ratio,step_times}.png`` by
   guidance.campaign's public functions, of a finished campaign folder (``--campaign-from
@@ -75,8 +77,10 @@ def _write(figures: dict, out: Path, prefix: str, skip=()) -> None:
 
 
 def dive_figures(out: Path, animate: bool = False) -> None:
-    d10, d20 = _dive(10.0), _dive(20.0)
-    plots.save_figure(plots.trajectory_figure([d10, d20]), out / "dive_trajectory.png")
+    plots.save_figure(plots.trajectory_figure([_dive(10.0, mesh="paper"),
+                                               _dive(20.0, mesh="paper")]),
+                      out / "dive_trajectory.png")
+    d10 = _dive(10.0)  # the default dive (segments mesh): what `supercav dive` writes
     _write(plots.result_figures(d10), out, "result_dive")
     if animate:
         from supercav.animation import animate as _animate
@@ -85,12 +89,12 @@ def dive_figures(out: Path, animate: bool = False) -> None:
 
 
 def reproduction_figures(out: Path) -> None:
-    """examples/reproduce.py's figures (docs/reproduction.md), from the same configurations."""
+    """The figures of docs/reproduction.md section 1 (examples/reproduce.py's), paper mode."""
     from supercav.manoeuvres.verify import verify_dive
 
-    rate = [_dive(10.0), _dive(20.0)]
-    box = [_dive(10.0, formulation="box"), _dive(20.0, formulation="box")]
-    quasi = [_dive(10.0, cavity="quasi-steady"), _dive(20.0, cavity="quasi-steady")]
+    rate = [_dive(10.0, mesh="paper"), _dive(20.0, mesh="paper")]
+    box = [_dive(d, formulation="box", mesh="paper") for d in (10.0, 20.0)]
+    quasi = [_dive(d, cavity="quasi-steady", mesh="paper") for d in (10.0, 20.0)]
     for name, fn in (("pitch", plots.pitch_figure), ("cavitator", plots.cavitator_figure),
                      ("fins", plots.fin_figure)):
         plots.save_figure(fn(rate), out / f"dive_{name}.png")
@@ -146,30 +150,40 @@ def simulate_figure(out: Path) -> None:
         "0.5 s (open loop)"), out / "simulate_fin_step.png")
 
 
-def sweep_figures(out: Path, sweep_from: str | None = None, workers: int = 1) -> None:
-    """The envelope sweep's maps (docs/sweep.md), as `supercav sweep --plot` draws them."""
+def sweep_figures(out: Path, sweep_from: str | None = None, workers: int = 1,
+                  sweep_out: str | None = None) -> None:
+    """The envelope sweep's maps (docs/sweep.md), as `supercav sweep --plot` draws them; the
+    sweep's rows are kept in ``sweep_out`` (default: a temporary folder, named)."""
     from supercav import sweep
 
     if sweep_from is not None:
         table = sweep.read_results(sweep_from)
     else:
-        table = sweep.run(ROOT / "examples" / "sweep_envelope.toml", workers=workers)
+        folder = Path(sweep_out or tempfile.mkdtemp(prefix="sweep-"))
+        table = sweep.run(ROOT / "examples" / "sweep_envelope.toml", workers=workers,
+                          out=folder)
+        print(f"sweep rows in {folder}", flush=True)
     rows = table.to_pylist()
     counts = {s: sum(r["status"] == s for r in rows) for s in {r["status"] for r in rows}}
     print(f"sweep: {len(rows)} cases, {counts}", flush=True)
+    for r in rows:
+        if r["status"] not in ("optimal", "acceptable"):
+            print(f"  {r['case_id']} depth {r['depth']:g} m, speed {r['speed']:g} m/s: "
+                  f"{r['status']}: {r['message']}", flush=True)
     for name, fig in plots.sweep_figures(table, "depth", "speed").items():
         plots.save_figure(fig, out / name)
 
 
 def guidance_figures(out: Path) -> None:
-    """examples/guidance.py's runs (docs/guidance.md), the 20 m dive reused as the nominal."""
+    """examples/guidance.py's runs (docs/guidance.md) on the paper-mode dive `supercav guide`
+    flies (cli.guide), the 20 m one reused as the nominal."""
     from dataclasses import replace
 
     from supercav.guidance import ForcePulse, GuidanceConfig, run_guidance
     from supercav.manoeuvres.dive import DiveBounds, DiveConfig
 
     deg = math.pi / 180.0
-    nominal = _dive(20.0)
+    nominal = _dive(20.0, mesh="paper")
     acc = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3)
     r = run_guidance(nominal.config, acc, nominal=nominal)
     print(f"guidance (mass +5 %, sigma +10 %, 0.3 m deep): {r.summary()['status']}", flush=True)
@@ -181,8 +195,8 @@ def guidance_figures(out: Path) -> None:
     print(f"guidance (+ 200 N pulse, noise): {r2.summary()['status']}", flush=True)
     plots.save_figure(plots.guidance_figure(r2), out / "guidance_20m_disturbance.png")
     wide = DiveBounds(delta_N_max=3 * deg, delta_F_max=3 * deg, alpha_max=3 * deg)
-    d10 = DiveConfig(depth=10.0, bounds=wide)
-    nom10 = _dive(10.0, bounds=wide)
+    d10 = DiveConfig(depth=10.0, bounds=wide, mesh="paper")
+    nom10 = _dive(10.0, bounds=wide, mesh="paper")
     g = GuidanceConfig(mass=0.05)
     rd = run_guidance(d10, g, nominal=nom10)
     rq = run_guidance(d10, replace(g, cavity="quasi-steady"), nominal=nom10)
@@ -235,6 +249,8 @@ def main() -> None:
                                                            "tiny campaign (default 1)")
     ap.add_argument("--sweep-from", metavar="DIR", default=None,
                     help="draw the sweep maps from this finished sweep folder (no solve)")
+    ap.add_argument("--sweep-out", metavar="DIR", default=None,
+                    help="folder of the sweep flown otherwise (default: a temporary one)")
     ap.add_argument("--campaign-from", metavar="DIR", default=None,
                     help="draw the campaign figures from this finished campaign folder")
     ap.add_argument("--campaign-runs", metavar="N", type=int, default=3,
@@ -254,7 +270,7 @@ def main() -> None:
     if "manoeuvres" in only:
         manoeuvre_figures(out, args.planing)
     if "sweep" in only:
-        sweep_figures(out, args.sweep_from, args.workers)
+        sweep_figures(out, args.sweep_from, args.workers, args.sweep_out)
     if "guidance" in only:
         guidance_figures(out)
     if "campaign" in only:

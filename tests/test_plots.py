@@ -415,3 +415,63 @@ def test_the_sweep_commands_maps_have_the_usual_mode(tmp_path):
         p = tmp_path / n
         assert p.read_bytes()[:8] == PNG_SIGNATURE
         assert p.stat().st_mode & 0o777 == 0o644
+
+
+@pytest.mark.slow
+def test_states_figure_draws_the_transom_immersion_against_its_limit():
+    """The no-contact spec (h0_max = 0): its states figure gets a sixth panel, the transom
+    immersion h0 in mm along the plan (the library's exact contact model) with the forbidden side
+    of h0_max shaded; the plotted curve is the library's own h0 along the same times, and the
+    excess the panel states (if any) is the constraint check's (relative to CONTACT_SCALE)."""
+    from pathlib import Path
+
+    from supercav.manoeuvres.library import plan
+    from supercav.manoeuvres.spec import load_spec
+
+    spec = load_spec(Path(__file__).resolve().parents[1] / "examples" / "manoeuvres"
+                     / "no_contact.toml")
+    assert spec.phases[0].path.h0_max == 0.0
+    res = plan(spec)
+    assert res.success
+    fig = plots.states_figure(res)
+    axes = fig.axes
+    assert len(axes) == 6 and "immersion" in axes[5].get_ylabel()
+    h0 = next(ln for ln in axes[5].get_lines() if ln.get_label() == "h0 (transom)")
+    t = np.asarray(h0.get_xdata())
+    x = np.asarray(res.solution.state(t), dtype=float)
+    assert np.allclose(h0.get_ydata(), 1e3 * res.h0_exact(t, x), rtol=1e-9, atol=1e-9)
+    levels = {float(ln.get_ydata()[0]) for ln in axes[5].get_lines()
+              if ln.get_linestyle() == "--"}
+    assert levels == {0.0}  # the h0_max line, in mm
+    stated = _panel_excess(axes[5])
+    check = res.constraint_violations()["phase0.h0"]
+    if stated is None:
+        assert check < 1e-5  # at the panel's marking threshold (1e-6) on another grid
+    else:
+        assert stated == pytest.approx(check, rel=0.05)
+    # the same plan drawn against a spec without contact limits: five panels
+    climb = load_spec(Path(__file__).resolve().parents[1] / "examples" / "manoeuvres"
+                      / "climb.toml")
+    assert len(plots.states_figure(res, spec=climb).axes) == 5
+
+
+def test_sweep_status_map_tells_refused_cases_from_failed_ones():
+    """A case refused by an input check (a 'failed' row whose message starts 'refused before
+    solving', e.g. the trim's authority at 70 m/s) is not drawn as 'no solution found'; the
+    time curves name a group whose every case is missing by its crosses."""
+    rows = [{"depth": 5.0, "speed": 70.0, "status": "failed", "final_time_s": None,
+             "message": "refused before solving: speed: the trim delta_N ..."},
+            {"depth": 10.0, "speed": 70.0, "status": "failed", "final_time_s": None,
+             "message": "IPOPT: Maximum_Iterations_Exceeded"},
+            {"depth": 5.0, "speed": 80.0, "status": "optimal", "final_time_s": 2.0,
+             "message": ""},
+            {"depth": 10.0, "speed": 80.0, "status": "acceptable", "final_time_s": 2.7,
+             "message": ""}]
+    ax = plots.sweep_status_figure(rows).axes[0]
+    labels = {t.get_text() for t in ax.get_legend().get_texts()}
+    assert labels == {"refused before solving (1)", "failed (1)", "optimal (1)",
+                      "acceptable (1)"}
+    ax = plots.sweep_time_figure(rows).axes[0]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "initial speed V0 = 70 m/s" in labels and "initial speed V0 = 80 m/s" in labels
+    assert "no solution or refused (× at the axis)" in labels

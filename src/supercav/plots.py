@@ -253,11 +253,13 @@ def _curves_figure(table, x: str, group: str | None, column: str, ylabel: str,
                 face = colour if r["status"] == "optimal" else "white"
                 ax.plot(r[x], r[column], marker, color=colour, markerfacecolor=face)
         bad = [r for r in sel if r not in good]
-        if bad:
+        if bad:  # a group with no solved case is named by its crosses
             ax.plot([r[x] for r in bad], [0.02] * len(bad), "x", color=colour, ms=9, mew=2,
-                    transform=ax.get_xaxis_transform(),
-                    label=None if failed_drawn else "× no solution (at the axis)")
+                    transform=ax.get_xaxis_transform(), label=None if good else label)
             failed_drawn = True
+    if failed_drawn:
+        ax.plot([], [], "x", color="0.3", ms=9, mew=2,
+                label="no solution or refused (× at the axis)")
     ax.plot([], [], "o", color="0.3", label="optimal (converged, replay passed)")
     ax.plot([], [], "o", color="0.3", markerfacecolor="white", label="other status")
     _finish(ax, _sweep_label(x), ylabel, title)
@@ -317,7 +319,8 @@ def planing_boundary_figure(table, x: str = "depth", y: str = "speed") -> Figure
             except (ValueError, RuntimeError):  # degenerate (collinear) points: no line
                 pass
     if (~ok).any():
-        ax.scatter(xs[~ok], ys[~ok], marker="X", s=90, color="tab:red", label="no solution")
+        ax.scatter(xs[~ok], ys[~ok], marker="X", s=90, color="tab:red",
+                   label="no solution or refused")
     _ticks(ax, xcat, ycat)
     ax.set_xlabel(_sweep_label(x))
     ax.set_ylabel(_sweep_label(y))
@@ -329,20 +332,27 @@ def planing_boundary_figure(table, x: str = "depth", y: str = "speed") -> Figure
 
 
 def sweep_status_figure(table, x: str = "depth", y: str = "speed") -> Figure:
-    """Status of every case in the (``x``, ``y``) plane: optimal, acceptable, unverified or
-    failed (the infeasible region, where no solution was found)."""
+    """Status of every case in the (``x``, ``y``) plane: optimal, acceptable, unverified,
+    failed (no solution found) or refused before solving (a failed row whose message says so:
+    an input check such as the trim's authority, docs/config.md)."""
     rows = _sweep_rows(table, x, y)
     xs, ys, xcat, ycat = _plane(rows, x, y)
     fig, ax = _figure()
+    refused = np.array([r["status"] == "failed" and str(r.get("message") or "").startswith(
+        "refused before solving") for r in rows])
     for status, (marker, colour) in _STATUS_STYLE.items():
-        sel = np.array([r["status"] == status for r in rows])
+        sel = np.array([r["status"] == status for r in rows]) & ~refused
         if sel.any():
             ax.scatter(xs[sel], ys[sel], marker=marker, s=110, color=colour,
                        edgecolors="k", label=f"{status} ({int(sel.sum())})")
+    if refused.any():
+        ax.scatter(xs[refused], ys[refused], marker="s", s=110, color="0.75", edgecolors="k",
+                   hatch="xx", label=f"refused before solving ({int(refused.sum())})")
     _ticks(ax, xcat, ycat)
     ax.set_xlabel(_sweep_label(x))
     ax.set_ylabel(_sweep_label(y))
-    ax.set_title("Case status (failed: no solution found)")
+    ax.set_title("Case status (failed: no solution found; refused: an input check, "
+                 "e.g. the trim's authority, before any solve)", fontsize=9)
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     return fig
@@ -606,19 +616,22 @@ def fine_series(result, spec=None, points: int = _FINE) -> list[dict]:
     return out
 
 
-def _excess(v, lo, hi) -> np.ndarray:
-    """Relative excess of v over [lo, hi] (0 inside), relative to the bound it crosses."""
+def _excess(v, lo, hi, scale: float = 1e-300) -> np.ndarray:
+    """Relative excess of v over [lo, hi] (0 inside), relative to the bound it crosses (at
+    least ``scale``: a bound of 0, e.g. h0_max = 0, is measured against the library's
+    CONTACT_SCALE as in ManoeuvreResult.constraint_violations)."""
     v = np.asarray(v, dtype=float)
     e = np.zeros_like(v)
     if hi is not None and math.isfinite(hi):
-        e = np.maximum(e, (v - hi) / max(abs(hi), 1e-300))
+        e = np.maximum(e, (v - hi) / max(abs(hi), scale))
     if lo is not None and math.isfinite(lo):
-        e = np.maximum(e, (lo - v) / max(abs(lo), 1e-300))
+        e = np.maximum(e, (lo - v) / max(abs(lo), scale))
     return e
 
 
 def _bounded(ax, series, key, f: float, lo_hi, label: str, colour: str = "tab:blue",
-             tkey: str = "t", col: int | None = None, ls: str = "-") -> tuple[float, list]:
+             tkey: str = "t", col: int | None = None, ls: str = "-",
+             scale: float = 1e-300) -> tuple[float, list]:
     """Plot series[key] (times series[tkey]) scaled by f in every phase, shade the region
     beyond the bounds lo_hi(phase) of each phase, mark the points beyond them; returns the
     largest relative excess."""
@@ -631,7 +644,7 @@ def _bounded(ax, series, key, f: float, lo_hi, label: str, colour: str = "tab:bl
         ax.plot(t, f * v, ls, color=colour, lw=1.4, label=label if first else None)
         lo, hi = lo_hi(s)
         spans.append((float(t[0]), float(t[-1]), lo, hi))
-        e = _excess(v, lo, hi)
+        e = _excess(v, lo, hi, scale)
         bad = e > _VIOLATION_MARK
         if bad.any():
             ax.plot(t[bad], f * v[bad], "x", color=_BAD, ms=5, mew=1.3, zorder=5)
@@ -696,14 +709,55 @@ def _sym(name):
     return lambda s: (-getattr(s["bounds"], name), getattr(s["bounds"], name))
 
 
+def _contact_limited(series) -> bool:
+    return any(s["path"] is not None and (s["path"].h0_max is not None
+                                          or s["path"].h0_min is not None) for s in series)
+
+
+def _immersion_panel(ax, result, series) -> float:
+    """Transom immersion h0 [mm] (the exact contact model along the plan, as the library's
+    constraint check computes it) against its no-contact limit h0_max, and with a planing limit
+    h0_min the immersion into the planing wall against it; the excess relative to
+    max(limit, CONTACT_SCALE), as in ManoeuvreResult.constraint_violations."""
+    from .manoeuvres.terms import CONTACT_SCALE
+    from .vehicle import transom_immersion as side_immersion
+
+    side = []
+    for s in series:
+        ld = result.loads_exact(s["t"], s["x"])
+        s["h0"] = np.asarray(ld["h0"], dtype=float)
+        p = s["path"]
+        if p is not None and p.h0_min is not None:
+            b = 1.0 if p.planing_wall == "lower" else -1.0
+            s["h_side"] = np.asarray(side_immersion(b, ld["e_T"], ld["R_cT"],
+                                                    result.config.params), dtype=float)
+            side.append(s)
+    worst, spans = _bounded(ax, series, "h0", 1e3, lambda s: (
+        None, None if s["path"] is None else s["path"].h0_max), "h0 (transom)",
+        scale=CONTACT_SCALE)
+    if side:
+        wall = side[0]["path"].planing_wall
+        w2, sp2 = _bounded(ax, side, "h_side", 1e3, lambda s: (s["path"].h0_min, None),
+                           f"immersion into the {wall} wall", colour="tab:green", ls="--",
+                           scale=CONTACT_SCALE)
+        worst, spans = max(worst, w2), spans + sp2
+    _shade_bounds(ax, spans, 1e3, worst, "h0", "mm")
+    ax.set_ylabel("transom immersion [mm]", fontsize=8)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=6.5, loc="best", ncol=3)
+    return worst
+
+
 def states_figure(result, spec=None) -> Figure:
     """Depth, speed, path angle and pitch, pitch rate and angle of attack against time on the
     fine grid, each with its bounds shaded and any point beyond them marked (a phase's own
-    bounds over its time span; phase boundaries dotted)."""
+    bounds over its time span; phase boundaries dotted); with a contact limit in the spec
+    (``h0_max`` / ``h0_min``) also the transom immersion against it."""
     series = fine_series(result, spec)
-    fig = Figure(figsize=(7.5, 9.0), layout="constrained")
+    contact = _contact_limited(series) and hasattr(result, "loads_exact")
+    fig = Figure(figsize=(7.5, 10.5 if contact else 9.0), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(5, 1, sharex=True)
+    axes = fig.subplots(6 if contact else 5, 1, sharex=True)
     d = 180.0 / math.pi
     ax = axes[0]
     for s in series:
@@ -723,6 +777,8 @@ def states_figure(result, spec=None) -> Figure:
         s["alpha"] = s["x"][:, 4] - s["x"][:, 3]
     _panel(axes[4], series, "alpha", d, _sym("alpha_max"), "angle of attack α [deg]",
            "α = θ − Θ", "deg")
+    if contact:
+        _immersion_panel(axes[5], result, series)
     axes[-1].set_xlabel("time t [s]")
     _phase_lines(axes, series)
     fig.suptitle(f"States: {_title(result, spec)}", fontsize=10)

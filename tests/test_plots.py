@@ -215,8 +215,8 @@ def test_control_figures_start_at_trim_in_degrees(dive, tmp_path, make, column, 
 def test_cavity_figure_is_exaggerated_and_labelled(dive, tmp_path):
     fig = plots.cavity_figure(dive, exaggeration=4.0)
     ax = _labelled(fig)
-    assert "×4" in ax.get_ylabel()
-    assert ax.get_aspect() == pytest.approx(4.0)
+    assert "×4" in ax.get_ylabel() and "positive down" in ax.get_ylabel()
+    assert ax.yaxis_inverted() and ax.get_aspect() == pytest.approx(4.0)
     t_star = time_of_max_immersion(dive)
     assert f"t = {t_star:.3f} s" in ax.get_title()
     fig.savefig(tmp_path / "cavity.png")
@@ -236,7 +236,9 @@ def test_replay_figure_plots_the_depth_error_column():
     fig = replay_figure([v, v], labels=["a", "b"])
     ax = fig.axes[0]
     assert "[m]" in ax.get_ylabel() and "[s]" in ax.get_xlabel()
-    assert list(ax.lines[0].get_ydata()) == [0.0, 0.01, -0.02]  # column 1 = y (depth)
+    # column 1 = the height error y_sim - y_colloc: drawn as the depth error (sign turned)
+    assert list(ax.lines[0].get_ydata()) == [-0.0, -0.01, 0.02]
+    assert "positive: deeper" in ax.get_ylabel()
     with pytest.raises(ValueError, match="labels"):
         replay_figure([v], labels=["a", "b"])
 
@@ -475,3 +477,19 @@ def test_sweep_status_map_tells_refused_cases_from_failed_ones():
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert "initial speed V0 = 70 m/s" in labels and "initial speed V0 = 80 m/s" in labels
     assert "no solution or refused (× at the axis)" in labels
+
+
+@pytest.mark.parametrize("make, name", [(plots.cavitator_figure, "delta_N_max"),
+                                        (plots.fin_figure, "delta_F_max")])
+def test_deflection_figures_draw_the_bound_and_say_the_mesh(dive, make, name):
+    ax = make(dive).axes[0]
+    b = math.degrees(getattr(dive.config.bounds, name))
+    levels = sorted(round(float(ln.get_ydata()[0]), 9) for ln in ax.get_lines()
+                    if ln.get_linestyle() == "--")
+    assert levels == [round(-b, 9), round(b, 9)]
+    lo, hi = ax.get_ylim()
+    assert lo < -b and hi > b  # both bounds in view
+    assert f"bound ±{b:.3g}°" in [t.get_text() for t in ax.get_legend().get_texts()]
+    assert ax.get_title().endswith("(segments mesh, rate formulation)")
+    assert plots.trajectory_figure(dive).axes[0].get_title() == \
+        "Optimal diving trajectories (segments mesh, rate formulation)"

@@ -94,17 +94,54 @@ def trajectory_figure(results, labels: Sequence[str] | None = None) -> Figure:
     ax.invert_yaxis()
     title = ("Optimal diving trajectories" if all(getattr(r, "spec", None) is None
                                                   for r in items) else "Trajectories")
-    _finish(ax, "horizontal distance x [m]", DEPTH_LABEL, title)
+    _finish(ax, "horizontal distance x [m]", DEPTH_LABEL, title + _run_kind(items))
     return fig
 
 
-def _time_plot(results, labels, column, ylabel: str, title: str) -> Figure:
+def _run_kind(items) -> str:
+    """' (paper mode, rate formulation)'-style title suffix when every result shares them."""
+    cfgs = [getattr(r, "config", None) for r in items]
+    if any(c is None or getattr(r, "spec", None) is not None for c, r in zip(cfgs, items,
+                                                                             strict=True)):
+        return ""
+    meshes = {getattr(c, "mesh", None) for c in cfgs}
+    forms = {c.formulation for c in cfgs}
+    cavities = {c.cavity for c in cfgs}
+    parts = []
+    if len(meshes) == 1 and None not in meshes:
+        m = meshes.pop()
+        parts.append("paper mode" if m == "paper" else f"{m} mesh")
+    if len(forms) == 1:
+        parts.append(f"{forms.pop()} formulation")
+    if len(cavities) == 1 and cavities != {"delayed"}:
+        parts.append(f"{cavities.pop()} cavity")
+    return f" ({', '.join(parts)})" if parts else ""
+
+
+def _time_plot(results, labels, column, ylabel: str, title: str,
+               bound: str | None = None) -> Figure:
+    """One line per result against time; ``bound``: the DiveBounds field (rad) drawn as
+    dashed ±lines with the side beyond it shaded (after the data lines: get_lines()[k] is the
+    k-th result)."""
     items = _as_list(results)
     fig, ax = _figure()
     for r, label in zip(items, _labels(items, labels), strict=True):
         t = _grid(r)
         ax.plot(t, np.degrees(column(r, t)), label=label)
-    _finish(ax, "time t [s]", ylabel, title)
+    if bound is not None:
+        values = sorted({float(getattr(r.config.bounds, bound)) for r in items})
+        lo_lim, hi_lim = ax.get_ylim()
+        lim = max(abs(lo_lim), abs(hi_lim), *(1.15 * math.degrees(v) for v in values))
+        for k, v in enumerate(values):
+            b = math.degrees(v)
+            for sign in (1.0, -1.0):
+                ax.axhline(sign * b, color="0.35", lw=0.8, ls="--",
+                           label=f"bound ±{b:.3g}°" if sign > 0 else None)
+                ax.fill_between(ax.get_xlim(), sign * b, sign * lim, **_SHADE,
+                                label="outside the bound" if (sign > 0 and k == 0) else None)
+        ax.set_ylim(min(lo_lim, -1.05 * max(math.degrees(v) for v in values)),
+                    max(hi_lim, 1.05 * max(math.degrees(v) for v in values)))
+    _finish(ax, "time t [s]", ylabel, title + _run_kind(items))
     return fig
 
 
@@ -115,15 +152,16 @@ def pitch_figure(results, labels: Sequence[str] | None = None) -> Figure:
 
 
 def cavitator_figure(results, labels: Sequence[str] | None = None) -> Figure:
-    """Cavitator deflection delta_N [deg] against time [s] (paper Fig. 8)."""
+    """Cavitator deflection delta_N [deg] against time [s] (paper Fig. 8), its bound dashed
+    and the side beyond it shaded (the paper-mode polynomial overshoots it between nodes)."""
     return _time_plot(results, labels, lambda r, t: np.asarray(r.controls(t))[:, 0],
-                      "cavitator angle δ_N [deg]", "Cavitator control")
+                      "cavitator angle δ_N [deg]", "Cavitator control", bound="delta_N_max")
 
 
 def fin_figure(results, labels: Sequence[str] | None = None) -> Figure:
-    """Fin deflection delta_F [deg] against time [s] (paper Fig. 9)."""
+    """Fin deflection delta_F [deg] against time [s] (paper Fig. 9), its bound drawn."""
     return _time_plot(results, labels, lambda r, t: np.asarray(r.controls(t))[:, 1],
-                      "fin angle δ_F [deg]", "Fin control")
+                      "fin angle δ_F [deg]", "Fin control", bound="delta_F_max")
 
 
 def cavity_figure(result, t: float | None = None, exaggeration: float = 5.0,
@@ -142,34 +180,39 @@ def cavity_figure(result, t: float | None = None, exaggeration: float = 5.0,
     fig, ax = _figure()
     open_ = snap["radius"] > 0.0
     last = min(int(np.count_nonzero(open_)) + 1, open_.size)  # include the closure point
-    ax.plot(snap["centre_x"] - x0, snap["centre_y"] - y0, ":", color="0.5",
+    # depth below the cavitator (positive down, the axis pointing down: the one convention)
+    ax.plot(snap["centre_x"] - x0, y0 - snap["centre_y"], ":", color="0.5",
             label="past cavitator track")
-    ax.plot(snap["upper_x"][:last] - x0, snap["upper_y"][:last] - y0, color="tab:blue",
+    ax.plot(snap["upper_x"][:last] - x0, y0 - snap["upper_y"][:last], color="tab:blue",
             label="cavity boundary (eq. 4)")
-    ax.plot(snap["lower_x"][:last] - x0, snap["lower_y"][:last] - y0, color="tab:blue")
-    ax.fill(snap["body_x"] - x0, snap["body_y"] - y0, color="tab:orange", alpha=0.6,
+    ax.plot(snap["lower_x"][:last] - x0, y0 - snap["lower_y"][:last], color="tab:blue")
+    ax.fill(snap["body_x"] - x0, y0 - snap["body_y"], color="tab:orange", alpha=0.6,
             label="vehicle")
+    ax.invert_yaxis()
     ax.set_aspect(float(exaggeration))
     k = f"{exaggeration:g}"
     contact = (f"transom immersion h0 = {1000.0 * h0:.1f} mm" if h0 > 0.0
                else f"transom gap to the wall {-1000.0 * h0:.1f} mm")
-    _finish(ax, "x − x_N(t) [m]", f"y − y_N(t) [m] (up; vertical scale ×{k})",
+    _finish(ax, "x − x_N(t) [m]", f"depth below the cavitator [m] (positive down; "
+            f"vertical scale ×{k})",
             f"Cavity at t = {snap['t']:.3f} s, {_short_name(result)}, {contact}")
     return fig
 
 
 def replay_figure(verifications, labels: Sequence[str]) -> Figure:
     """Depth error [m] of forward-simulation replays against time [s]: simulated minus
-    collocated height, one line per ``Verification`` (``supercav.manoeuvres.verify``)."""
+    collocated depth (positive: the replay is deeper; the height error y_sim - y_colloc with
+    its sign turned, the one depth convention), one line per ``Verification``
+    (``supercav.manoeuvres.verify``)."""
     items = _as_list(verifications)
     if len(labels) != len(items):
         raise ValueError(f"labels must have {len(items)} entries, got {len(labels)}")
     fig, ax = _figure()
     for v, lab in zip(items, labels, strict=True):
         err = np.asarray(v.replay_error, dtype=float)
-        ax.plot(np.asarray(v.replay_t, dtype=float), err[:, 1], label=lab)
+        ax.plot(np.asarray(v.replay_t, dtype=float), -err[:, 1], label=lab)
     ax.axhline(0.0, color="0.6", lw=0.8)
-    _finish(ax, "time t [s]", "depth error y_sim − y_colloc [m]",
+    _finish(ax, "time t [s]", "depth error, replay − plan [m] (positive: deeper)",
             "Replay of the optimal controls in the delay model")
     return fig
 

@@ -493,3 +493,32 @@ def test_deflection_figures_draw_the_bound_and_say_the_mesh(dive, make, name):
     assert ax.get_title().endswith("(segments mesh, rate formulation)")
     assert plots.trajectory_figure(dive).axes[0].get_title() == \
         "Optimal diving trajectories (segments mesh, rate formulation)"
+
+
+@pytest.mark.slow
+def test_guidance_figures_use_the_depth_convention_and_draw_the_bounds():
+    """A short closed loop (the 5 m paper-mode dive stopped after 0.2 s): the guidance figure
+    draws depth positive down (axis down, the common label: the old figure said "depth y [m]"
+    with -10...-30), the deflections and their rates with their bounds, and the comparison
+    figure names its quantities."""
+    from supercav.guidance import GuidanceConfig, run_guidance
+
+    dive = DiveConfig(depth=5.0, mesh="paper")
+    r = run_guidance(dive, GuidanceConfig(stop_at_s=0.2, jit=False, mass=0.05))
+    fig = plots.guidance_figure(r)
+    axes = fig.axes
+    assert len(axes) == 4
+    assert axes[0].get_ylabel() == plots.DEPTH_LABEL and axes[0].yaxis_inverted()
+    closed = next(ln for ln in axes[0].get_lines() if ln.get_label() == "closed loop (plant)")
+    assert np.allclose(closed.get_ydata(), -r.x[:, 1])  # depth = -y
+    assert min(closed.get_ydata()) >= 10.0 - 0.5  # starts near 10 m deep, not at -10
+    b = dive.bounds
+    for ax, v in ((axes[2], b.delta_N_max), (axes[3], b.rate_N_max)):
+        levels = sorted(round(float(ln.get_ydata()[0]), 9) for ln in ax.get_lines()
+                        if ln.get_linestyle() == "--" and ln.get_color() == "0.5")
+        assert levels == [round(-math.degrees(v), 9), round(math.degrees(v), 9)]
+        assert any("(δ_N and δ_F)" in t.get_text() for t in ax.get_legend().get_texts())
+    assert "deg/s" in axes[3].get_ylabel()
+    cmp_ = plots.guidance_comparison_figure([r], ["delay-aware planner"])
+    assert "positive: deeper" in cmp_.axes[0].get_ylabel()
+    assert "5 m dive" in cmp_._suptitle.get_text()

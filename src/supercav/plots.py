@@ -414,11 +414,13 @@ def sweep_figures(table, x: str = "depth", y: str | None = "speed") -> dict[str,
 # Guidance (supercav.manoeuvres.guidance): closed loop vs open loop vs nominal plan
 # --------------------------------------------------------------------------------------------
 def guidance_figure(result) -> Figure:
-    """Depth, pitch and deflections of a GuidanceResult: the closed loop, the nominal plan
-    replayed open loop in the same plant, and the nominal plan."""
-    fig = Figure(figsize=(8.0, 8.0), layout="constrained")
+    """Depth, pitch, deflections and their rates of a GuidanceResult: the closed loop, the
+    nominal plan replayed open loop in the same plant, and the nominal plan; the deflection
+    and rate bounds dashed (the flown rates as finite differences of the flown deflections at
+    the loop's output times)."""
+    fig = Figure(figsize=(8.0, 10.0), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(3, 1, sharex=True)
+    axes = fig.subplots(4, 1, sharex=True)
     sol = result.nominal.solution
     tn = np.linspace(sol.t0, sol.tf, 301)
     xn = np.asarray(sol.state(tn))
@@ -439,19 +441,42 @@ def guidance_figure(result) -> Figure:
     ax.plot(tn, xn[:, 7] * d, "k:", lw=1.0, label="nominal δ_F")
     ax.plot(result.t, result.u[:, 0] * d, color="tab:blue", label="closed loop δ_N")
     ax.plot(result.t, result.u[:, 1] * d, color="tab:green", label="closed loop δ_F")
-    bN = result.dive.bounds.delta_N_max * d
-    bF = result.dive.bounds.delta_F_max * d
-    ax.axhline(bN, color="0.5", lw=0.8, ls="--", label=f"|δ_N| bound {bN:.2f}°")
-    ax.axhline(-bN, color="0.5", lw=0.8, ls="--")
-    if bF != bN:
-        ax.axhline(bF, color="0.7", lw=0.8, ls=":", label=f"|δ_F| bound {bF:.2f}°")
-        ax.axhline(-bF, color="0.7", lw=0.8, ls=":")
+    b = result.dive.bounds
+    _pair_bounds(ax, b.delta_N_max * d, b.delta_F_max * d, "°")
     ax.set_ylabel("deflection [deg]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    ax = axes[3]
+    if result.nominal.config.formulation == "rate":
+        un = np.asarray(sol.control(tn))
+        ax.plot(tn, un[:, 0] * d, "k--", lw=1.0, label="nominal dδ_N/dt")
+        ax.plot(tn, un[:, 1] * d, "k:", lw=1.0, label="nominal dδ_F/dt")
+    t = np.asarray(result.t, dtype=float)
+    keep = np.concatenate([[True], np.diff(t) > 1e-12]) if t.size else np.zeros(0, bool)
+    if keep.sum() >= 2:
+        tk, uk = t[keep], np.asarray(result.u, dtype=float)[keep]
+        for k, (name, colour) in enumerate((("δ_N", "tab:blue"), ("δ_F", "tab:green"))):
+            ax.plot(tk, np.gradient(uk[:, k], tk) * d, color=colour, lw=1.0,
+                    label=f"closed loop d{name}/dt (flown)")
+    _pair_bounds(ax, b.rate_N_max * d, b.rate_F_max * d, "°/s")
+    ax.set_ylabel("deflection rate [deg/s]")
     ax.set_xlabel("time t [s]")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
     fig.suptitle(f"Closed-loop guidance: {result.status} ({result.dive.depth:g} m dive)")
     return fig
+
+
+def _pair_bounds(ax, bN: float, bF: float, unit: str) -> None:
+    """Dashed ± bound lines of δ_N and δ_F (one pair, named for both, when they are equal)."""
+    if abs(bN - bF) <= 1e-12 * max(abs(bN), 1.0):
+        pairs = [(bN, "--", "0.5", f"bound ±{bN:.3g}{unit} (δ_N and δ_F)")]
+    else:
+        pairs = [(bN, "--", "0.5", f"|δ_N| bound ±{bN:.3g}{unit}"),
+                 (bF, ":", "0.7", f"|δ_F| bound ±{bF:.3g}{unit}")]
+    for v, ls, colour, label in pairs:
+        ax.axhline(v, color=colour, lw=0.8, ls=ls, label=label)
+        ax.axhline(-v, color=colour, lw=0.8, ls=ls)
 
 
 def guidance_solve_time_figure(result) -> Figure:
@@ -476,12 +501,15 @@ def guidance_comparison_figure(results, labels: Sequence[str]) -> Figure:
     for r, lab in zip(results, labels, strict=True):
         a1.plot(r.t, depth_of(r.x[:, 1]) - depth_of(r.target["y"]), label=lab)
         a2.plot(r.t, r.h0 * 1e3, label=lab)
-    a1.set_ylabel("depth − target depth [m] (positive: deeper)")
+    a1.set_ylabel("depth − target [m]\n(positive: deeper)")
     a2.set_ylabel("transom immersion h0 [mm]")
     a2.set_xlabel("time t [s]")
     for a in (a1, a2):
         a.grid(True, alpha=0.3)
         a.legend(fontsize=8)
+    depths = sorted({float(r.dive.depth) for r in results})
+    fig.suptitle("Closed loop: depth against the target and transom immersion"
+                 + (f" ({depths[0]:g} m dive)" if len(depths) == 1 else ""))
     return fig
 
 

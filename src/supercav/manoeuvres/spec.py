@@ -70,11 +70,11 @@ def _end_condition(key: str, value: Any, prefix: str) -> EndCondition:
         return EndCondition(0.0, 0.0, trim=value == "trim", end_trim=value == "end_trim")
     if isinstance(value, list):
         if len(value) != 2:
-            raise ValueError(f"{name} must be a number or a [lo, hi] pair, got {value!r}")
+            raise ValueError(f"{name}: must be a number or a [lo, hi] pair (got {value!r})")
         a = V.real(value[0], name + "[0]", lo / factor, hi / factor, unit) * factor
         b = V.real(value[1], name + "[1]", lo / factor, hi / factor, unit) * factor
         if a > b:
-            raise ValueError(f"{name} must be [lo, hi] with lo <= hi, got {value!r}")
+            raise ValueError(f"{name}: must be [lo, hi] with lo <= hi (got {value!r})")
         return EndCondition(a, b)
     v = V.real(value, name, lo / factor, hi / factor, unit) * factor
     return EndCondition(v, v)
@@ -82,16 +82,16 @@ def _end_condition(key: str, value: Any, prefix: str) -> EndCondition:
 
 def _points(value: Any, name: str) -> tuple[tuple[float, float], ...]:
     if not isinstance(value, list) or len(value) < 2:
-        raise ValueError(f"{name} must be a list of at least two [x_m, depth_m] points")
+        raise ValueError(f"{name}: must be a list of at least two [x_m, depth_m] points")
     pts = []
     for j, pt in enumerate(value):
         if not isinstance(pt, list) or len(pt) != 2:
-            raise ValueError(f"{name}[{j}] must be an [x_m, depth_m] pair, got {pt!r}")
+            raise ValueError(f"{name}[{j}]: must be an [x_m, depth_m] pair (got {pt!r})")
         pts.append((V.real(pt[0], f"{name}[{j}][0]", -1.0e4, 1.0e4, "m"),
                     V.real(pt[1], f"{name}[{j}][1]", -1.0e3, 1.0e3, "m")))
     for j in range(1, len(pts)):
         if pts[j][0] <= pts[j - 1][0]:
-            raise ValueError(f"{name}[{j}][0] must be > {name}[{j - 1}][0] (x strictly "
+            raise ValueError(f"{name}[{j}][0]: must be > {name}[{j - 1}][0] (x strictly "
                              f"increasing), got {pts[j][0]:g} after {pts[j - 1][0]:g}")
     return tuple(pts)
 
@@ -195,11 +195,11 @@ def _past_from_dict(data: Any) -> tuple[tuple[float, ...], ...]:
                          f'({", ".join(_PAST_COLUMNS)})')
     for key in data:
         if key not in _PAST_COLUMNS:
-            raise ValueError(f"unknown key start.past.{key} (allowed: "
+            raise ValueError(f"start.past.{key}: unknown key (allowed: "
                              f"{', '.join(_PAST_COLUMNS)})")
     for key in _PAST_COLUMNS:
         if key not in data:
-            raise ValueError(f"start.past.{key} must be given (a list, one value per sample)")
+            raise ValueError(f"start.past.{key}: must be given (a list, one value per sample)")
     n = None
     cols = []
     limits = {"t_s": (-10.0, 0.0), "x_m": (-1.0e4, 1.0e4), "depth_m": (-1.0e3, 1.0e3),
@@ -208,11 +208,11 @@ def _past_from_dict(data: Any) -> tuple[tuple[float, ...], ...]:
     for key in _PAST_COLUMNS:
         v = data[key]
         if not isinstance(v, list) or len(v) < 2:
-            raise ValueError(f"start.past.{key} must be a list of at least two numbers")
+            raise ValueError(f"start.past.{key}: must be a list of at least two numbers")
         if n is None:
             n = len(v)
         elif len(v) != n:
-            raise ValueError(f"start.past.{key} must have {n} values (as start.past.t_s), got "
+            raise ValueError(f"start.past.{key}: must have {n} values (as start.past.t_s), got "
                              f"{len(v)}")
         lo, hi = limits[key]
         unit = {"t_s": "s", "x_m": "m", "depth_m": "m", "speed_mps": "m/s",
@@ -223,7 +223,7 @@ def _past_from_dict(data: Any) -> tuple[tuple[float, ...], ...]:
     t = cols[0]
     for j in range(1, len(t)):
         if t[j] <= t[j - 1]:
-            raise ValueError(f"start.past.t_s[{j}] must be > start.past.t_s[{j - 1}] (times "
+            raise ValueError(f"start.past.t_s[{j}]: must be > start.past.t_s[{j - 1}] (times "
                              f"strictly increasing), got {t[j]:g} after {t[j - 1]:g}")
     if t[-1] != 0.0:
         raise ValueError(f"start.past.t_s[{len(t) - 1}] (the last sample) must be 0 (the start), "
@@ -238,7 +238,7 @@ def _start_from_dict(start: dict) -> tuple[dict, StartState | None]:
     """(DiveConfig keywords, StartState or None) of the [start] table."""
     for key in start:
         if key not in ("depth", "speed", "state", "past"):
-            raise ValueError(f"unknown key start.{key} (allowed: depth, speed, state, past)")
+            raise ValueError(f"start.{key}: unknown key (allowed: depth, speed, state, past)")
     kw: dict[str, Any] = {}
     if "depth" in start:
         kw["y0"] = -V.real(start["depth"], "start.depth", 0.0, 1.0e4, "m", lo_open=True)
@@ -248,7 +248,7 @@ def _start_from_dict(start: dict) -> tuple[dict, StartState | None]:
         return kw, None
     state = start.get("state", {})
     if not isinstance(state, dict):
-        raise ValueError("start.state must be a table (path_angle_deg, pitch_deg, omega_degps, "
+        raise ValueError("start.state: must be a table (path_angle_deg, pitch_deg, omega_degps, "
                          "delta_N_deg, delta_F_deg, thrust_N)")
     st: dict[str, Any] = {}
     for key, value in state.items():
@@ -258,7 +258,7 @@ def _start_from_dict(start: dict) -> tuple[dict, StartState | None]:
             hint = f" (angles in degrees: use start.state.{bare})" if bare else ""
             extra = (" (the start speed is start.speed, the depth start.depth)"
                      if key in ("speed", "depth", "x") else "")
-            raise ValueError(f"unknown key start.state.{key} (allowed: "
+            raise ValueError(f"start.state.{key}: unknown key (allowed: "
                              f"{', '.join(_STATE_KEYS)}){hint}{extra}")
         name, factor, unit, lim = _STATE_KEYS[key]
         lo = 0.0 if key == "thrust_N" else -lim
@@ -415,20 +415,20 @@ _TOP_KEYS = ("name", "objective", "time_weight", "effort_weight", "regularizatio
 def _phase_from_dict(data: Any, k: int, base_bounds: DiveBounds) -> PhaseSpec:
     prefix = f"phase[{k}]."
     if not isinstance(data, dict):
-        raise ValueError(f"phase[{k}] must be a table")
+        raise ValueError(f"phase[{k}]: must be a table")
     for key in data:
         if key not in _PHASE_KEYS:
-            raise ValueError(f"unknown key {prefix}{key} (allowed: {', '.join(_PHASE_KEYS)})")
+            raise ValueError(f"{prefix}{key}: unknown key (allowed: {', '.join(_PHASE_KEYS)})")
     end = data.get("end", {})
     if not isinstance(end, dict):
-        raise ValueError(f"{prefix}end must be a table")
+        raise ValueError(f"{prefix}end: must be a table")
     conds = []
     for key, value in end.items():
         if key not in END_KEYS:
             bare = {"path_angle": "path_angle_deg", "pitch": "pitch_deg", "omega": "omega_degps",
                     "delta_N": "delta_N_deg", "delta_F": "delta_F_deg"}.get(key)
             hint = f" (angles in degrees: use {prefix}end.{bare})" if bare else ""
-            raise ValueError(f"unknown key {prefix}end.{key} (allowed: "
+            raise ValueError(f"{prefix}end.{key}: unknown key (allowed: "
                              f"{', '.join(END_KEYS)}){hint}")
         conds.append((END_KEYS[key][0], _end_condition(key, value, prefix + "end.")))
     bounds = base_bounds
@@ -451,14 +451,14 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
         raise ValueError("the manoeuvre spec must be a table of keys")
     for key in data:
         if key not in _TOP_KEYS:
-            raise ValueError(f"unknown key {key} (allowed: {', '.join(_TOP_KEYS)})")
+            raise ValueError(f"{key}: unknown key (allowed: {', '.join(_TOP_KEYS)})")
     start = data.get("start", {})
     if not isinstance(start, dict):
-        raise ValueError("start must be a table")
+        raise ValueError("start: must be a table")
     start_kw, start_state = _start_from_dict(start)
     solver = data.get("solver", {})
     if not isinstance(solver, dict):
-        raise ValueError("solver must be a table")
+        raise ValueError("solver: must be a table")
     for key in ("depth", "y0", "speed", "formulation", "final_speed", "mesh", "guess"):
         if key in solver:
             raise ValueError(f"solver.{key} is not a solver setting here (start.depth, "
@@ -493,10 +493,10 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
         raise ValueError("name must be a string")
     controls = data.get("controls", {})
     if not isinstance(controls, dict):
-        raise ValueError("controls must be a table")
+        raise ValueError("controls: must be a table")
     for key in controls:
         if key != "thrust":
-            raise ValueError(f"unknown key controls.{key} (allowed: thrust)")
+            raise ValueError(f"controls.{key}: unknown key (allowed: thrust)")
     thrust = _thrust_from_dict(controls["thrust"]) if "thrust" in controls else None
     spec = ManoeuvreSpec(name=nm, phases=ph, base=base,
                          objective=data.get("objective", "min_time"),

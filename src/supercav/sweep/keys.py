@@ -223,22 +223,22 @@ def set_key(data: dict, key: str, value: Any) -> None:
                 return
             nxt = node.setdefault(name, {})
             if not isinstance(nxt, dict):
-                raise ValueError(f"unknown key {key!r} ({name} is a value, not a "
+                raise ValueError(f"{key}: unknown key ({name} is a value, not a "
                                  f"table)")
             node = nxt
             continue
         items = node.get(name)
         if not isinstance(items, list):
-            raise ValueError(f"unknown key {key!r} (the spec has no [[{name}]] "
+            raise ValueError(f"{key}: unknown key (the spec has no [[{name}]] "
                              f"tables)")
         if idx >= len(items):
-            raise ValueError(f"unknown key {key!r} (the spec has {len(items)} "
+            raise ValueError(f"{key}: unknown key (the spec has {len(items)} "
                              f"[[{name}]] table(s): index 0 to {len(items) - 1})")
         if last:
             items[idx] = value
             return
         if not isinstance(items[idx], dict):
-            raise ValueError(f"unknown key {key!r} ({name}[{idx}] is not a table)")
+            raise ValueError(f"{key}: unknown key ({name}[{idx}] is not a table)")
         node = items[idx]
 
 

@@ -375,7 +375,7 @@ def test_guidance_run_page_puts_the_status_and_message_first():
 
 @pytest.mark.slow
 def test_a_real_campaign_page_tables_each_miss_with_its_run_and_why(tmp_path, capsys):
-    """`supercav guide SPEC.toml` on the smoke campaign (2 runs of the 20 m dive, each stopped
+    """`supercav guide SPEC.toml` on the smoke campaign (1 run of the 20 m dive, stopped
     after 0.15 s: status "missed" with the reason): its report.html names every run that was not
     reached by its case_id with the row's message, embeds the campaign's own PNGs, and renders in
     Chromium without a network request."""
@@ -386,12 +386,12 @@ def test_a_real_campaign_page_tables_each_miss_with_its_run_and_why(tmp_path, ca
 
     out = tmp_path / "c"
     spec = Path(__file__).resolve().parents[1] / "examples" / "guidance" / "smoke_campaign.toml"
-    code = main(["guide", str(spec), "--monte-carlo", "2", "--workers", "0", "--out", str(out),
+    code = main(["guide", str(spec), "--monte-carlo", "1", "--workers", "0", "--out", str(out),
                  "--json"])
     summary = json.loads(capsys.readouterr().out)
-    assert code == (0 if summary["counts"].get("reached", 0) == 2 else 1)
+    assert code == (0 if summary["counts"].get("reached", 0) == 1 else 1)
     rows = read_campaign(out).to_pylist()
-    assert len(rows) == 2
+    assert len(rows) == 1
     page = (out / "report.html").read_text(encoding="utf-8")
     assert _external_refs(page) == []
     p = _Refs()

@@ -438,10 +438,13 @@ def test_states_figure_draws_the_transom_immersion_against_its_limit():
     fig = plots.states_figure(res)
     axes = fig.axes
     assert len(axes) == 6 and "immersion" in axes[5].get_ylabel()
-    h0 = next(ln for ln in axes[5].get_lines() if ln.get_label() == "h0 (transom)")
+    h0 = next(ln for ln in axes[5].get_lines() if ln.get_label().startswith("h0, transom"))
     t = np.asarray(h0.get_xdata())
     x = np.asarray(res.solution.state(t), dtype=float)
-    assert np.allclose(h0.get_ydata(), 1e3 * res.h0_exact(t, x), rtol=1e-9, atol=1e-9)
+    raw = res.loads_exact(t, x)["h0_raw"]  # < 0: the gap to the wall
+    assert np.allclose(h0.get_ydata(), 1e3 * raw, rtol=1e-9, atol=1e-9)
+    assert np.allclose(np.maximum(raw, 0.0), res.h0_exact(t, x), atol=1e-12)
+    assert float(np.max(raw)) < 0.0 < -float(np.min(raw))  # the plan keeps a gap
     levels = {float(ln.get_ydata()[0]) for ln in axes[5].get_lines()
               if ln.get_linestyle() == "--"}
     assert levels == {0.0}  # the h0_max line, in mm

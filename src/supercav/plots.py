@@ -137,8 +137,8 @@ def _time_plot(results, labels, column, ylabel: str, title: str,
             for sign in (1.0, -1.0):
                 ax.axhline(sign * b, color="0.35", lw=0.8, ls="--",
                            label=f"bound ±{b:.3g}°" if sign > 0 else None)
-                ax.fill_between(ax.get_xlim(), sign * b, sign * lim, **_SHADE,
-                                label="outside the bound" if (sign > 0 and k == 0) else None)
+                ax.axhspan(*sorted((sign * b, sign * lim)), **_SHADE,
+                           label="outside the bound" if (sign > 0 and k == 0) else None)
         ax.set_ylim(min(lo_lim, -1.05 * max(math.degrees(v) for v in values)),
                     max(hi_lim, 1.05 * max(math.degrees(v) for v in values)))
     _finish(ax, "time t [s]", ylabel, title + _run_kind(items))
@@ -193,8 +193,8 @@ def cavity_figure(result, t: float | None = None, exaggeration: float = 5.0,
     k = f"{exaggeration:g}"
     contact = (f"transom immersion h0 = {1000.0 * h0:.1f} mm" if h0 > 0.0
                else f"transom gap to the wall {-1000.0 * h0:.1f} mm")
-    _finish(ax, "x − x_N(t) [m]", f"depth below the cavitator [m] (positive down; "
-            f"vertical scale ×{k})",
+    _finish(ax, "x − x_N(t) [m]", f"depth below the cavitator [m]\n(positive down; "
+            f"vertical ×{k})",
             f"Cavity at t = {snap['t']:.3f} s, {_short_name(result)}, {contact}")
     return fig
 
@@ -394,8 +394,8 @@ def sweep_status_figure(table, x: str = "depth", y: str = "speed") -> Figure:
     _ticks(ax, xcat, ycat)
     ax.set_xlabel(_sweep_label(x))
     ax.set_ylabel(_sweep_label(y))
-    ax.set_title("Case status (failed: no solution found; refused: an input check, "
-                 "e.g. the trim's authority, before any solve)", fontsize=9)
+    ax.set_title("Case status\n(failed: no solution found; refused: an input check before "
+                 "any solve, e.g. the trim's authority)", fontsize=9)
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     return fig
@@ -796,7 +796,8 @@ def _immersion_panel(ax, result, series) -> float:
     side = []
     for s in series:
         ld = result.loads_exact(s["t"], s["x"])
-        s["h0"] = np.asarray(ld["h0"], dtype=float)
+        # before the positive part: < 0 is the gap to the wall, the constraint's margin
+        s["h0"] = np.asarray(ld.get("h0_raw", ld["h0"]), dtype=float)
         p = s["path"]
         if p is not None and p.h0_min is not None:
             b = 1.0 if p.planing_wall == "lower" else -1.0
@@ -804,8 +805,8 @@ def _immersion_panel(ax, result, series) -> float:
                                                     result.config.params), dtype=float)
             side.append(s)
     worst, spans = _bounded(ax, series, "h0", 1e3, lambda s: (
-        None, None if s["path"] is None else s["path"].h0_max), "h0 (transom)",
-        scale=CONTACT_SCALE)
+        None, None if s["path"] is None else s["path"].h0_max),
+        "h0, transom (< 0: gap to the wall)", scale=CONTACT_SCALE)
     if side:
         wall = side[0]["path"].planing_wall
         w2, sp2 = _bounded(ax, side, "h_side", 1e3, lambda s: (s["path"].h0_min, None),

@@ -20,14 +20,16 @@ from pathlib import Path
 from typing import Any
 
 from .. import _validate as V
+from .. import fields as F
 from ..vehicle.states import State
-from .config import DiveBounds, DiveConfig, _read_table, config_from_dict
+from .config import DiveBounds, DiveConfig, config_from_dict
 
 __all__ = ["EndCondition", "PathLimits", "PhaseSpec", "ManoeuvreSpec", "ThrustControl",
            "StartState",
            "spec_from_dict", "load_spec", "END_KEYS", "OBJECTIVES", "dive_spec", "THRUST"]
 
 _DEG = math.pi / 180.0
+_s = F.setting  # the settings metadata helper (supercav.fields)
 OBJECTIVES = ("min_time", "min_effort", "mix", "max_final_speed")
 #: state index of the thrust when it is a control ([controls] thrust): after the deflections
 THRUST = State.THRUST
@@ -68,11 +70,11 @@ def _end_condition(key: str, value: Any, prefix: str) -> EndCondition:
         return EndCondition(0.0, 0.0, trim=value == "trim", end_trim=value == "end_trim")
     if isinstance(value, list):
         if len(value) != 2:
-            raise ValueError(f"{name} must be a number or a [lo, hi] pair, got {value!r}")
+            raise ValueError(f"{name}: must be a number or a [lo, hi] pair (got {value!r})")
         a = V.real(value[0], name + "[0]", lo / factor, hi / factor, unit) * factor
         b = V.real(value[1], name + "[1]", lo / factor, hi / factor, unit) * factor
         if a > b:
-            raise ValueError(f"{name} must be [lo, hi] with lo <= hi, got {value!r}")
+            raise ValueError(f"{name}: must be [lo, hi] with lo <= hi (got {value!r})")
         return EndCondition(a, b)
     v = V.real(value, name, lo / factor, hi / factor, unit) * factor
     return EndCondition(v, v)
@@ -80,16 +82,16 @@ def _end_condition(key: str, value: Any, prefix: str) -> EndCondition:
 
 def _points(value: Any, name: str) -> tuple[tuple[float, float], ...]:
     if not isinstance(value, list) or len(value) < 2:
-        raise ValueError(f"{name} must be a list of at least two [x_m, depth_m] points")
+        raise ValueError(f"{name}: must be a list of at least two [x_m, depth_m] points")
     pts = []
     for j, pt in enumerate(value):
         if not isinstance(pt, list) or len(pt) != 2:
-            raise ValueError(f"{name}[{j}] must be an [x_m, depth_m] pair, got {pt!r}")
+            raise ValueError(f"{name}[{j}]: must be an [x_m, depth_m] pair (got {pt!r})")
         pts.append((V.real(pt[0], f"{name}[{j}][0]", -1.0e4, 1.0e4, "m"),
                     V.real(pt[1], f"{name}[{j}][1]", -1.0e3, 1.0e3, "m")))
     for j in range(1, len(pts)):
         if pts[j][0] <= pts[j - 1][0]:
-            raise ValueError(f"{name}[{j}][0] must be > {name}[{j - 1}][0] (x strictly "
+            raise ValueError(f"{name}[{j}][0]: must be > {name}[{j - 1}][0] (x strictly "
                              f"increasing), got {pts[j][0]:g} after {pts[j - 1][0]:g}")
     return tuple(pts)
 
@@ -106,16 +108,27 @@ class PathLimits:
     bottom on the lower wall, h_+ = e_T + R - R_cT; "upper": h_-) at least h0_min; pitch and
     angle-of-attack limits are the phase's ``bounds`` (pitch_max, alpha_max)."""
 
-    floor: tuple[tuple[float, float], ...] = ()
-    ceiling: tuple[tuple[float, float], ...] = ()
-    h0_max: float | None = None  # m, transom immersion limit (0: never touch the cavity wall)
-    h0_min: float | None = None  # m, planing: the tail at least this deep in planing_wall
-    contact_limit: str = "integral"  # how h0_max is held: "integral" or "pointwise"
-    planing_wall: str = "lower"  # the wall h0_min refers to: "lower" or "upper"
+    floor: tuple[tuple[float, float], ...] = _s(
+        (), "m", kind="raw", parse=lambda v, name, cur: _points(v, name),
+        allowed="[[x_m, depth_m], ...], x increasing", doc="depth(x) <= this piecewise linear "
+        "floor (terrain, an obstacle below), constant beyond the end points")
+    ceiling: tuple[tuple[float, float], ...] = _s(
+        (), "m", kind="raw", parse=lambda v, name, cur: _points(v, name),
+        allowed="[[x_m, depth_m], ...], x increasing", doc="depth(x) >= this piecewise linear "
+        "ceiling (above)")
+    h0_max: float | None = _s(None, "m", 0.0, 0.1, optional=True, kind="real",
+                              doc="transom immersion limit (0: never touch the cavity wall)")
+    h0_min: float | None = _s(None, "m", 0.0, 0.1, lo_open=True, optional=True, kind="real",
+                              allowed="<= h0_max", doc="planing: the tail at least this deep "
+                                                       "in planing_wall")
+    contact_limit: str = _s("integral", choices=("integral", "pointwise"),
+                            doc="how h0_max is held: through the contact integral state or "
+                                "pointwise at the nodes and bound points")
+    planing_wall: str = _s("lower", choices=("lower", "upper"),
+                           doc="the wall h0_min refers to")
 
     def __post_init__(self):
-        V.choice(self.contact_limit, "path.contact_limit", ("integral", "pointwise"))
-        V.choice(self.planing_wall, "path.planing_wall", ("lower", "upper"))
+        F.check(self, "path.")
 
     @property
     def pointwise(self) -> bool:
@@ -131,33 +144,20 @@ class ThrustControl:
     bounded by +-``rate_max_N_s``; it starts at the start's trim thrust. Absent: the paper's
     constant trim thrust."""
 
-    min_N: float = 0.0
-    max_N: float = 0.0
-    rate_max_N_s: float = 0.0
+    min_N: float = _s(0.0, "N", 0.0, 1.0e6, allowed="< max_N", doc="least thrust")
+    max_N: float = _s(0.0, "N", 0.0, 1.0e6, lo_open=True, required=True, doc="largest thrust")
+    rate_max_N_s: float = _s(0.0, "N/s", 0.0, 1.0e8, lo_open=True, required=True,
+                             doc="|dT/dt|, the thrust rate bound")
 
     def __post_init__(self):
-        V.real(self.min_N, "controls.thrust.min_N", 0.0, 1.0e6, "N")
-        V.real(self.max_N, "controls.thrust.max_N", 0.0, 1.0e6, "N", lo_open=True)
-        V.real(self.rate_max_N_s, "controls.thrust.rate_max_N_s", 0.0, 1.0e8, "N/s",
-               lo_open=True)
+        F.check(self, "controls.thrust.")
         if self.min_N >= self.max_N:
-            raise ValueError(f"controls.thrust.min_N must be < max_N = {self.max_N:g} N, got "
-                             f"{self.min_N:g}")
+            raise ValueError(f"controls.thrust.min_N: must be < max_N = {self.max_N:g} N "
+                             f"(got {self.min_N:g})")
 
 
 def _thrust_from_dict(data: Any) -> ThrustControl:
-    if not isinstance(data, dict):
-        raise ValueError("controls.thrust must be a table {min_N = ..., max_N = ..., "
-                         "rate_max_N_s = ...}")
-    keys = ("min_N", "max_N", "rate_max_N_s")
-    for key in data:
-        if key not in keys:
-            raise ValueError(f"unknown key controls.thrust.{key} (allowed: {', '.join(keys)})")
-    for key in ("max_N", "rate_max_N_s"):
-        if key not in data:
-            raise ValueError(f"controls.thrust.{key} must be given (N, N/s)")
-    return ThrustControl(min_N=data.get("min_N", 0.0), max_N=data["max_N"],
-                         rate_max_N_s=data["rate_max_N_s"])
+    return F.read(ThrustControl, data, "controls.thrust.")
 
 
 @dataclass(frozen=True)
@@ -195,11 +195,11 @@ def _past_from_dict(data: Any) -> tuple[tuple[float, ...], ...]:
                          f'({", ".join(_PAST_COLUMNS)})')
     for key in data:
         if key not in _PAST_COLUMNS:
-            raise ValueError(f"unknown key start.past.{key} (allowed: "
+            raise ValueError(f"start.past.{key}: unknown key (allowed: "
                              f"{', '.join(_PAST_COLUMNS)})")
     for key in _PAST_COLUMNS:
         if key not in data:
-            raise ValueError(f"start.past.{key} must be given (a list, one value per sample)")
+            raise ValueError(f"start.past.{key}: must be given (a list, one value per sample)")
     n = None
     cols = []
     limits = {"t_s": (-10.0, 0.0), "x_m": (-1.0e4, 1.0e4), "depth_m": (-1.0e3, 1.0e3),
@@ -208,11 +208,11 @@ def _past_from_dict(data: Any) -> tuple[tuple[float, ...], ...]:
     for key in _PAST_COLUMNS:
         v = data[key]
         if not isinstance(v, list) or len(v) < 2:
-            raise ValueError(f"start.past.{key} must be a list of at least two numbers")
+            raise ValueError(f"start.past.{key}: must be a list of at least two numbers")
         if n is None:
             n = len(v)
         elif len(v) != n:
-            raise ValueError(f"start.past.{key} must have {n} values (as start.past.t_s), got "
+            raise ValueError(f"start.past.{key}: must have {n} values (as start.past.t_s), got "
                              f"{len(v)}")
         lo, hi = limits[key]
         unit = {"t_s": "s", "x_m": "m", "depth_m": "m", "speed_mps": "m/s",
@@ -223,7 +223,7 @@ def _past_from_dict(data: Any) -> tuple[tuple[float, ...], ...]:
     t = cols[0]
     for j in range(1, len(t)):
         if t[j] <= t[j - 1]:
-            raise ValueError(f"start.past.t_s[{j}] must be > start.past.t_s[{j - 1}] (times "
+            raise ValueError(f"start.past.t_s[{j}]: must be > start.past.t_s[{j - 1}] (times "
                              f"strictly increasing), got {t[j]:g} after {t[j - 1]:g}")
     if t[-1] != 0.0:
         raise ValueError(f"start.past.t_s[{len(t) - 1}] (the last sample) must be 0 (the start), "
@@ -238,7 +238,7 @@ def _start_from_dict(start: dict) -> tuple[dict, StartState | None]:
     """(DiveConfig keywords, StartState or None) of the [start] table."""
     for key in start:
         if key not in ("depth", "speed", "state", "past"):
-            raise ValueError(f"unknown key start.{key} (allowed: depth, speed, state, past)")
+            raise ValueError(f"start.{key}: unknown key (allowed: depth, speed, state, past)")
     kw: dict[str, Any] = {}
     if "depth" in start:
         kw["y0"] = -V.real(start["depth"], "start.depth", 0.0, 1.0e4, "m", lo_open=True)
@@ -248,7 +248,7 @@ def _start_from_dict(start: dict) -> tuple[dict, StartState | None]:
         return kw, None
     state = start.get("state", {})
     if not isinstance(state, dict):
-        raise ValueError("start.state must be a table (path_angle_deg, pitch_deg, omega_degps, "
+        raise ValueError("start.state: must be a table (path_angle_deg, pitch_deg, omega_degps, "
                          "delta_N_deg, delta_F_deg, thrust_N)")
     st: dict[str, Any] = {}
     for key, value in state.items():
@@ -258,7 +258,7 @@ def _start_from_dict(start: dict) -> tuple[dict, StartState | None]:
             hint = f" (angles in degrees: use start.state.{bare})" if bare else ""
             extra = (" (the start speed is start.speed, the depth start.depth)"
                      if key in ("speed", "depth", "x") else "")
-            raise ValueError(f"unknown key start.state.{key} (allowed: "
+            raise ValueError(f"start.state.{key}: unknown key (allowed: "
                              f"{', '.join(_STATE_KEYS)}){hint}{extra}")
         name, factor, unit, lim = _STATE_KEYS[key]
         lo = 0.0 if key == "thrust_N" else -lim
@@ -417,7 +417,6 @@ class ManoeuvreSpec:
 
 
 _PHASE_KEYS = ("end", "bounds", "path", "duration_min_s")
-_PATH_KEYS = ("floor", "ceiling", "h0_max", "h0_min", "contact_limit", "planing_wall")
 _TOP_KEYS = ("name", "objective", "time_weight", "effort_weight", "regularization", "mesh",
              "fine_segments", "tolerance", "mesh_iterations", "vehicle", "start", "solver",
              "phase", "controls")
@@ -426,47 +425,29 @@ _TOP_KEYS = ("name", "objective", "time_weight", "effort_weight", "regularizatio
 def _phase_from_dict(data: Any, k: int, base_bounds: DiveBounds) -> PhaseSpec:
     prefix = f"phase[{k}]."
     if not isinstance(data, dict):
-        raise ValueError(f"phase[{k}] must be a table")
+        raise ValueError(f"phase[{k}]: must be a table")
     for key in data:
         if key not in _PHASE_KEYS:
-            raise ValueError(f"unknown key {prefix}{key} (allowed: {', '.join(_PHASE_KEYS)})")
+            raise ValueError(f"{prefix}{key}: unknown key (allowed: {', '.join(_PHASE_KEYS)})")
     end = data.get("end", {})
     if not isinstance(end, dict):
-        raise ValueError(f"{prefix}end must be a table")
+        raise ValueError(f"{prefix}end: must be a table")
     conds = []
     for key, value in end.items():
         if key not in END_KEYS:
             bare = {"path_angle": "path_angle_deg", "pitch": "pitch_deg", "omega": "omega_degps",
                     "delta_N": "delta_N_deg", "delta_F": "delta_F_deg"}.get(key)
             hint = f" (angles in degrees: use {prefix}end.{bare})" if bare else ""
-            raise ValueError(f"unknown key {prefix}end.{key} (allowed: "
+            raise ValueError(f"{prefix}end.{key}: unknown key (allowed: "
                              f"{', '.join(END_KEYS)}){hint}")
         conds.append((END_KEYS[key][0], _end_condition(key, value, prefix + "end.")))
     bounds = base_bounds
     if "bounds" in data:
-        bounds = replace(base_bounds, **_read_table(DiveBounds, data["bounds"],
-                                                    prefix + "bounds."))
-    path = data.get("path", {})
-    if not isinstance(path, dict):
-        raise ValueError(f"{prefix}path must be a table")
-    for key in path:
-        if key not in _PATH_KEYS:
-            raise ValueError(f"unknown key {prefix}path.{key} (allowed: "
-                             f"{', '.join(_PATH_KEYS)})")
-    kw = {key: _points(path[key], f"{prefix}path.{key}") for key in path
-          if key in ("floor", "ceiling")}
-    if "h0_max" in path:
-        kw["h0_max"] = V.real(path["h0_max"], prefix + "path.h0_max", 0.0, 0.1, "m")
-    if "h0_min" in path:
-        kw["h0_min"] = V.real(path["h0_min"], prefix + "path.h0_min", 0.0, 0.1, "m",
-                              lo_open=True)
-    for key, allowed in (("contact_limit", ("integral", "pointwise")),
-                         ("planing_wall", ("lower", "upper"))):
-        if key in path:
-            kw[key] = V.choice(path[key], prefix + "path." + key, allowed)
+        bounds = F.read(DiveBounds, data["bounds"], prefix + "bounds.", base=base_bounds)
+    kw = F.read_kw(PathLimits, data.get("path", {}), prefix + "path.")
     if "h0_min" in kw and kw.get("h0_max") is not None and kw["h0_max"] < kw["h0_min"]:
-        raise ValueError(f"{prefix}path.h0_max must be >= h0_min = {kw['h0_min']:g} m, got "
-                         f"{kw['h0_max']:g}")
+        raise ValueError(f"{prefix}path.h0_max: must be >= h0_min = {kw['h0_min']:g} m (got "
+                         f"{kw['h0_max']:g})")
     limits = PathLimits(**kw)
     dmin = 0.0
     if "duration_min_s" in data:
@@ -480,14 +461,14 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
         raise ValueError("the manoeuvre spec must be a table of keys")
     for key in data:
         if key not in _TOP_KEYS:
-            raise ValueError(f"unknown key {key} (allowed: {', '.join(_TOP_KEYS)})")
+            raise ValueError(f"{key}: unknown key (allowed: {', '.join(_TOP_KEYS)})")
     start = data.get("start", {})
     if not isinstance(start, dict):
-        raise ValueError("start must be a table")
+        raise ValueError("start: must be a table")
     start_kw, start_state = _start_from_dict(start)
     solver = data.get("solver", {})
     if not isinstance(solver, dict):
-        raise ValueError("solver must be a table")
+        raise ValueError("solver: must be a table")
     for key in ("depth", "y0", "speed", "formulation", "final_speed", "mesh", "guess"):
         if key in solver:
             raise ValueError(f"solver.{key} is not a solver setting here (start.depth, "
@@ -522,10 +503,10 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
         raise ValueError("name must be a string")
     controls = data.get("controls", {})
     if not isinstance(controls, dict):
-        raise ValueError("controls must be a table")
+        raise ValueError("controls: must be a table")
     for key in controls:
         if key != "thrust":
-            raise ValueError(f"unknown key controls.{key} (allowed: thrust)")
+            raise ValueError(f"controls.{key}: unknown key (allowed: thrust)")
     thrust = _thrust_from_dict(controls["thrust"]) if "thrust" in controls else None
     spec = ManoeuvreSpec(name=nm, phases=ph, base=base,
                          objective=data.get("objective", "min_time"),
@@ -546,8 +527,7 @@ def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
 def load_spec(path: str | Path, data: bytes | None = None) -> ManoeuvreSpec:
     """Read a manoeuvre spec TOML file (see :func:`spec_from_dict`); ``data``: its bytes as
     already read (the CLI reads a file once, records that text and plans what it read)."""
-    data = V.toml_file(path, "spec file", data)
-    return spec_from_dict(data, name=Path(path).stem)
+    return F.load(path, lambda t: spec_from_dict(t, name=Path(path).stem), "spec file", data)
 
 
 def dive_spec(config: DiveConfig | None = None) -> ManoeuvreSpec:

@@ -215,8 +215,8 @@ def test_control_figures_start_at_trim_in_degrees(dive, tmp_path, make, column, 
 def test_cavity_figure_is_exaggerated_and_labelled(dive, tmp_path):
     fig = plots.cavity_figure(dive, exaggeration=4.0)
     ax = _labelled(fig)
-    assert "×4" in ax.get_ylabel()
-    assert ax.get_aspect() == pytest.approx(4.0)
+    assert "×4" in ax.get_ylabel() and "positive down" in ax.get_ylabel()
+    assert ax.yaxis_inverted() and ax.get_aspect() == pytest.approx(4.0)
     t_star = time_of_max_immersion(dive)
     assert f"t = {t_star:.3f} s" in ax.get_title()
     fig.savefig(tmp_path / "cavity.png")
@@ -236,7 +236,9 @@ def test_replay_figure_plots_the_depth_error_column():
     fig = replay_figure([v, v], labels=["a", "b"])
     ax = fig.axes[0]
     assert "[m]" in ax.get_ylabel() and "[s]" in ax.get_xlabel()
-    assert list(ax.lines[0].get_ydata()) == [0.0, 0.01, -0.02]  # column 1 = y (depth)
+    # column 1 = the height error y_sim - y_colloc: drawn as the depth error (sign turned)
+    assert list(ax.lines[0].get_ydata()) == [-0.0, -0.01, 0.02]
+    assert "positive: deeper" in ax.get_ylabel()
     with pytest.raises(ValueError, match="labels"):
         replay_figure([v], labels=["a", "b"])
 
@@ -388,3 +390,138 @@ def test_box_formulation_controls_have_no_rate_panels():
     t = line.get_xdata()
     np.testing.assert_allclose(line.get_ydata(), np.degrees(np.asarray(
         res.solution.control(t))[:, 0]), atol=1e-9)
+
+
+def test_the_sweep_commands_maps_have_the_usual_mode(tmp_path):
+    """The four maps `supercav sweep` writes (cli.sweep._save_maps, the one writer of the sweep
+    command and of `sweep --plot`) are 0666 less the umask (issue 22: they were 0600)."""
+    import os
+
+    from supercav.cli.sweep import _save_maps
+
+    rows = [{"case_id": f"c{i}", "depth": d, "speed": v, "status": s, "final_time_s": t,
+             "max_pitch_deg": p, "planed": False, "max_immersion_m": -0.001,
+             "transom_clearance_m": None if t is None else 0.002}
+            for i, (d, v, s, t, p) in enumerate([(5.0, 80.0, "optimal", 1.7, 5.0),
+                                                  (10.0, 80.0, "optimal", 2.4, 7.0),
+                                                  (5.0, 90.0, "optimal", 1.6, 5.5),
+                                                  (10.0, 90.0, "failed", None, None)])]
+    old = os.umask(0o022)
+    try:
+        names = _save_maps(rows, tmp_path, ["depth", "speed"])
+    finally:
+        os.umask(old)
+    assert sorted(names) == ["sweep_pitch.png", "sweep_planing.png", "sweep_status.png",
+                             "sweep_time.png"]
+    for n in names:
+        p = tmp_path / n
+        assert p.read_bytes()[:8] == PNG_SIGNATURE
+        assert p.stat().st_mode & 0o777 == 0o644
+
+
+@pytest.mark.slow
+def test_states_figure_draws_the_transom_immersion_against_its_limit():
+    """The no-contact spec (h0_max = 0): its states figure gets a sixth panel, the transom
+    immersion h0 in mm along the plan (the library's exact contact model) with the forbidden side
+    of h0_max shaded; the plotted curve is the library's own h0 along the same times, and the
+    excess the panel states (if any) is the constraint check's (relative to CONTACT_SCALE)."""
+    from pathlib import Path
+
+    from supercav.manoeuvres.library import plan
+    from supercav.manoeuvres.spec import load_spec
+
+    spec = load_spec(Path(__file__).resolve().parents[1] / "examples" / "manoeuvres"
+                     / "no_contact.toml")
+    assert spec.phases[0].path.h0_max == 0.0
+    res = plan(spec)
+    assert res.success
+    fig = plots.states_figure(res)
+    axes = fig.axes
+    assert len(axes) == 6 and "immersion" in axes[5].get_ylabel()
+    h0 = next(ln for ln in axes[5].get_lines() if ln.get_label().startswith("h0, transom"))
+    t = np.asarray(h0.get_xdata())
+    x = np.asarray(res.solution.state(t), dtype=float)
+    raw = res.loads_exact(t, x)["h0_raw"]  # < 0: the gap to the wall
+    assert np.allclose(h0.get_ydata(), 1e3 * raw, rtol=1e-9, atol=1e-9)
+    assert np.allclose(np.maximum(raw, 0.0), res.h0_exact(t, x), atol=1e-12)
+    assert float(np.max(raw)) < 0.0 < -float(np.min(raw))  # the plan keeps a gap
+    levels = {float(ln.get_ydata()[0]) for ln in axes[5].get_lines()
+              if ln.get_linestyle() == "--"}
+    assert levels == {0.0}  # the h0_max line, in mm
+    stated = _panel_excess(axes[5])
+    check = res.constraint_violations()["phase0.h0"]
+    if stated is None:
+        assert check < 1e-5  # at the panel's marking threshold (1e-6) on another grid
+    else:
+        assert stated == pytest.approx(check, rel=0.05)
+    # the same plan drawn against a spec without contact limits: five panels
+    climb = load_spec(Path(__file__).resolve().parents[1] / "examples" / "manoeuvres"
+                      / "climb.toml")
+    assert len(plots.states_figure(res, spec=climb).axes) == 5
+
+
+def test_sweep_status_map_tells_refused_cases_from_failed_ones():
+    """A case refused by an input check (a 'failed' row whose message starts 'refused before
+    solving', e.g. the trim's authority at 70 m/s) is not drawn as 'no solution found'; the
+    time curves name a group whose every case is missing by its crosses."""
+    rows = [{"depth": 5.0, "speed": 70.0, "status": "failed", "final_time_s": None,
+             "message": "refused before solving: speed: the trim delta_N ..."},
+            {"depth": 10.0, "speed": 70.0, "status": "failed", "final_time_s": None,
+             "message": "IPOPT: Maximum_Iterations_Exceeded"},
+            {"depth": 5.0, "speed": 80.0, "status": "optimal", "final_time_s": 2.0,
+             "message": ""},
+            {"depth": 10.0, "speed": 80.0, "status": "acceptable", "final_time_s": 2.7,
+             "message": ""}]
+    ax = plots.sweep_status_figure(rows).axes[0]
+    labels = {t.get_text() for t in ax.get_legend().get_texts()}
+    assert labels == {"refused before solving (1)", "failed (1)", "optimal (1)",
+                      "acceptable (1)"}
+    ax = plots.sweep_time_figure(rows).axes[0]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "initial speed V0 = 70 m/s" in labels and "initial speed V0 = 80 m/s" in labels
+    assert "no solution or refused (× at the axis)" in labels
+
+
+@pytest.mark.parametrize("make, name", [(plots.cavitator_figure, "delta_N_max"),
+                                        (plots.fin_figure, "delta_F_max")])
+def test_deflection_figures_draw_the_bound_and_say_the_mesh(dive, make, name):
+    ax = make(dive).axes[0]
+    b = math.degrees(getattr(dive.config.bounds, name))
+    levels = sorted(round(float(ln.get_ydata()[0]), 9) for ln in ax.get_lines()
+                    if ln.get_linestyle() == "--")
+    assert levels == [round(-b, 9), round(b, 9)]
+    lo, hi = ax.get_ylim()
+    assert lo < -b and hi > b  # both bounds in view
+    assert f"bound ±{b:.3g}°" in [t.get_text() for t in ax.get_legend().get_texts()]
+    assert ax.get_title().endswith("(segments mesh, rate formulation)")
+    assert plots.trajectory_figure(dive).axes[0].get_title() == \
+        "Optimal diving trajectories (segments mesh, rate formulation)"
+
+
+@pytest.mark.slow
+def test_guidance_figures_use_the_depth_convention_and_draw_the_bounds():
+    """A short closed loop (the 5 m paper-mode dive stopped after 0.2 s): the guidance figure
+    draws depth positive down (axis down, the common label: the old figure said "depth y [m]"
+    with -10...-30), the deflections and their rates with their bounds, and the comparison
+    figure names its quantities."""
+    from supercav.guidance import GuidanceConfig, run_guidance
+
+    dive = DiveConfig(depth=5.0, mesh="paper")
+    r = run_guidance(dive, GuidanceConfig(stop_at_s=0.2, jit=False, mass=0.05))
+    fig = plots.guidance_figure(r)
+    axes = fig.axes
+    assert len(axes) == 4
+    assert axes[0].get_ylabel() == plots.DEPTH_LABEL and axes[0].yaxis_inverted()
+    closed = next(ln for ln in axes[0].get_lines() if ln.get_label() == "closed loop (plant)")
+    assert np.allclose(closed.get_ydata(), -r.x[:, 1])  # depth = -y
+    assert min(closed.get_ydata()) >= 10.0 - 0.5  # starts near 10 m deep, not at -10
+    b = dive.bounds
+    for ax, v in ((axes[2], b.delta_N_max), (axes[3], b.rate_N_max)):
+        levels = sorted(round(float(ln.get_ydata()[0]), 9) for ln in ax.get_lines()
+                        if ln.get_linestyle() == "--" and ln.get_color() == "0.5")
+        assert levels == [round(-math.degrees(v), 9), round(math.degrees(v), 9)]
+        assert any("(δ_N and δ_F)" in t.get_text() for t in ax.get_legend().get_texts())
+    assert "deg/s" in axes[3].get_ylabel()
+    cmp_ = plots.guidance_comparison_figure([r], ["delay-aware planner"])
+    assert "positive: deeper" in cmp_.axes[0].get_ylabel()
+    assert "5 m dive" in cmp_._suptitle.get_text()

@@ -84,17 +84,17 @@ def test_chebyshev_past_reproduces_a_smooth_past():
 
 
 def test_closed_loop_reaches_its_target_through_a_pulse():
-    """From x = 1 (history 1) to 0, with an unmodelled pulse d = 1.5 on [1.0, 1.2] s: the loop
-    re-plans every 50 ms from the measured state and past and ends within 0.01 of 0 at 3 s,
+    """From x = 1 (history 1) to 0, with an unmodelled pulse d = 1.5 on [0.6, 0.8] s: the loop
+    re-plans every 50 ms from the measured state and past and ends within 0.01 of 0 at 2.25 s,
     every command inside its bounds, no fallback."""
     ctrl = _controller()
-    plant = Plant(disturbance=lambda t: 1.5 if 1.0 <= t < 1.2 else 0.0)
-    steps = _run(ctrl, plant, 60)
+    plant = Plant(disturbance=lambda t: 1.5 if 0.6 <= t < 0.8 else 0.0)
+    steps = _run(ctrl, plant, 45)
     assert not any(s.fallback for s in steps)
     assert abs(plant.x[-1]) < 0.01
     t = np.array(plant.t)
     x = np.array(plant.x)
-    assert x[(t > 1.2) & (t < 1.3)].max() > 0.1  # the pulse did push it away
+    assert x[(t > 0.8) & (t < 0.9)].max() > 0.1  # the pulse did push it away
     for s in steps:
         u = s.plan.control(np.linspace(0.0, DT, 11))
         assert np.abs(u).max() <= U_MAX * (1 + 1e-6)
@@ -149,7 +149,7 @@ def test_the_iteration_cap_is_predicted_from_the_cpu_per_iteration():
 def test_rti_method_closes_the_loop_too():
     ctrl = _controller(method="rti")
     plant = Plant()
-    steps = _run(ctrl, plant, 40)
+    steps = _run(ctrl, plant, 30)
     assert not any(s.fallback for s in steps)
     assert abs(plant.x[-1]) < 0.02
 

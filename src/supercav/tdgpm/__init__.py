@@ -6,6 +6,8 @@ See docs/tdgpm.md for the method. Public API::
     Mesh(breaks=[0, 0.5, 1], nodes=8)   # segments (fractions of [t0, tf]) and LG nodes per segment
     Solver(ocp, mesh)                   # built once: .solve(parameters=..., guess=..., warm=True)
     solve(ocp, mesh=20, guess=None, options=None, scaling=None, parameters=None) -> Solution
+    solver.rti(parameters, guess)       # one real-time iteration (exact-Hessian SQP step), rti.py
+    RecedingHorizon(...)                # measured state and past as parameters, receding.py
 """
 
 from .adaptive import AdaptiveResult, MeshRecord, adaptive_solve
@@ -18,6 +20,7 @@ from .nodes import (
     lg_nodes,
 )
 from .problem import Mesh, MultiPhaseProblem, OptimalControlProblem, ParameterValues
+from .receding import HorizonStep, RecedingHorizon
 from .rti import RealTimeIteration, RTIStats
 from .solution import PhasedSolution, Solution
 from .solve import solve
@@ -31,6 +34,8 @@ __all__ = [
     "Solver",
     "RealTimeIteration",
     "RTIStats",
+    "RecedingHorizon",
+    "HorizonStep",
     "adaptive_solve",
     "AdaptiveResult",
     "MeshRecord",

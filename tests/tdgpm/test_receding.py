@@ -157,3 +157,13 @@ def test_rti_method_closes_the_loop_too():
 def test_reserved_parameter_names_are_refused():
     with pytest.raises(ValueError, match="reserved"):
         _controller(parameters={"x0_0": 1.0})
+
+
+def test_an_unsettled_rti_qp_hands_the_step_to_ipopt():
+    ctrl = _controller(method="rti")
+    plant = Plant()
+    ctrl.step([1.0], plant.past())
+    ctrl.solver.rti_engine.qp_max_iter = 0  # no active-set iteration: the QP cannot settle
+    st = ctrl.step([0.95], plant.past(), dt=DT)
+    assert not st.fallback and st.status == "Solve_Succeeded"
+    assert float(st.plan.state(np.array([0.0]))[0, 0]) == pytest.approx(0.95, abs=1e-9)

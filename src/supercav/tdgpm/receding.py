@@ -18,7 +18,8 @@ on [dt, H], held at its end value beyond H: on a plan flown without disturbance 
 guess is the optimum's own trajectory) with a CPU deadline: IPOPT with an iteration cap
 predicted from the CPU per iteration of the previous steps (``method="ipopt"``), or real-time
 iterations that never start one that cannot finish (``method="rti"``,
-:meth:`RealTimeIteration.iterate`). When the solve fails or runs out of time the step returns
+:meth:`RealTimeIteration.iterate`; a QP that does not settle hands the step to IPOPT in what is
+left of the deadline). When the solve fails or runs out of time the step returns
 the previous plan, shifted (``fallback`` True): the caller flies it and the next step starts
 from it. Nothing here knows about vehicles.
 """
@@ -203,6 +204,15 @@ class RecedingHorizon:
                                        max_steps=self.rti_steps, deadline_cpu_s=left)
             ok = sol.success or sol.status == "RTI_Converged"
             iters = len(sol.stats.get("rti_steps", ()))
+            if not ok and sol.status != "RTI_Deadline":
+                # the QP did not settle: IPOPT from the same shifted plan, in what is left
+                left = None if self.deadline_cpu_s is None else \
+                    self.deadline_cpu_s - (time.process_time() - cpu0)
+                if left is None or left > 0.01:
+                    opts = {} if left is None else {"ipopt.max_cpu_time": left}
+                    sol = S.solve(p, guess=guess, options=opts or None)
+                    ok = bool(sol.success)
+                    iters += max(int(sol.iterations), 0)
         else:
             opts = {}
             if cap is not None:

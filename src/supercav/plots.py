@@ -108,8 +108,7 @@ def trajectory_figure(results, labels: Sequence[str] | None = None) -> Figure:
 def _run_kind(items) -> str:
     """' (paper mode, rate formulation)'-style title suffix when every result shares them."""
     cfgs = [getattr(r, "config", None) for r in items]
-    if any(c is None or getattr(r, "spec", None) is not None for c, r in zip(cfgs, items,
-                                                                             strict=True)):
+    if any(c is None or _spec_of(r) is not None for c, r in zip(cfgs, items, strict=True)):
         return ""
     meshes = {getattr(c, "mesh", None) for c in cfgs}
     forms = {c.formulation for c in cfgs}

@@ -318,7 +318,8 @@ class RealTimeIteration:
         f, grad = nlp.grad_f(w, p)
         g, J = nlp.jac_g(w, p)
         Hu = nlp.hess_lag(w, p, 1.0, lam)  # upper triangle
-        self._eval = ca.Function("tdgpm_rti_eval", [w, p, lam], [f, grad, g, J, Hu])
+        Hs = Hu + Hu.T - ca.diag(ca.diag(Hu))  # both triangles, a fixed pattern
+        self._eval = ca.Function("tdgpm_rti_eval", [w, p, lam], [f, grad, g, J, Hs])
         self._built_for = tr.nlp
 
     def _elimination(self, lbw, ubw, lbg, ubg):
@@ -381,8 +382,7 @@ class RealTimeIteration:
         c = np.array(grad).ravel()
         gv = np.array(g).ravel()
         A = J.sparse()
-        Hup = Hu.sparse()
-        H = (Hup + Hup.T - sp.diags(Hup.diagonal())).tocsc()
+        H = Hu.sparse()
         cpu_eval = time.process_time() - c0
         # stationarity; a fixed variable's bound multiplier is free (any sign, any size): its
         # row does not count

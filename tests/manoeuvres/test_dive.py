@@ -274,7 +274,7 @@ def test_pipeline_runs_a_dive_and_a_spec_to_an_earned_record_and_a_set(tmp_path,
         assert out.exit_code == 0
         assert out.record["final_time_s"] == pytest.approx(float(r.solution.tf), rel=1e-15)
         assert out.record["constraint_violations"] == pytest.approx(r.constraint_violations())
-        dest = tmp_path / type(r).__name__
+        dest = tmp_path / ("spec" if pipeline.is_spec(target) else "dive")
         rec = write_set(dest, out.files, out.record)
         assert verify_set(dest)
         assert json.loads((dest / "result.json").read_text())["status"] == "optimal"
@@ -283,8 +283,7 @@ def test_pipeline_runs_a_dive_and_a_spec_to_an_earned_record_and_a_set(tmp_path,
         assert (dest / "trajectory.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         lines = out.summary_lines()
         assert any("optimal" in line for line in lines)
-    # the dive and the dive as a spec on the same mesh: the same optimum
-    dive_tf = json.loads((tmp_path / "DiveResult" / "result.json").read_text())["final_time_s"]
-    spec_tf = json.loads((tmp_path / "ManoeuvreResult" / "result.json").read_text())[
-        "final_time_s"]
-    assert spec_tf == pytest.approx(dive_tf, rel=1e-6)
+    # the dive and the dive as a spec: one planner, one result class, the same optimum
+    dive_tf = json.loads((tmp_path / "dive" / "result.json").read_text())["final_time_s"]
+    spec_tf = json.loads((tmp_path / "spec" / "result.json").read_text())["final_time_s"]
+    assert spec_tf == dive_tf

@@ -1,10 +1,10 @@
 """The rows every manoeuvre problem shares, written once: the vehicle's state bounds, the NLP
 state scale, the angle-of-attack path row, and the between-node check of the same bounds.
 
-Used by the dive (``dive.dive_problem``), the manoeuvre library (``library._phase_problem``)
-and the check of a result (``DiveResult.bound_violation``,
-``ManoeuvreResult.constraint_violations``); the guidance horizon should use them too (its
-``RecedingHorizon.__init__`` still spells them out). States by name (``vehicle.states``).
+Used by the one problem builder (``builder.build_problem``: the dive preset and every spec)
+and the check of a result (``result.ManoeuvreResult.constraint_violations``); the guidance
+horizon should use them too (its ``RecedingHorizon.__init__`` still spells them out: its scale
+row is ``state_scale(speed, depth, bounds)``). States by name (``vehicle.states``).
 """
 
 from __future__ import annotations

@@ -351,7 +351,7 @@ def planing_boundary_figure(table, x: str = "depth", y: str = "speed") -> Figure
         mm = 1000.0 * gap[ok]
         sc = ax.scatter(xs[ok], ys[ok], c=mm, cmap="coolwarm_r", s=90, edgecolors="k",
                         vmin=min(mm.min(), -abs(mm).max()), vmax=abs(mm).max())
-        fig.colorbar(sc, ax=ax, label="smallest transom gap to the wall [mm] (< 0: planing)")
+        fig.colorbar(sc, ax=ax, label="smallest transom gap [mm] (< 0: planed)")
         planed = ok & (gap < 0.0)
         if planed.any():
             ax.scatter(xs[planed], ys[planed], marker="^", s=30, color="k",

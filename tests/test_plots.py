@@ -507,7 +507,10 @@ def test_guidance_figures_use_the_depth_convention_and_draw_the_bounds():
     from supercav.guidance import GuidanceConfig, run_guidance
 
     dive = DiveConfig(depth=5.0, mesh="paper")
-    r = run_guidance(dive, GuidanceConfig(stop_at_s=0.2, jit=False, mass=0.05))
+    from supercav.guidance import ForcePulse
+
+    r = run_guidance(dive, GuidanceConfig(stop_at_s=0.2, jit=False, mass=0.05,
+                                          disturbances=(ForcePulse(0.05, 0.1, 100.0),)))
     fig = plots.guidance_figure(r)
     axes = fig.axes
     assert len(axes) == 4
@@ -522,6 +525,9 @@ def test_guidance_figures_use_the_depth_convention_and_draw_the_bounds():
         assert levels == [round(-math.degrees(v), 9), round(math.degrees(v), 9)]
         assert any("(δ_N and δ_F)" in t.get_text() for t in ax.get_legend().get_texts())
     assert "deg/s" in axes[3].get_ylabel()
+    assert "force pulse 100 N up" in [t.get_text() for t in axes[0].get_legend().get_texts()]
+    span = axes[2].patches[0].get_bbox()  # the pulse's time window, in data coordinates
+    assert (span.x0, span.x1) == pytest.approx((0.05, 0.15))
     cmp_ = plots.guidance_comparison_figure([r], ["delay-aware planner"])
     assert "positive: deeper" in cmp_.axes[0].get_ylabel()
     assert "5 m dive" in cmp_._suptitle.get_text()

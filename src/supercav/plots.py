@@ -417,7 +417,7 @@ def guidance_figure(result) -> Figure:
     """Depth, pitch, deflections and their rates of a GuidanceResult: the closed loop, the
     nominal plan replayed open loop in the same plant, and the nominal plan; the deflection
     and rate bounds dashed (the flown rates as finite differences of the flown deflections at
-    the loop's output times)."""
+    the loop's output times) and the configured force pulses shaded."""
     fig = Figure(figsize=(8.0, 10.0), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(4, 1, sharex=True)
@@ -463,6 +463,12 @@ def guidance_figure(result) -> Figure:
     ax.set_xlabel("time t [s]")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
+    for k, p in enumerate(getattr(getattr(result, "config", None), "disturbances", ()) or ()):
+        for j, ax_ in enumerate(axes):  # the force pulses, where they act
+            ax_.axvspan(p.start_s, p.start_s + p.duration_s, color="tab:purple", alpha=0.12,
+                        lw=0, label=(f"force pulse {p.force_y_N:g} N up" if j == 0 and k == 0
+                                     else None))
+    axes[0].legend(fontsize=8)
     fig.suptitle(f"Closed-loop guidance: {result.status} ({result.dive.depth:g} m dive)")
     return fig
 

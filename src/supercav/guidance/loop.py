@@ -337,6 +337,7 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
         elif plan is None:
             guess = nominal.solution
         tic, cpu0 = time.perf_counter(), time.process_time()
+        st = ""
         forced = steps and any(a - 1e-9 <= t < a + d - 1e-9 for a, d in g.fail_windows)
         try:
             if forced:  # fault injection (tests, docs): this step has no new plan
@@ -385,8 +386,8 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                 is_corr = _correction_key
                 p_old = {k: plan_params[k] if is_corr(k) else p[k] for k in p}
                 p_half = {k: 0.5 * (plan_params[k] + p[k]) if is_corr(k) else p[k] for k in p}
-                stages = [({k: p_pred[k] if _state_key(k) or k == "alpha_excess" else p_old[k]
-                            for k in p}, "predicted"),
+                stages = [(_inside_margin({k: p_pred[k] if _state_key(k) or k == "alpha_excess"
+                                           else p_old[k] for k in p}), "predicted"),
                           (p_old, "measured, lagged correction"),
                           (p_half, "measured, half the new correction"), (p, "measured")]
                 sols, st_c, its_c = horizon.staged([q for q, _ in stages], guess,
@@ -409,7 +410,7 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                 # measured state in continuation steps
                 # (only its state and past: everything else, the correction included, is p's)
                 p_pred = _predicted_parameters(horizon, pred_state8, state8, past)
-                p_pred = {k: p_pred[k] if _state_key(k) else p[k] for k in p}
+                p_pred = _inside_margin({k: p_pred[k] if _state_key(k) else p[k] for k in p})
                 sol_c, st_c, its_c = horizon.continuation(
                     p_pred, p, guess, g.retry_continuation,
                     None if g.max_step_cpu_s is None else cpu0 + g.max_step_cpu_s)
@@ -426,7 +427,8 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
         except _ForcedFailure as exc:
             sol, ok, st, its = None, False, str(exc), 0
         except Exception as exc:  # noqa: BLE001 - a failed step must not stop the loop
-            sol, ok, st, its = None, False, f"exception: {exc}", -1
+            sol, ok, st, its = None, False, f"{st}; exception: {exc}" if st else \
+                f"exception: {exc}", -1
         solve_s = time.perf_counter() - tic
         solve_cpu_s = time.process_time() - cpu0
         if steps and its > 0:  # running estimate of one IPOPT iteration's CPU time
@@ -584,6 +586,16 @@ def _margin(p: dict, state8, bounds, margin: float) -> None:
         v = min(max(float(state8[i]), -lim * (1 - 1e-6)), lim * (1 - 1e-6))
         state8[i] = v
         p[f"x0_{i}"] = v
+
+
+def _inside_margin(p: dict) -> dict:
+    """``p`` with its initial deflections moved inside its own (possibly margined) deflection
+    bounds: the retries' predicted state is clipped to the vehicle's bounds only, and a start
+    outside the margined bounds is a bad problem (the engine raises), not an infeasible one."""
+    for i, key in ((6, "delta_N_max"), (7, "delta_F_max")):
+        lim = float(p[key]) * (1 - 1e-6)
+        p[f"x0_{i}"] = min(max(float(p[f"x0_{i}"]), -lim), lim)
+    return p
 
 
 class _ForcedFailure(Exception):

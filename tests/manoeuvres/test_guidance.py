@@ -296,9 +296,9 @@ def test_staged_retry_flies_plans_from_the_measured_state(nominal20):
         new = rec[k]["parameters"]
         # the correction the flown plan before it was solved with (the lagged one)
         prev = next(rec[j]["solution"] for j in range(k - 1, -1, -1) if r.steps[j].success)
-        used = sol._extra["parameters"]
+        used = sol.parameters
         for key in ("bias_omega", "slope_omega"):
-            lo, hi = sorted((prev._extra["parameters"][key], new[key]))
+            lo, hi = sorted((prev.parameters[key], new[key]))
             assert lo - 1e-12 <= used[key] <= hi + 1e-12
     assert s["status"] in ("reached", "missed") and r.t[-1] == pytest.approx(s["final_time_s"])
 

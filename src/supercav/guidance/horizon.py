@@ -101,20 +101,7 @@ class RecedingHorizon:
         sol = nominal.solution
         x_start = np.asarray(sol.state(0.0), dtype=float).reshape(-1)
         x_start[0] = 0.0
-        coefs = self._level_past(x_start)
-        defaults: dict[str, float] = {f"x0_{i}": float(x_start[i]) for i in range(n)}
-        defaults.update({f"c{i}_{j}": float(coefs[i, j]) for i in range(6)
-                         for j in range(deg + 1)})
-        defaults.update({"y_target": y0 - depth, "thrust": float(trim_result.thrust),
-                         "delta_N_trim": float(trim_result.delta_N),
-                         "delta_F_trim": float(trim_result.delta_F),
-                         "contact_width": float(cfg.stage_width(len(cfg.nodes) - 1)),
-                         "delta_N_max": b.delta_N_max, "delta_F_max": b.delta_F_max,
-                         "rate_N_max": b.rate_N_max, "rate_F_max": b.rate_F_max,
-                         "speed": cfg.speed, "alpha_excess": 0.0,
-                         "bias_V": 0.0, "bias_Theta": 0.0, "bias_omega": 0.0,
-                         "slope_V": 0.0, "slope_Theta": 0.0, "slope_omega": 0.0})
-
+        defaults = self._defaults(x_start, trim_result)
         def history(s, p):
             tau = ca.fmax(ca.fmin(2.0 * s / H + 1.0, 1.0), -1.0)
             out = [_clenshaw(tau, [p[f"c{i}_{j}"] for j in range(deg + 1)]) for i in range(6)]
@@ -147,55 +134,12 @@ class RecedingHorizon:
 
         self._base_final = final_state
         self.elastic = None
+        funcs = (dynamics, history, final_state, state_bounds, path, terminal)
         if elastic:
-            # exact l1 elastic end conditions (docs/guidance.md "Always feasible"): for each
-            # end condition i (weight w_i per unit of its scale) two more states, e_i with
-            # e_i' = x_i' and e_i(tf) = target_i (so x_i - e_i = c_i, the end violation, is
-            # constant), and the slack a_i >= 0 with a_i' = 0; the path rows a_i -+ (x_i - e_i)
-            # >= 0 make a_i >= |c_i|, and J += sum w_i a_i / scale_i. Exact (a solution of
-            # the hard problem is one of the elastic problem) when w_i exceeds |nu_i| scale_i,
-            # nu_i the hard problem's end-condition multiplier
-            idx = tuple(sorted(int(i) for i in elastic))
-            wts = [float(elastic[i]) for i in idx]
-            k = len(idx)
-            self.elastic = dict(zip(idx, wts, strict=True))
-            base_dyn, base_hist, base_final, base_bounds = dynamics, history, final_state, \
-                state_bounds
-            base_path = path
-
-            def dynamics(t, x, u, past, p):  # noqa: F811 - the elastic wrapper
-                f = list(base_dyn(t, x, u, past, p))
-                return f + [f[i] for i in idx] + [0.0] * k
-
-            def history(s, p):  # noqa: F811
-                return list(base_hist(s, p)) + [0.0 * s] * (2 * k)
-
-            def final_state(p):  # noqa: F811
-                fs = list(base_final(p))
-                tg = [fs[i] for i in idx]
-                for i in idx:
-                    fs[i] = None
-                return fs + tg + [None] * k
-
-            def state_bounds(p):  # noqa: F811
-                lo, hi = base_bounds(p)
-                return list(lo) + [None] * k + [0.0] * k, list(hi) + [None] * (2 * k)
-
-            def path(t, x, u, p):  # noqa: F811
-                rows = list(base_path(t, x, u, p))
-                for j, i in enumerate(idx):
-                    c = x[i] - x[n + j]
-                    rows += [x[n + k + j] - c, x[n + k + j] + c]
-                return rows
-
-            path_lo = path_lo + [0.0] * (2 * k)
-            path_hi = path_hi + [None] * (2 * k)
-
-            def terminal(t0, xa, tf, xb, p):  # noqa: F811
-                return tf + sum(w * xb[n + k + j] / scale[i]
-                                for j, (i, w) in enumerate(zip(idx, wts, strict=True)))
-
-            scale = scale + [scale[i] for i in idx] + [scale[i] for i in idx]
+            self.elastic = {int(i): float(elastic[i]) for i in sorted(elastic)}
+            funcs, path_lo, path_hi, scale = _elastic_end(funcs, self.elastic, n, path_lo,
+                                                          path_hi, scale)
+        dynamics, history, final_state, state_bounds, path, terminal = funcs
         n_all = len(scale)
         self.n_states = n_all
         self.problem = OptimalControlProblem(
@@ -235,6 +179,25 @@ class RecedingHorizon:
         self.build_time = time.perf_counter() - tic
         self.nodes = int(sum(self.mesh.nodes))
         self.max_degree = int(max(np.atleast_1d(self.mesh.nodes)))
+
+    def _defaults(self, x_start, trim_result) -> dict:
+        """The parameters' defaults: the nominal start (x relative), its level past, the dive's
+        trim, contact width, bounds and target, no model correction."""
+        cfg, b, deg = self.config, self.config.bounds, self.degree
+        coefs = self._level_past(x_start)
+        defaults: dict[str, float] = {f"x0_{i}": float(x_start[i]) for i in range(8)}
+        defaults.update({f"c{i}_{j}": float(coefs[i, j]) for i in range(6)
+                         for j in range(deg + 1)})
+        defaults.update({"y_target": cfg.y0 - cfg.depth, "thrust": float(trim_result.thrust),
+                         "delta_N_trim": float(trim_result.delta_N),
+                         "delta_F_trim": float(trim_result.delta_F),
+                         "contact_width": float(cfg.stage_width(len(cfg.nodes) - 1)),
+                         "delta_N_max": b.delta_N_max, "delta_F_max": b.delta_F_max,
+                         "rate_N_max": b.rate_N_max, "rate_F_max": b.rate_F_max,
+                         "speed": cfg.speed, "alpha_excess": 0.0,
+                         "bias_V": 0.0, "bias_Theta": 0.0, "bias_omega": 0.0,
+                         "slope_V": 0.0, "slope_Theta": 0.0, "slope_omega": 0.0})
+        return defaults
 
     def augment(self, guess, params: dict | None = None):
         """``guess`` (a Solution or a guess dict of the 8 vehicle states) with the elastic
@@ -376,30 +339,24 @@ class RecedingHorizon:
         """``prev`` (a solution of this solver) with its primal point replaced by its own
         trajectory from dt to its end, re-sampled on this horizon's nodes; its duals are kept.
         None when that cannot be formed (the caller then warm-starts from ``prev`` itself)."""
-        from ..tdgpm.solve import initial_guess as _packed_guess
-
-        extra = getattr(prev, "_extra", None)
-        if not isinstance(extra, dict) or extra.get("solver") is not self.solver:
+        if getattr(prev, "solver", None) is not self.solver:
             return None
         tf_new = float(prev.tf) - dt
         if tf_new <= 2e-3:
             return None
+        tt = np.linspace(0.0, tf_new, 8 * self.nodes + 1)
         try:
-            tr = self.solver.transcription
-            pvec = self.problem.parameter_values(params)
-            _l, _u, _lg, _ug, bds = tr.bounds(pvec)
-            tt = np.linspace(0.0, tf_new, 8 * self.nodes + 1)
             xs = np.asarray(prev.state(tt + dt), dtype=float)
             xs[:, 0] -= xs[0, 0]
             guess = {"t": tt, "x": xs, "u": np.asarray(prev.control(tt + dt), dtype=float),
                      "tf": tf_new}
-            T, X, U = _packed_guess(tr, guess, bds)
-            w0 = tr.pack(T, X, U, pvec, check=False)
+            if as_dict:
+                return guess
+            if not self.solver.owns(prev):  # the NLP was widened since: a primal guess only
+                return guess
+            return self.solver.with_primal(prev, guess, params)
         except Exception:  # noqa: BLE001 - a guess that cannot be formed is not fatal
             return None
-        if as_dict:
-            return guess
-        return dataclasses.replace(prev, _extra={**extra, "w": np.asarray(w0, dtype=float)})
 
     def clip_state(self, state8) -> np.ndarray:
         """The measured state moved inside the planner's state bounds (a measured pitch rate or
@@ -432,6 +389,54 @@ class RecedingHorizon:
         lim.update(acceptable or {})
         self._limits = lim
 
+
+
+def _elastic_end(funcs, weights: dict, n: int, path_lo, path_hi, scale):
+    """The problem's callables (dynamics, history, final_state, state_bounds, path, terminal)
+    with exact l1 elastic end conditions (docs/guidance.md "Always feasible"): for each end
+    condition i (weight w_i per unit of its scale) two more states, e_i with e_i' = x_i' and
+    e_i(tf) = target_i (so x_i - e_i = c_i, the end violation, is constant), and the slack
+    a_i >= 0 with a_i' = 0; the path rows a_i -+ (x_i - e_i) >= 0 make a_i >= |c_i|, and
+    J += sum w_i a_i / scale_i. Exact (a solution of the hard problem is one of the elastic
+    problem) when w_i exceeds |nu_i| scale_i, nu_i the hard problem's end-condition multiplier.
+    Returns (callables, path_lo, path_hi, scale) of the augmented problem."""
+    base_dyn, base_hist, base_final, base_bounds, base_path, base_terminal = funcs
+    idx = tuple(weights)
+    wts = [weights[i] for i in idx]
+    k = len(idx)
+
+    def dynamics(t, x, u, past, p):
+        f = list(base_dyn(t, x, u, past, p))
+        return f + [f[i] for i in idx] + [0.0] * k
+
+    def history(s, p):
+        return list(base_hist(s, p)) + [0.0 * s] * (2 * k)
+
+    def final_state(p):
+        fs = list(base_final(p))
+        tg = [fs[i] for i in idx]
+        for i in idx:
+            fs[i] = None
+        return fs + tg + [None] * k
+
+    def state_bounds(p):
+        lo, hi = base_bounds(p)
+        return list(lo) + [None] * k + [0.0] * k, list(hi) + [None] * (2 * k)
+
+    def path(t, x, u, p):
+        rows = list(base_path(t, x, u, p))
+        for j, i in enumerate(idx):
+            c = x[i] - x[n + j]
+            rows += [x[n + k + j] - c, x[n + k + j] + c]
+        return rows
+
+    def terminal(t0, xa, tf, xb, p):
+        return base_terminal(t0, xa, tf, xb, p) + sum(
+            w * xb[n + k + j] / scale[i] for j, (i, w) in enumerate(zip(idx, wts, strict=True)))
+
+    return ((dynamics, history, final_state, state_bounds, path, terminal),
+            list(path_lo) + [0.0] * (2 * k), list(path_hi) + [None] * (2 * k),
+            list(scale) + [scale[i] for i in idx] + [scale[i] for i in idx])
 
 
 def _state_key(k: str) -> bool:

@@ -201,17 +201,82 @@ def _end_errors(x_end, u_end, target, rate_max: float = float("nan")) -> dict:
 
 
 
-def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None = None, *,
-                 planner: DivePlanner | None = None, nominal: DiveResult | None = None,
-                 horizon: RecedingHorizon | None = None, record: list | None = None,
-                 plant_time: float | None = None) -> GuidanceResult:
-    """Fly the dive closed loop in the perturbed plant (module docstring) and replay the nominal
-    plan open loop in the same plant. ``planner``, ``nominal`` and ``horizon`` may be passed to
-    reuse them between runs (their dive config must be ``dive``). ``plant_time``: the plant's
-    own minimum time (:func:`plant_minimum_time`; computed when needed and not given). Never
-    raises for a failed solve or simulation: the status says so."""
-    dive = DiveConfig(depth=20.0, mesh="paper") if dive is None else dive
-    g = GuidanceConfig() if config is None else config
+@dataclass
+class _Run:
+    """What is fixed for one run of the loop (made by :func:`_setup`)."""
+
+    dive: DiveConfig
+    g: GuidanceConfig
+    nominal: DiveResult
+    horizon: RecedingHorizon
+    x0: np.ndarray
+    history0: Any
+    sim_kw: dict
+    target: dict
+    u_trim: np.ndarray
+    noise: np.ndarray  # std of each measured state (x is not measured: 0)
+    degree: int  # polynomial degree handed to the plant's command pieces
+    acceptable: dict | None  # IPOPT's "acceptable" options of the in-flight attempts
+    build_time: float
+
+    @property
+    def tf_nom(self) -> float:
+        return float(self.nominal.solution.tf)
+
+
+@dataclass
+class _Flight:
+    """The loop's state between two control periods."""
+
+    t: float
+    hist: Any  # the plant's history (the simulator's buffer; the initial function at t = 0)
+    x_now: np.ndarray  # the plant's true state
+    plan: Any = None  # the plan being applied (a Solution in local time), its start time and
+    plan_t0: float = 0.0  # parameters
+    plan_params: dict = field(default_factory=dict)
+    last_ok: Any = None  # the last converged solution (warm start) and its start time
+    last_ok_t0: float = 0.0
+    it_cpu: float | None = None  # s, running estimate of one in-flight IPOPT iteration's CPU
+    lin: Any = None  # the fallback's linearisation (made at the first step without a new plan)
+    feedback: Any = None  # the fallback's time-varying LQR of the plan being held
+    steps: list = field(default_factory=list)
+    pieces: list = field(default_factory=list)  # (t, x, u, h0) of each flown interval
+    status: str = "reached"
+    message: str = ""
+    done: bool = False
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One period's measurement and estimate: the measured state, the estimate given to the
+    planner, the fins' measured positions, the applied plan's prediction of now, the past
+    sampled at the horizon's fit points (consistent with the estimate) and the horizon's
+    initial state (8 values, inside the planner's state bounds)."""
+
+    x_meas: np.ndarray
+    x_est: np.ndarray
+    u_cmd: np.ndarray
+    pred_now: np.ndarray | None
+    past: np.ndarray
+    state8: np.ndarray
+
+
+@dataclass(frozen=True)
+class PlanAttempt:
+    """What :func:`plan` returns: the solution (None when forced to fail or on an exception),
+    whether it is a new plan, IPOPT's status (with the retries'), the iterations, the
+    parameters the solution was made with, wall and CPU time of the step."""
+
+    solution: Any
+    ok: bool
+    status: str
+    iterations: int
+    params: dict
+    solve_s: float
+    cpu_s: float
+
+
+def _setup(dive, g, planner, nominal, horizon) -> _Run:
     tic = time.perf_counter()
     if nominal is None:
         planner = DivePlanner(dive) if planner is None else planner
@@ -224,340 +289,433 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                                   bound_controls=g.bound_controls)
     build_time = time.perf_counter() - tic
     u_trim = np.array([tr.delta_N, tr.delta_F], dtype=float)
-    target = {"y": dive.y0 - dive.depth, "u": u_trim}
-    params = plant_params(dive, g)
-    force = _ForceProfile(g.disturbances) if g.disturbances else None
-    thrust = float(tr.thrust)
     x0 = _initial_state(dive, tr, g)
     history0 = InitialHistory(level_flight_history(float(x0[2]), float(x0[1]), float(x0[4]),
                                                    0.0, 0.0), vectorized=True)
-    sim_kw = {"params": params, "thrust": thrust, "samples": g.plant_samples,
-              "external_force": force}
-    tf_nom = float(nominal.solution.tf)
-    degree = horizon.max_degree + 1
-
-    # ---- open loop: the nominal plan's deflections in the same plant
-    ol_cmd = _Command(u_trim)
-    ol_cmd.add(0.0, tf_nom, nominal.solution)
-    try:
-        ol_act = Actuators(ActuatorModel.for_dive(dive, g), u_trim)
-        ol = simulate(ol_act.fly(ol_cmd, 0.0, tf_nom, max(dive.nodes[-1], 2) + 1),
-                      x0, (0.0, tf_nom), history=history0, **sim_kw)
-        ol_err = _end_errors(ol.x[-1], ol.u[-1], target)
-        ol_actuators = ol_act.extremes()
-        ol_err.update(max_immersion_m=float(np.max(ol.h0)), success=bool(ol.success))
-    except Exception as exc:  # noqa: BLE001 - the comparison must not stop the run
-        ol, ol_actuators = None, {}
-        ol_err = {"depth_m": float("nan"), "pitch_deg": float("nan"),
-                  "max_immersion_m": float("nan"), "success": False, "error": str(exc)}
-
-    # ---- closed loop
-    rng = np.random.default_rng(g.seed)
+    sim_kw = {"params": plant_params(dive, g), "thrust": float(tr.thrust),
+              "samples": g.plant_samples,
+              "external_force": _ForceProfile(g.disturbances) if g.disturbances else None}
     noise = np.array([0.0, g.noise_depth_m, g.noise_speed_mps, g.noise_angle_deg * _DEG,
                       g.noise_angle_deg * _DEG, g.noise_rate_degps * _DEG])
-    cmd = _Command(u_trim)
-    act = Actuators(ActuatorModel.for_dive(dive, g), u_trim)
-    it_cpu = None  # s, running estimate of the CPU time of one in-flight IPOPT iteration
-    lin = None  # the fallback's linearisation (built at the first step without a new plan)
-    feedback = None  # the fallback's time-varying LQR of the plan being held
-    plan = None  # the plan being applied (a Solution in local time) and its start time
-    plan_t0 = 0.0
-    plan_params: dict = {}
-    last_ok = None  # the last converged solution (warm start)
-    last_ok_t0 = 0.0
     acceptable = None if g.acceptable_tol is None else {
         "ipopt.acceptable_tol": g.acceptable_tol, "ipopt.acceptable_iter": g.acceptable_iter,
         "ipopt.acceptable_constr_viol_tol": g.ipopt_tol, "ipopt.acceptable_dual_inf_tol": 1e10,
         "ipopt.acceptable_compl_inf_tol": g.ipopt_tol, "ipopt.acceptable_obj_change_tol": 1e20}
+    return _Run(dive=dive, g=g, nominal=nominal, horizon=horizon, x0=x0, history0=history0,
+                sim_kw=sim_kw, target={"y": dive.y0 - dive.depth, "u": u_trim}, u_trim=u_trim,
+                noise=noise, degree=horizon.max_degree + 1, acceptable=acceptable,
+                build_time=build_time)
+
+
+def _open_loop(run: _Run):
+    """The nominal plan's deflections flown in the same plant: (the simulation or None, its end
+    errors, its actuators' extremes)."""
+    ol_cmd = _Command(run.u_trim)
+    ol_cmd.add(0.0, run.tf_nom, run.nominal.solution)
+    try:
+        ol_act = Actuators(ActuatorModel.for_dive(run.dive, run.g), run.u_trim)
+        ol = simulate(ol_act.fly(ol_cmd, 0.0, run.tf_nom, max(run.dive.nodes[-1], 2) + 1),
+                      run.x0, (0.0, run.tf_nom), history=run.history0, **run.sim_kw)
+        err = _end_errors(ol.x[-1], ol.u[-1], run.target)
+        err.update(max_immersion_m=float(np.max(ol.h0)), success=bool(ol.success))
+        return ol, err, ol_act.extremes()
+    except Exception as exc:  # noqa: BLE001 - the comparison must not stop the run
+        return None, {"depth_m": float("nan"), "pitch_deg": float("nan"),
+                      "max_immersion_m": float("nan"), "success": False, "error": str(exc)}, {}
+
+
+# ------------------------------------------------------------------ the steps of one period
+def measure(x_now, noise, rng) -> np.ndarray:
+    """The measured state: the true state plus seeded Gaussian noise of std ``noise`` (x, the
+    horizontal position, is not measured: the dynamics do not depend on it)."""
+    x_meas = x_now + noise * rng.standard_normal(6)
+    x_meas[0] = x_now[0]
+    return x_meas
+
+
+def estimate(run: _Run, fl: _Flight, x_meas, u_fins, filt=None) -> Measurement:
+    """The planner's view of now: the estimate (the measurement, or the state filter's on the
+    applied plan's prediction), the past from the plant's history at the horizon's fit points,
+    carrying this period's measurement error (an error constant over the cavity window: without
+    it a 1 mm depth error is a fake 1 mm offset between the hull and its own cavity,
+    docs/guidance.md), and the horizon's initial state."""
+    g, hz, t = run.g, run.horizon, fl.t
+    u_cmd = np.array(u_fins, dtype=float)  # the fins' measured positions
+    pred_now = None
+    if fl.plan is not None and t > fl.plan_t0 and t - fl.plan_t0 <= float(fl.plan.tf) + 1e-9:
+        pred_now = np.asarray(fl.plan.state(t - fl.plan_t0), dtype=float).reshape(-1)[:6]
+    x_est = x_meas if filt is None else \
+        filt.update(x_meas, pred_now, (t - fl.plan_t0) / g.period if fl.plan else 1.0)
+    s_fit = t + hz.fit_points()
+    if t > 0:
+        past = np.asarray(fl.hist(s_fit), dtype=float).reshape(-1, 6)
+    else:  # before the first period the past is the initial function (level flight)
+        past = np.column_stack([np.broadcast_to(np.asarray(v, dtype=float), s_fit.shape)
+                                for v in run.history0.fn(s_fit)])
+    past[:, 0] -= fl.x_now[0]
+    past += (x_est - fl.x_now)[None, :]
+    state8 = hz.clip_state(np.concatenate([x_est, u_cmd]))
+    return Measurement(x_meas=x_meas, x_est=np.asarray(x_est, dtype=float), u_cmd=u_cmd,
+                       pred_now=pred_now, past=past, state8=state8)
+
+
+def correct(fl: _Flight, m: Measurement, corr: _ModelCorrection) -> bool:
+    """Update the model correction from the applied plan's prediction error over the last
+    period (only after a period flown on a new plan). True when a sample was taken."""
+    if not (fl.plan is not None and fl.steps and fl.steps[-1].success and fl.t > fl.plan_t0):
+        return False
+    dt = fl.t - fl.plan_t0
+    pred = np.asarray(fl.plan.state(np.array([0.25, 0.5, 0.75, 1.0]) * dt),
+                      dtype=float).reshape(-1, 8)
+    alpha_mean = float(np.mean(pred[:3, 4] - pred[:3, 3] + pred[:3, 7]))
+    err = (m.x_meas[[2, 3, 5]] - pred[-1, [2, 3, 5]]) / dt
+    pp = fl.plan_params
+    used = np.array([pp[k] + pp[k.replace("bias", "slope")] * alpha_mean
+                     for k in ("bias_V", "bias_Theta", "bias_omega")])
+    corr.update(alpha_mean, err, used)
+    return True
+
+
+def plan_parameters(run: _Run, m: Measurement, corr: _ModelCorrection):
+    """The horizon's parameters for this period (state now, fitted past, the model correction
+    shrunk by its confidence, the margined deflection bounds) and the applied plan's prediction
+    of now as a horizon initial state (None without one), for the retries."""
+    g, hz = run.g, run.horizon
+    state8 = m.state8.copy()
+    p = hz.parameters(state8, hz.fit_past(m.past),
+                      *corr.coefficients("telescoped" if g.correction_shrink and
+                                         g.shrink_telescoped else g.correction_shrink))
+    if g.deflection_margin > 0:
+        # the planner's deflection bounds held back by the margin (the plan's deflections may
+        # exceed them between the bound points; the actuators saturate at the full bounds); the
+        # fins' measured positions moved inside them
+        _margin(p, state8, run.dive.bounds, g.deflection_margin)
+    pred8 = None
+    if m.pred_now is not None:
+        pred8 = hz.clip_state(np.concatenate([m.pred_now[:6], m.u_cmd]))
+    return p, state8, pred8
+
+
+def warm_guess(run: _Run, fl: _Flight, p: dict):
+    """The re-solve's start: the last converged plan shifted to now (its multipliers kept), or
+    the nominal solution before the first plan."""
+    if fl.last_ok is not None:
+        return run.horizon.shifted(fl.last_ok, fl.t - fl.last_ok_t0, p) or fl.last_ok
+    return run.nominal.solution if fl.plan is None else None
+
+
+def _set_step_limits(run: _Run, fl: _Flight) -> None:
+    """IPOPT's caps of this step's first attempt: none before launch; in flight the CPU caps,
+    with the predictive cap (no iteration is started that cannot end before the step's deadline:
+    one iteration's CPU time, a running estimate, is kept back from the cap; the iteration count
+    likewise)."""
+    g, hz = run.g, run.horizon
+    if not fl.steps:
+        hz.set_limits(None, 1000)
+        return
+    caps = [c for c in (g.max_solve_cpu_s, g.max_step_cpu_s) if c is not None]
+    cap = min(caps) if caps else None
+    iters = g.max_iter
+    if g.max_step_cpu_s is not None and g.predictive_cap and fl.it_cpu is not None:
+        cap = max(0.01, math.floor((cap - fl.it_cpu) * 100) / 100)
+        iters = max(1, min(iters, int((g.max_step_cpu_s - fl.it_cpu) / fl.it_cpu)))
+    hz.set_limits(cap, iters, run.acceptable)
+
+
+def _retry(run: _Run, fl: _Flight, m: Measurement, p: dict, state8, pred8, guess, sol, st: str,
+           its: int, cpu0: float):
+    """A failed in-flight attempt retried as ``GuidanceConfig.retry`` says (docs/guidance.md
+    "When a solve fails"). Returns (sol, ok, status, iterations, the parameters flown)."""
+    g, hz = run.g, run.horizon
+    ok, p_used, retry = False, p, g.retry
+    cpu_end = None if g.max_step_cpu_s is None else cpu0 + g.max_step_cpu_s
+    if g.max_step_cpu_s is not None:
+        caps = [c for c in (g.max_solve_cpu_s, g.max_step_cpu_s) if c is not None]
+        left = math.floor((g.max_step_cpu_s - (time.process_time() - cpu0)) * 100) / 100
+        if left >= 0.02:
+            hz.set_limits(min([left, *caps]), g.max_iter, run.acceptable)
+        else:  # the step fails: the previous plan is held
+            return sol, False, f"{st}; no retry (step CPU budget {g.max_step_cpu_s:g} s spent)", \
+                its, p
+    if retry == "cold" and fl.last_ok is not None:
+        cold = hz.shifted(fl.last_ok, fl.t - fl.last_ok_t0, p, as_dict=True)
+        if cold is not None:
+            sol = hz.solve(p, cold, warm=False)
+            ok, st, its = bool(sol.success), f"{st}; cold retry: {sol.status}", \
+                its + int(sol.iterations)
+    elif retry == "staged" and pred8 is not None and fl.plan_params:
+        # from the applied plan's own prediction of now and the correction that plan was made
+        # with (where the shifted plan is nearly optimal), to the measured state with that
+        # correction, then to half and all of the new correction; the last converged stage from
+        # the MEASURED state is flown (a plan on a lagging correction)
+        p_pred = _predicted_parameters(hz, pred8, state8, m.past)
+        old = fl.plan_params
+        p_old = {k: old[k] if _correction_key(k) else p[k] for k in p}
+        p_half = {k: 0.5 * (old[k] + p[k]) if _correction_key(k) else p[k] for k in p}
+        stages = [(_inside_margin({k: p_pred[k] if _state_key(k) or k == "alpha_excess"
+                                   else p_old[k] for k in p}), "predicted"),
+                  (p_old, "measured, lagged correction"),
+                  (p_half, "measured, half the new correction"), (p, "measured")]
+        sols, st_c, its_c = hz.staged([q for q, _ in stages], guess, cpu_end)
+        its += its_c
+        st = f"{st}; staged retry: " + ", ".join(
+            f"{stages[i][1]} {s_.status}" for i, s_ in enumerate(sols)) + st_c
+        good = [i for i, s_ in enumerate(sols) if s_.success and i >= 1]
+        if good:  # the last stage from the measured state that converged
+            i = good[-1]
+            sol, ok, p_used = sols[i], True, stages[i][0]
+            if i < len(stages) - 1:
+                st = f"{st}; flown: {stages[i][1]}"
+        elif sols:
+            sol = sols[-1]
+    elif retry == "continuation" and pred8 is not None:
+        # a state jump: from the previous plan's own prediction of now (the measured past
+        # shifted to end there), where the shifted plan is nearly optimal, to the measured state
+        # in continuation steps (only its state and past: everything else is p's)
+        p_pred = _predicted_parameters(hz, pred8, state8, m.past)
+        p_pred = _inside_margin({k: p_pred[k] if _state_key(k) else p[k] for k in p})
+        sol_c, st_c, its_c = hz.continuation(p_pred, p, guess, g.retry_continuation, cpu_end)
+        sol = sol if sol_c is None else sol_c
+        ok = sol_c is not None and bool(sol_c.success)
+        st, its = f"{st}; continuation from the predicted state: {st_c}", its + its_c
+    elif retry == "uncorrected" and g.correction != "none":
+        p_used = hz.parameters(state8, hz.fit_past(m.past))
+        sol = hz.solve(p_used, guess)
+        ok, st, its = bool(sol.success), f"{st}; uncorrected retry: {sol.status}", \
+            its + int(sol.iterations)
+    return sol, ok, st, its, p_used
+
+
+def plan(run: _Run, fl: _Flight, m: Measurement, p: dict, state8, pred8, guess) -> PlanAttempt:
+    """Re-solve the remaining manoeuvre from now (with the retries of a failed attempt; before
+    launch without a CPU cap and with :func:`~.horizon._prelaunch_retry`). Never raises. Updates
+    the running estimate of one IPOPT iteration's CPU time."""
+    g, hz, t = run.g, run.horizon, fl.t
+    tic, cpu0 = time.perf_counter(), time.process_time()
+    sol, ok, st, its, p_used = None, False, "", 0, p
+    try:
+        if fl.steps and any(a - 1e-9 <= t < a + d - 1e-9 for a, d in g.fail_windows):
+            raise _ForcedFailure("forced failure (fail_windows)")  # fault injection
+        _set_step_limits(run, fl)
+        sol = hz.solve(p, guess)
+        ok, st, its = bool(sol.success), str(sol.status), int(sol.iterations)
+        if not ok and not fl.steps:
+            sol, ok, st, its = _prelaunch_retry(hz, p, guess, sol, st, its)
+        if not ok and fl.steps:
+            sol, ok, st, its, p_used = _retry(run, fl, m, p, state8, pred8, guess, sol, st, its,
+                                              cpu0)
+    except _ForcedFailure as exc:
+        sol, ok, st, its = None, False, str(exc), 0
+    except Exception as exc:  # noqa: BLE001 - a failed step must not stop the loop
+        sol, ok, st, its = None, False, f"{st}; exception: {exc}" if st else \
+            f"exception: {exc}", -1
+    solve_s, cpu_s = time.perf_counter() - tic, time.process_time() - cpu0
+    if fl.steps and its > 0:  # running estimate of one IPOPT iteration's CPU time
+        one = cpu_s / its
+        fl.it_cpu = one if fl.it_cpu is None else 0.8 * fl.it_cpu + 0.2 * one
+    return PlanAttempt(solution=sol, ok=ok, status=st, iterations=its, params=p_used,
+                       solve_s=solve_s, cpu_s=cpu_s)
+
+
+def choose_command(run: _Run, fl: _Flight, att: PlanAttempt, m: Measurement, cmd: _Command
+                   ) -> str:
+    """The command of this period: the new plan when there is one; otherwise the fallback
+    (``"lqr"``: the previous plan with the time-varying LQR of its linearisation; ``"hold"``:
+    the previous plan as it is; trim before any plan). Returns the step's action."""
+    g, t = run.g, fl.t
+    if att.ok:
+        fl.plan, fl.plan_t0, fl.plan_params = att.solution, t, att.params
+        fl.last_ok, fl.last_ok_t0 = att.solution, t
+        fl.feedback = None
+        cmd.add(t, t + float(att.solution.tf), att.solution)
+        return "new plan"
+    if fl.plan is not None and g.fallback == "lqr":
+        try:
+            if fl.feedback is None:
+                fl.lin = Linearisation(run.horizon) if fl.lin is None else fl.lin
+                fl.feedback = PlanFeedback(fl.lin, fl.plan, fl.plan_t0, fl.plan_params,
+                                           min(g.fallback_period, g.period), t,
+                                           run.dive.bounds)
+            piece, _v = fl.feedback.piece(t, m.x_est, m.u_cmd)
+            cmd.add(t, t + piece.tf, piece)
+            return "fallback: previous plan + LQR"
+        except Exception as exc:  # noqa: BLE001 - then the plan is held as it is
+            return f"held previous plan (fallback failed: {exc})"
+    return "held previous plan" if fl.plan is not None else "held trim"
+
+
+def record_step(fl: _Flight, att: PlanAttempt, action: str, corr: _ModelCorrection
+                ) -> StepRecord:
+    """Append this period's :class:`StepRecord` (with the correction the plan used)."""
+    remaining = (fl.plan_t0 + float(fl.plan.tf) - fl.t) if fl.plan is not None else float("nan")
+    rec = StepRecord(t=float(fl.t), solve_s=att.solve_s, iterations=att.iterations,
+                     status=att.status, success=att.ok, action=action,
+                     remaining_s=float(remaining),
+                     correction=tuple(float(v) for v in np.concatenate(corr.coefficients())),
+                     solve_cpu_s=att.cpu_s)
+    fl.steps.append(rec)
+    return rec
+
+
+def next_time(run: _Run, fl: _Flight) -> float:
+    """The end of this period: the next control time, or the plan's end when at most
+    ``final_hold`` periods of it remain (the end of the manoeuvre), or the loop's time limit /
+    ``stop_at_s`` (status "missed"). Sets ``fl.done`` when the loop ends there."""
+    g, t = run.g, fl.t
+    remaining = fl.steps[-1].remaining_s if fl.steps else float("nan")
+    if fl.plan is not None and remaining <= g.final_hold * g.period:
+        t_next, fl.done = fl.plan_t0 + float(fl.plan.tf), True
+    else:
+        t_next = t + g.period
+    t_max = g.max_time_factor * run.tf_nom
+    if t_next >= t_max:
+        t_next, fl.done = t_max, True
+        fl.status, fl.message = "missed", f"the loop reached {t_max:.3f} s without ending"
+    if g.stop_at_s is not None and t_next >= g.stop_at_s and not fl.done:
+        t_next, fl.done = g.stop_at_s, True
+        fl.status, fl.message = "missed", f"stopped at {g.stop_at_s:g} s (stop_at_s)"
+    return t_next if t_next > t + 1e-9 else t + 1e-6
+
+
+def fly(run: _Run, fl: _Flight, cmd: _Command, act: Actuators, t_next: float, action: str,
+        rng) -> bool:
+    """Fly the plant from ``fl.t`` to ``t_next`` on the command through the actuators (while
+    the LQR fallback flies, its feedback is updated every ``fallback_period``: an inner loop of
+    measure, correct, fly). Advances ``fl``; False (status "failed") when the simulation
+    fails."""
+    g, t = run.g, fl.t
+    sub = [t, t_next]
+    if action.startswith("fallback") and g.fallback_period < g.period:
+        sub = list(np.linspace(t, t_next, max(1, int(round((t_next - t) / g.fallback_period)))
+                               + 1))
+    for k_sub, (ta, tb) in enumerate(zip(sub[:-1], sub[1:], strict=True)):
+        if k_sub > 0:  # re-measure and correct (the first sub-step's command is set)
+            x_sub = measure(fl.x_now, run.noise, rng)
+            try:
+                piece, _v = fl.feedback.piece(ta, x_sub, act.delta)
+                cmd.add(ta, ta + piece.tf, piece)
+            except Exception:  # noqa: BLE001 - keep the last correction
+                pass
+        try:
+            res = simulate(act.fly(cmd, ta, tb, run.degree), None if ta > 0 else run.x0,
+                           (ta, tb), history=fl.hist if ta > 0 else run.history0, **run.sim_kw)
+        except Exception as exc:  # noqa: BLE001
+            fl.status, fl.message = "failed", f"plant simulation raised at t = {ta:.3f} s: {exc}"
+            return False
+        if not res.success:
+            fl.status = "failed"
+            fl.message = f"plant simulation failed at t = {ta:.3f} s: {res.message}"
+            return False
+        sl = slice(1, None) if fl.pieces else slice(None)
+        fl.pieces.append((res.t[sl], res.x[sl], res.u[sl], res.h0[sl]))
+        fl.hist, fl.t, fl.x_now = res.history, float(res.t[-1]), res.x[-1].copy()
+    return True
+
+
+def judge(g: GuidanceConfig, err: dict, extremes: dict, t_end: float, tf_nom: float,
+          plant_time: float | None, status: str, message: str, any_plan: bool):
+    """The run's status and message: "failed" without any converged re-solve or when the plant
+    failed; "missed" when the loop did not end or a tolerance of "reached" is exceeded (end
+    depth, pitch, deflections; every command within ``command_tol`` of its bound; time against
+    the plant's own optimum, or the nominal one); else "reached"."""
+    if not any_plan:
+        return "failed", "no re-solve converged: " + (message or "no plan")
+    if status != "reached":
+        return status, message
+    checks = [("depth", abs(err["depth_m"]), g.depth_tol_m, "m"),
+              ("pitch", abs(err["pitch_deg"]), g.pitch_tol_deg, "deg"),
+              ("deflection", err["deflection_deg"], g.deflection_tol_deg, "deg")]
+    for k, name in ((0, "delta_N"), (1, "delta_F")):
+        checks.append((f"{name} command", extremes["max_command_deg"][k]
+                       / extremes["deflection_bound_deg"][k] - 1.0, g.command_tol,
+                       "(relative, over bound)"))
+        checks.append((f"{name} rate command", extremes["max_command_rate_degps"][k]
+                       / extremes["rate_bound_degps"][k] - 1.0, g.command_tol,
+                       "(relative, over bound)"))
+    if g.time_reference == "plant":
+        checks.append(("time vs the plant's own optimum", t_end / plant_time - 1.0
+                       if plant_time is not None and math.isfinite(plant_time)
+                       else float("inf"), g.plant_time_tol, "(relative)"))
+    else:
+        checks.append(("time", abs(t_end / tf_nom - 1.0), g.time_tol, "(relative)"))
+    bad = [c for c in checks if not c[1] <= c[2]]
+    if bad:
+        return "missed", "; ".join(f"{n} error {v:.4g} {u} > {tol:.4g}" for n, v, tol, u in bad)
+    return "reached", "end conditions reached within tolerance"
+
+
+def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None = None, *,
+                 planner: DivePlanner | None = None, nominal: DiveResult | None = None,
+                 horizon: RecedingHorizon | None = None, record: list | None = None,
+                 plant_time: float | None = None) -> GuidanceResult:
+    """Fly the dive closed loop in the perturbed plant (module docstring) and replay the nominal
+    plan open loop in the same plant. ``planner``, ``nominal`` and ``horizon`` may be passed to
+    reuse them between runs (their dive config must be ``dive``). ``plant_time``: the plant's
+    own minimum time (:func:`plant_minimum_time`; computed when needed and not given). Never
+    raises for a failed solve or simulation: the status says so.
+
+    One control period is the sequence :func:`measure`, :func:`estimate`, :func:`correct`,
+    :func:`plan_parameters`, :func:`warm_guess`, :func:`plan`, :func:`choose_command`,
+    :func:`record_step`, :func:`next_time`, :func:`fly`; :func:`judge` gives the status."""
+    dive = DiveConfig(depth=20.0, mesh="paper") if dive is None else dive
+    g = GuidanceConfig() if config is None else config
+    run = _setup(dive, g, planner, nominal, horizon)
+    ol, ol_err, ol_actuators = _open_loop(run)
+    rng = np.random.default_rng(g.seed)
+    cmd = _Command(run.u_trim)
+    act = Actuators(ActuatorModel.for_dive(dive, g), run.u_trim)
     # per-sample standard deviation of the measured prediction-error rates of V, Theta, omega
     # from the measurement noise (a difference of two measurements over one period)
-    noise_rate = math.sqrt(2.0) * noise[[2, 3, 5]] / g.period
+    noise_rate = math.sqrt(2.0) * run.noise[[2, 3, 5]] / g.period
     corr = _ModelCorrection(g.correction, g.correction_forgetting, dive.bounds.alpha_max,
                             g.outlier_sigma, g.outlier_run, noise_rate)
-    filt = _StateFilter(noise, [0.0, g.process_depth_m, g.process_speed_mps,
-                                g.process_path_angle_deg * _DEG, g.process_pitch_deg * _DEG,
-                                g.process_rate_degps * _DEG]) if g.estimator == "kalman" else None
-    t, hist, x_now = 0.0, history0, x0.copy()
-    ts, xs, us, hs = [], [], [], []
-    steps: list[StepRecord] = []
-    status, message = "reached", ""
-    t_max = g.max_time_factor * tf_nom
-    done = False
-    while not done:
-        # measure
-        x_meas = x_now + noise * rng.standard_normal(6)
-        x_meas[0] = x_now[0]
-        # the fins' measured positions (what the actuators fly; the command when no limit,
-        # lag, delay or quantisation acts)
-        u_cmd = act.delta.copy()
-        # the applied plan's prediction of now (from the previous estimate)
-        pred_now = None
-        if plan is not None and t > plan_t0 and t - plan_t0 <= float(plan.tf) + 1e-9:
-            pred_now = np.asarray(plan.state(t - plan_t0), dtype=float).reshape(-1)[:6]
-        x_est = x_meas if filt is None else \
-            filt.update(x_meas, pred_now, (t - plan_t0) / g.period if plan else 1.0)
-        s_fit = t + horizon.fit_points()
-        if t > 0:
-            past = np.asarray(hist(s_fit), dtype=float).reshape(-1, 6)
-        else:  # before the first period the past is the initial function (level flight)
-            past = np.column_stack([np.broadcast_to(np.asarray(v, dtype=float), s_fit.shape)
-                                    for v in history0.fn(s_fit)])
-        past[:, 0] -= x_now[0]
-        # the measured past is consistent with the measured now: the window carries this
-        # period's measurement error (an error constant over the 60 ms window). Without it a
-        # 1 mm depth error is a fake 1 mm offset between the hull and its own cavity, as large
-        # as the tail's clearance (docs/guidance.md)
-        past += (x_est - x_now)[None, :]
-        state8 = horizon.clip_state(np.concatenate([x_est, u_cmd]))
-        # model correction: the last plan's prediction error over the last period
-        if plan is not None and steps and steps[-1].success and t > plan_t0:
-            dt = t - plan_t0
-            pred = np.asarray(plan.state(np.array([0.25, 0.5, 0.75, 1.0]) * dt),
-                              dtype=float).reshape(-1, 8)
-            alpha_mean = float(np.mean(pred[:3, 4] - pred[:3, 3] + pred[:3, 7]))
-            err = (x_meas[[2, 3, 5]] - pred[-1, [2, 3, 5]]) / dt
-            used = np.array([plan_params[k] + plan_params[k.replace("bias", "slope")]
-                             * alpha_mean for k in ("bias_V", "bias_Theta", "bias_omega")])
-            corr.update(alpha_mean, err, used)
-        p = horizon.parameters(state8, horizon.fit_past(past),
-                               *corr.coefficients("telescoped" if g.correction_shrink and
-                                                  g.shrink_telescoped else g.correction_shrink))
-        if g.deflection_margin > 0:
-            # the planner's deflection bounds held back by the margin (the plan's deflections
-            # may exceed them between the bound points; the actuators saturate at the full
-            # bounds); the fins' measured positions moved inside them
-            _margin(p, state8, dive.bounds, g.deflection_margin)
-        pred_state8 = None
-        if pred_now is not None:
-            pred_state8 = horizon.clip_state(np.concatenate([pred_now[:6], u_cmd]))
-        p_used = p
-        guess = None
-        if last_ok is not None:
-            guess = horizon.shifted(last_ok, t - last_ok_t0, p) or last_ok
-        elif plan is None:
-            guess = nominal.solution
-        tic, cpu0 = time.perf_counter(), time.process_time()
-        st = ""
-        forced = steps and any(a - 1e-9 <= t < a + d - 1e-9 for a, d in g.fail_windows)
-        try:
-            if forced:  # fault injection (tests, docs): this step has no new plan
-                raise _ForcedFailure("forced failure (fail_windows)")
-            # the first plan is made before the manoeuvre starts (the vehicle is still in its
-            # level flight): no CPU cap; in flight every attempt is capped
-            caps = [c for c in (g.max_solve_cpu_s, g.max_step_cpu_s) if c is not None]
-            if steps:
-                cap = min(caps) if caps else None
-                iters = g.max_iter
-                if g.max_step_cpu_s is not None and g.predictive_cap and it_cpu is not None:
-                    # the predictive cap: no iteration is started that cannot end before the
-                    # step's deadline (one iteration's CPU time, a running estimate, is kept
-                    # back from the cap; the iteration count likewise)
-                    cap = max(0.01, math.floor((cap - it_cpu) * 100) / 100)
-                    iters = max(1, min(iters, int((g.max_step_cpu_s - it_cpu) / it_cpu)))
-                horizon.set_limits(cap, iters, acceptable)
-            else:
-                horizon.set_limits(None, 1000)
-            sol = horizon.solve(p, guess)
-            ok, st, its = bool(sol.success), str(sol.status), int(sol.iterations)
-            if not ok and not steps:
-                sol, ok, st, its = _prelaunch_retry(horizon, p, guess, sol, st, its)
-            retry = g.retry
-            if not ok and steps and g.max_step_cpu_s is not None:
-                left = math.floor((g.max_step_cpu_s - (time.process_time() - cpu0)) * 100) / 100
-                if left >= 0.02:
-                    horizon.set_limits(min([left, *caps]), g.max_iter, acceptable)
-                else:  # the step fails: the previous plan is held below
-                    retry = "none"
-                    st = f"{st}; no retry (step CPU budget {g.max_step_cpu_s:g} s spent)"
-            if not ok and last_ok is not None and retry == "cold":
-                cold = horizon.shifted(last_ok, t - last_ok_t0, p, as_dict=True)
-                if cold is not None:
-                    sol = horizon.solve(p, cold, warm=False)
-                    ok = bool(sol.success)
-                    st = f"{st}; cold retry: {sol.status}"
-                    its += int(sol.iterations)
-            elif not ok and retry == "staged" and pred_state8 is not None and plan_params:
-                # the staged retry (docs/guidance.md "When a solve fails"): from the applied
-                # plan's own prediction of now and the correction that plan was made with (where
-                # the shifted plan is nearly optimal), to the measured state with that
-                # correction, then to half and all of the new correction; the last converged
-                # stage from the MEASURED state is flown (a plan on a lagging correction)
-                p_pred = _predicted_parameters(horizon, pred_state8, state8, past)
-                is_corr = _correction_key
-                p_old = {k: plan_params[k] if is_corr(k) else p[k] for k in p}
-                p_half = {k: 0.5 * (plan_params[k] + p[k]) if is_corr(k) else p[k] for k in p}
-                stages = [(_inside_margin({k: p_pred[k] if _state_key(k) or k == "alpha_excess"
-                                           else p_old[k] for k in p}), "predicted"),
-                          (p_old, "measured, lagged correction"),
-                          (p_half, "measured, half the new correction"), (p, "measured")]
-                sols, st_c, its_c = horizon.staged([q for q, _ in stages], guess,
-                                                   None if g.max_step_cpu_s is None
-                                                   else cpu0 + g.max_step_cpu_s)
-                its += its_c
-                st = f"{st}; staged retry: " + ", ".join(
-                    f"{stages[i][1]} {s_.status}" for i, s_ in enumerate(sols)) + st_c
-                good = [i for i, s_ in enumerate(sols) if s_.success and i >= 1]
-                if good:  # the last stage from the measured state that converged
-                    i = good[-1]
-                    sol, ok, p_used = sols[i], True, stages[i][0]
-                    if i < len(stages) - 1:
-                        st = f"{st}; flown: {stages[i][1]}"
-                elif sols:
-                    sol = sols[-1]
-            elif not ok and retry == "continuation" and pred_state8 is not None:
-                # a state jump: from the previous plan's own prediction of now (the measured
-                # past shifted to end there), where the shifted plan is nearly optimal, to the
-                # measured state in continuation steps
-                # (only its state and past: everything else, the correction included, is p's)
-                p_pred = _predicted_parameters(horizon, pred_state8, state8, past)
-                p_pred = _inside_margin({k: p_pred[k] if _state_key(k) else p[k] for k in p})
-                sol_c, st_c, its_c = horizon.continuation(
-                    p_pred, p, guess, g.retry_continuation,
-                    None if g.max_step_cpu_s is None else cpu0 + g.max_step_cpu_s)
-                sol = sol if sol_c is None else sol_c
-                ok = sol_c is not None and bool(sol_c.success)
-                st = f"{st}; continuation from the predicted state: {st_c}"
-                its += its_c
-            elif not ok and retry == "uncorrected" and g.correction != "none":
-                p_used = horizon.parameters(state8, horizon.fit_past(past))
-                sol = horizon.solve(p_used, guess)
-                ok = bool(sol.success)
-                st = f"{st}; uncorrected retry: {sol.status}"
-                its += int(sol.iterations)
-        except _ForcedFailure as exc:
-            sol, ok, st, its = None, False, str(exc), 0
-        except Exception as exc:  # noqa: BLE001 - a failed step must not stop the loop
-            sol, ok, st, its = None, False, f"{st}; exception: {exc}" if st else \
-                f"exception: {exc}", -1
-        solve_s = time.perf_counter() - tic
-        solve_cpu_s = time.process_time() - cpu0
-        if steps and its > 0:  # running estimate of one IPOPT iteration's CPU time
-            one = solve_cpu_s / its
-            it_cpu = one if it_cpu is None else 0.8 * it_cpu + 0.2 * one
+    filt = _StateFilter(run.noise, [0.0, g.process_depth_m, g.process_speed_mps,
+                                    g.process_path_angle_deg * _DEG, g.process_pitch_deg * _DEG,
+                                    g.process_rate_degps * _DEG]) \
+        if g.estimator == "kalman" else None
+    fl = _Flight(t=0.0, hist=run.history0, x_now=run.x0.copy())
+    while not fl.done:
+        m = estimate(run, fl, measure(fl.x_now, run.noise, rng), act.delta, filt)
+        correct(fl, m, corr)
+        p, state8, pred8 = plan_parameters(run, m, corr)
+        guess = warm_guess(run, fl, p)
+        att = plan(run, fl, m, p, state8, pred8, guess)
         if record is not None:  # for diagnosis: what each step solved
-            record.append({"t": t, "parameters": p, "guess": guess, "solution": sol,
-                           "x_true": x_now.copy(), "x_meas": x_meas.copy(),
-                           "x_est": np.asarray(x_est, dtype=float).copy()})
-        if ok:
-            plan, plan_t0, plan_params = sol, t, p_used
-            last_ok, last_ok_t0 = sol, t
-            action = "new plan"
-            cmd.add(t, t + float(sol.tf), sol)
-            feedback = None
-        elif plan is not None and g.fallback == "lqr":
-            # never open loop: the previous plan with the time-varying LQR of its linearisation
-            # (guidance.policy)
-            try:
-                if feedback is None:
-                    lin = Linearisation(horizon) if lin is None else lin
-                    feedback = PlanFeedback(lin, plan, plan_t0, plan_params,
-                                            min(g.fallback_period, g.period), t, dive.bounds)
-                piece, v_fb = feedback.piece(t, x_est, u_cmd)
-                cmd.add(t, t + piece.tf, piece)
-                action = "fallback: previous plan + LQR"
-            except Exception as exc:  # noqa: BLE001 - then the plan is held as it is
-                action = f"held previous plan (fallback failed: {exc})"
-        else:
-            action = "held previous plan" if plan is not None else "held trim"
-        remaining = (plan_t0 + float(plan.tf) - t) if plan is not None else float("nan")
-        steps.append(StepRecord(t=float(t), solve_s=solve_s, iterations=its, status=st,
-                                success=ok, action=action, remaining_s=float(remaining),
-                                correction=tuple(float(v) for v in
-                                                 np.concatenate(corr.coefficients())),
-                                solve_cpu_s=solve_cpu_s))
-        if plan is not None and remaining <= g.final_hold * g.period:
-            t_next, done = plan_t0 + float(plan.tf), True
-        else:
-            t_next = t + g.period
-        if t_next >= t_max:
-            t_next, done = t_max, True
-            status, message = "missed", f"the loop reached {t_max:.3f} s without ending"
-        if g.stop_at_s is not None and t_next >= g.stop_at_s and not done:
-            t_next, done = g.stop_at_s, True
-            status, message = "missed", f"stopped at {g.stop_at_s:g} s (stop_at_s)"
-        if t_next <= t + 1e-9:
-            t_next = t + 1e-6
-        # the plant over [t, t_next]; while the fallback flies, its feedback is updated every
-        # fallback_period (an inner loop: measure, correct, fly)
-        sub = [t, t_next]
-        if action.startswith("fallback") and g.fallback_period < g.period:
-            n_sub = max(1, int(round((t_next - t) / g.fallback_period)))
-            sub = list(np.linspace(t, t_next, n_sub + 1))
-        failed_sim = False
-        for k_sub, (ta, tb) in enumerate(zip(sub[:-1], sub[1:], strict=True)):
-            if k_sub > 0:  # re-measure and correct (the first sub-step's command is set)
-                x_sub = x_now + noise * rng.standard_normal(6)
-                x_sub[0] = x_now[0]
-                try:
-                    piece, v_fb = feedback.piece(ta, x_sub, act.delta)
-                    cmd.add(ta, ta + piece.tf, piece)
-                except Exception:  # noqa: BLE001 - keep the last correction
-                    pass
-            try:
-                res = simulate(act.fly(cmd, ta, tb, degree),
-                               None if ta > 0 else x0, (ta, tb),
-                               history=hist if ta > 0 else history0, **sim_kw)
-            except Exception as exc:  # noqa: BLE001
-                status, message = "failed", f"plant simulation raised at t = {ta:.3f} s: {exc}"
-                failed_sim = True
-                break
-            if not res.success:
-                status, message = "failed", f"plant simulation failed at t = {ta:.3f} s: " \
-                                            f"{res.message}"
-                failed_sim = True
-                break
-            sl = slice(1, None) if ts else slice(None)
-            ts.append(res.t[sl])
-            xs.append(res.x[sl])
-            us.append(res.u[sl])
-            hs.append(res.h0[sl])
-            hist, t, x_now = res.history, float(res.t[-1]), res.x[-1].copy()
-        if failed_sim:
+            record.append({"t": fl.t, "parameters": p, "guess": guess, "solution": att.solution,
+                           "x_true": fl.x_now.copy(), "x_meas": m.x_meas.copy(),
+                           "x_est": m.x_est.copy()})
+        action = choose_command(run, fl, att, m, cmd)
+        record_step(fl, att, action, corr)
+        if not fly(run, fl, cmd, act, next_time(run, fl), action, rng):
             break
+    return _result(run, fl, act, ol, ol_err, ol_actuators, plant_time)
 
-    T = np.concatenate(ts) if ts else np.zeros(0)
-    X = np.concatenate(xs) if xs else np.zeros((0, 6))
-    U = np.concatenate(us) if us else np.zeros((0, 2))
-    H0 = np.concatenate(hs) if hs else np.zeros(0)
+
+def _result(run: _Run, fl: _Flight, act: Actuators, ol, ol_err, ol_actuators, plant_time):
+    """The run's :class:`GuidanceResult` from the flown pieces, judged by :func:`judge`."""
+    cols = list(zip(*fl.pieces, strict=True)) if fl.pieces else None
+    T = np.concatenate(cols[0]) if cols else np.zeros(0)
+    X = np.concatenate(cols[1]) if cols else np.zeros((0, 6))
+    U = np.concatenate(cols[2]) if cols else np.zeros((0, 2))
+    H0 = np.concatenate(cols[3]) if cols else np.zeros(0)
     rates = np.abs(np.diff(U, axis=0)) / np.maximum(np.diff(T), 1e-12)[:, None] \
         if T.size > 1 else np.zeros((0, 2))
     rmax = [float(np.max(rates[:, k])) / _DEG if rates.size else 0.0 for k in (0, 1)]
     if X.shape[0]:
-        err = _end_errors(X[-1], U[-1], target, rmax)
+        err = _end_errors(X[-1], U[-1], run.target, rmax)
     else:
-        err = _end_errors(np.full(6, np.nan), np.full(2, np.nan), target, rmax)
-    if not any(s.success for s in steps):
-        status, message = "failed", "no re-solve converged: " + (message or "no plan")
-    elif status == "reached":
-        checks = [("depth", abs(err["depth_m"]), g.depth_tol_m, "m"),
-                  ("pitch", abs(err["pitch_deg"]), g.pitch_tol_deg, "deg"),
-                  ("deflection", err["deflection_deg"], g.deflection_tol_deg, "deg"),
-                  ]
-        ext = act.extremes()
-        for k, name in ((0, "delta_N"), (1, "delta_F")):
-            checks.append((f"{name} command", ext["max_command_deg"][k] / ext[
-                "deflection_bound_deg"][k] - 1.0, g.command_tol, "(relative, over bound)"))
-            checks.append((f"{name} rate command", ext["max_command_rate_degps"][k] / ext[
-                "rate_bound_degps"][k] - 1.0, g.command_tol, "(relative, over bound)"))
-        if g.time_reference == "plant":
-            if plant_time is None:
-                plant_time = plant_minimum_time(dive, g)
-            checks.append(("time vs the plant's own optimum", t / plant_time - 1.0
-                           if math.isfinite(plant_time) else float("inf"), g.plant_time_tol,
-                           "(relative)"))
-        else:
-            checks.append(("time", abs(t / tf_nom - 1.0), g.time_tol, "(relative)"))
-        bad = [c for c in checks if not c[1] <= c[2]]
-        if bad:
-            status = "missed"
-            message = "; ".join(f"{n} error {v:.4g} {u} > {tol:.4g}" for n, v, tol, u in bad)
-        else:
-            message = "end conditions reached within tolerance"
-    return GuidanceResult(dive=dive, config=g, nominal=nominal, t=T, x=X, u=U, h0=H0,
-                          open_loop=ol, steps=tuple(steps), final_time=float(t), errors=err,
-                          open_loop_errors=ol_err, status=status, message=message,
-                          build_time=build_time, target=target, actuators=act.extremes(),
-                          open_loop_actuators=ol_actuators,
+        err = _end_errors(np.full(6, np.nan), np.full(2, np.nan), run.target, rmax)
+    g = run.g
+    if fl.status == "reached" and any(s.success for s in fl.steps) and plant_time is None \
+            and g.time_reference == "plant":
+        plant_time = plant_minimum_time(run.dive, g)
+    status, message = judge(g, err, act.extremes(), fl.t, run.tf_nom, plant_time, fl.status,
+                            fl.message, any(s.success for s in fl.steps))
+    return GuidanceResult(dive=run.dive, config=g, nominal=run.nominal, t=T, x=X, u=U, h0=H0,
+                          open_loop=ol, steps=tuple(fl.steps), final_time=float(fl.t),
+                          errors=err, open_loop_errors=ol_err, status=status, message=message,
+                          build_time=run.build_time, target=run.target,
+                          actuators=act.extremes(), open_loop_actuators=ol_actuators,
                           plant_time=float("nan") if plant_time is None else float(plant_time))
 
 

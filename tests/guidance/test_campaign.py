@@ -98,16 +98,19 @@ def test_summary_counts_and_bound():
     assert s["runs_with_a_command_over_its_bound"] == 4  # 1.36 > 1.01 x 1.34
 
 
-# a cheap campaign: the 20 m dive's first 0.15 s (3 control periods) of each run, SX kernels
+# a cheap campaign: the 20 m dive's pre-launch plan and first control period of each run (a run
+# stopped early has no oracle), SX kernels (no compile), 20 runs
 CHEAP = {"dive": {"depth": 20.0},
-         "guidance": {"stop_at_s": 0.15, "jit": False},
-         "monte_carlo": {"runs": 4, "seed": 11,
+         "guidance": {"stop_at_s": 0.05, "jit": False},
+         "monte_carlo": {"runs": 20, "seed": 11,
                          "mismatch": {"mass": 0.05, "sigma": 0.1},
                          "offset": {"depth": 0.3, "pitch": 0.3},
                          "noise": {"depth_m": 0.001, "speed_mps": 0.01, "angle_deg": 0.01,
                                    "rate_degps": 0.05},
                          "pulse": {"probability": 0.5, "force_y_N": 200.0, "duration_s": 0.2,
-                                   "window_s": [0.0, 0.1]}}}
+                                   "window_s": [0.0, 0.04]}}}
+#: the kill / resume test: 4 runs of the same
+CHEAP4 = {**CHEAP, "monte_carlo": {**CHEAP["monte_carlo"], "runs": 4}}
 
 
 def _results(table):
@@ -115,20 +118,23 @@ def _results(table):
 
 
 @pytest.mark.slow
-def test_small_campaign_rows_identical_on_a_rerun(tmp_path):
-    """4 runs on a real 2-worker Dask LocalCluster, then the same campaign in this process: the
-    same rows (every column but the timings, which measure the machine)."""
+def test_20_run_campaign_rows_identical_on_a_rerun(tmp_path):
+    """20 runs on a real 2-worker Dask LocalCluster, then the same campaign (same seed) again in
+    this process: the same rows (every column but the timings, which measure the machine); the
+    draws differ between runs (the noise seed, the mismatch)."""
     spec = campaign_spec_from_dict(CHEAP)
     a = run_campaign(spec, out=tmp_path / "a", workers=2)
     b = run_campaign(spec, out=tmp_path / "b", workers=0)
     ta, tb = read_campaign(tmp_path / "a"), read_campaign(tmp_path / "b")
-    assert ta.num_rows == tb.num_rows == 4
+    assert ta.num_rows == tb.num_rows == 20
     assert repr(_results(ta)) == repr(_results(tb))  # (repr: NaN equals itself)
-    assert [r["index"] for r in ta.to_pylist()] == [0, 1, 2, 3]
-    assert all(r["status"] in ("reached", "missed", "failed") for r in ta.to_pylist())
-    assert all(r["steps"] >= 3 for r in ta.to_pylist())  # the loop really ran
+    rows = ta.to_pylist()
+    assert [r["index"] for r in rows] == list(range(20))
+    assert len({r["noise_seed"] for r in rows}) == 20 and len({r["mass"] for r in rows}) == 20
+    assert all(r["status"] == "missed" and "stop_at_s" in r["message"] for r in rows)
+    assert all(r["steps"] == 1 and r["final_time_s"] == 0.05 for r in rows)  # it flew
     summary = json.loads((tmp_path / "a" / "summary.json").read_text())
-    assert summary["runs"] == 4 and sum(summary["counts"].values()) == 4
+    assert summary["runs"] == 20 and sum(summary["counts"].values()) == 20
     assert a["counts"] == b["counts"]
     with pytest.raises(ValueError, match="^out: .* already holds campaign results"):
         run_campaign(spec, out=tmp_path / "a", workers=0)
@@ -140,7 +146,7 @@ def test_killed_campaign_resumes_with_every_run_once(tmp_path):
     computes the others, and holds every run exactly once (a part each)."""
     out = tmp_path / "c"
     spec_file = tmp_path / "spec.json"
-    spec_file.write_text(json.dumps(CHEAP))
+    spec_file.write_text(json.dumps(CHEAP4))
     code = ("import json, sys; from supercav.guidance.campaign import campaign_spec_from_dict, "
             "run_campaign; run_campaign(campaign_spec_from_dict(json.load(open(sys.argv[1]))), "
             "out=sys.argv[2], workers=0)")
@@ -161,7 +167,7 @@ def test_killed_campaign_resumes_with_every_run_once(tmp_path):
     before = read_campaign(out).to_pylist()
     assert 1 <= len(before) < 4
     kept = {r["index"]: r for r in before}
-    res = run_campaign(campaign_spec_from_dict(CHEAP), out=out, resume=True, workers=0)
+    res = run_campaign(campaign_spec_from_dict(CHEAP4), out=out, resume=True, workers=0)
     after = read_campaign(out).to_pylist()
     assert [r["index"] for r in after] == [0, 1, 2, 3]
     assert len(list((out / "results").glob("part-*.parquet"))) == 4  # none written twice

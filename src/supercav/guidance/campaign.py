@@ -255,6 +255,30 @@ def _nominal(spec: CampaignSpec):
     return _NOMINAL[key]
 
 
+_HORIZON: dict = {}  # per process: (dive key, horizon settings) -> RecedingHorizon
+#: the GuidanceConfig fields the horizon is built from (the same for every run of a campaign:
+#: the draws change the plant, not the planner)
+HORIZON_FIELDS = ("nodes", "history_degree", "cavity", "ipopt_tol", "breaks", "bound_points",
+                  "max_solve_cpu_s", "bias_time_s", "max_iter", "rate_weight", "jit",
+                  "bound_controls")
+
+
+def _horizon(spec: CampaignSpec, g: GuidanceConfig):
+    """The receding horizon of the campaign's runs, built once per process (a re-solve depends
+    on its parameters and guess only: the rows of a campaign are the same on one process or
+    on a cluster, tests/guidance/test_campaign.py)."""
+    from .horizon import RecedingHorizon
+
+    key = ((spec.depth, spec.speed), tuple(getattr(g, k) for k in HORIZON_FIELDS))
+    if key not in _HORIZON:
+        dive, nominal = _nominal(spec)
+        _HORIZON[key] = RecedingHorizon(
+            dive, nominal.trim, nominal, g.nodes, g.history_degree, g.cavity, g.ipopt_tol,
+            g.breaks, g.bound_points, g.max_solve_cpu_s, g.bias_time_s, g.max_iter,
+            g.rate_weight, jit=g.jit, bound_controls=g.bound_controls)
+    return _HORIZON[key]
+
+
 def run_one(spec: CampaignSpec, index: int) -> dict:
     """Run ``index`` of the campaign: its row (never raises: a run that raised is a row with
     status "failed" and the message)."""
@@ -266,9 +290,12 @@ def run_one(spec: CampaignSpec, index: int) -> dict:
                            "seed": int(spec.seed), **d}
     try:
         dive, nominal = _nominal(spec)
-        g = _config_for(spec, d)
-        t_plant = plant_minimum_time(dive, g)
-        r = run_guidance(dive, g, nominal=nominal, plant_time=t_plant)
+        g = replace(_config_for(spec, d), open_loop_replay=False)  # no open-loop column
+        # a run stopped early (stop_at_s: tests, diagnosis) is "missed" before its time is
+        # judged: no oracle
+        t_plant = plant_minimum_time(dive, g) if g.stop_at_s is None else float("nan")
+        r = run_guidance(dive, g, nominal=nominal, horizon=_horizon(spec, g),
+                         plant_time=t_plant)
         s = r.summary()
         a = s["actuators"]
         cpu = s["inflight_step_cpu_s"]

@@ -199,6 +199,10 @@ class GuidanceConfig:
     # prediction errors telescopes (measured, not the default: docs/guidance.md "Planning on a
     # confident correction")
     shrink_telescoped: bool = False
+    # fly the nominal plan open loop in the same plant for comparison (GuidanceResult.open_loop;
+    # the campaign turns it off: its rows hold no open-loop column, and the replay of the whole
+    # dive was 80 % of the CPU of a run stopped after one period)
+    open_loop_replay: bool = True
 
     def __post_init__(self):
         _finite(self.period, "period", 0.005, 1.0)
@@ -301,6 +305,9 @@ class GuidanceConfig:
             raise ValueError(f"acceptable_iter: must be an integer in [1, 100], "
                              f"got {self.acceptable_iter!r}")
         _finite(self.rate_weight, "rate_weight", 0.0, 1.0)
+        if not isinstance(self.open_loop_replay, bool):
+            raise ValueError(f"open_loop_replay: must be true or false, "
+                             f"got {self.open_loop_replay!r}")
         if not isinstance(self.shrink_telescoped, bool):
             raise ValueError(f"shrink_telescoped: must be true or false, "
                              f"got {self.shrink_telescoped!r}")

@@ -310,6 +310,10 @@ def _setup(dive, g, planner, nominal, horizon) -> _Run:
 def _open_loop(run: _Run):
     """The nominal plan's deflections flown in the same plant: (the simulation or None, its end
     errors, its actuators' extremes)."""
+    if not run.g.open_loop_replay:
+        return None, {"depth_m": float("nan"), "pitch_deg": float("nan"),
+                      "max_immersion_m": float("nan"), "success": False,
+                      "error": "not flown (open_loop_replay = false)"}, {}
     ol_cmd = _Command(run.u_trim)
     ol_cmd.add(0.0, run.tf_nom, run.nominal.solution)
     try:

@@ -190,7 +190,7 @@ def test_bad_options_exit_2_and_write_nothing(tmp_path, argv, words):
 @pytest.mark.parametrize("content, words", [
     (None, ["--config", "cannot read"]),  # missing file
     ("depth = \n", ["--config", "not valid TOML"]),
-    ("dpeth = 12.0\n", ["--config", "unknown key dpeth"]),
+    ("dpeth = 12.0\n", ["--config", "dpeth: unknown key"]),
     ("[bounds]\nfoo_deg = 1.0\n", ["--config", "bounds.foo_deg"]),
     ("depth = -3.0\n", ["--config", "depth"]),
     # units are unmistakable: the bare radian name is refused with the suggested key
@@ -236,9 +236,9 @@ def test_unreadable_vehicle_exit_2(tmp_path):
 
 
 @pytest.mark.parametrize("content, words", [
-    (b"m = true\n", ["--vehicle", "m must be a number", "bool"]),
-    (b'm = "heavy"\n', ["--vehicle", "m must be a number"]),
-    (b"planing = 1\n", ["--vehicle", "planing must be one of"]),
+    (b"m = true\n", ["--vehicle", "m: must be a number", "bool"]),
+    (b'm = "heavy"\n', ["--vehicle", "m: must be a number"]),
+    (b"planing = 1\n", ["--vehicle", "planing: must be one of"]),
     (b"\x89PNG\r\n\x1a\n\x00\xff\xfe", ["--vehicle", "bin.toml", "not UTF-8"]),
 ])
 def test_bad_vehicle_file_exit_2(tmp_path, content, words):
@@ -403,3 +403,17 @@ def test_sensitivities_are_the_finite_differences_of_two_dives(tmp_path):
     assert sens["dtf_ddepth"]["value"] == pytest.approx((tf[1] - tf[0]) / (2 * h), rel=1e-5)
     assert sens["dtf_ddelta_N_max_deg"]["unit"] == "s/deg"
     assert sens["dtf_ddelta_N_max_deg"]["value"] < 0  # more authority, a faster dive
+
+
+@pytest.mark.slow
+def test_a_terminal_hears_each_solve_stage(tmp_path):
+    # issue 22 point 4 / issue 19: the planner's progress(text) reaches the progress line on
+    # a terminal's stderr (a real pseudo-terminal, tests/test_progress_terminal.py's runner),
+    # and --quiet keeps it silent
+    from test_progress_terminal import _on_a_terminal
+
+    _, err = _on_a_terminal(["dive", "--nodes", "4", "--out", str(tmp_path / "a")])
+    for note in ("stage 1/2: 4 nodes", "stage 2/2: 40 nodes", "Solve_Succeeded in"):
+        assert note in err, err[-800:]
+    _, err = _on_a_terminal(["dive", "--nodes", "4", "--quiet", "--out", str(tmp_path / "b")])
+    assert "stage 1/2" not in err and "solving" not in err

@@ -45,6 +45,13 @@ def depth_of(y):
     return -np.asarray(y, dtype=float)
 
 
+def _spec_of(result):
+    """The manoeuvre spec a result is drawn as, or None for the dive (its preset spec, issue 19:
+    drawn as before, by its depth change)."""
+    spec = getattr(result, "spec", None)
+    return None if spec is None or getattr(spec, "preset", "") == "dive" else spec
+
+
 def _as_list(results) -> list:
     items = list(results) if isinstance(results, Sequence) else [results]
     if not items:
@@ -54,7 +61,7 @@ def _as_list(results) -> list:
 
 def _labels(items, labels) -> list[str]:
     if labels is None:
-        return [r.spec.name if getattr(r, "spec", None) is not None
+        return [r.spec.name if _spec_of(r) is not None
                 else f"Δh = {r.config.depth:g} m" for r in items]
     labels = [str(s) for s in labels]
     if len(labels) != len(items):
@@ -92,19 +99,55 @@ def trajectory_figure(results, labels: Sequence[str] | None = None) -> Figure:
         x = np.asarray(r.solution.state(_grid(r)))
         ax.plot(x[:, 0], depth_of(x[:, 1]), label=label)
     ax.invert_yaxis()
-    title = ("Optimal diving trajectories" if all(getattr(r, "spec", None) is None
+    title = ("Optimal diving trajectories" if all(_spec_of(r) is None
                                                   for r in items) else "Trajectories")
-    _finish(ax, "horizontal distance x [m]", DEPTH_LABEL, title)
+    _finish(ax, "horizontal distance x [m]", DEPTH_LABEL, title + _run_kind(items))
     return fig
 
 
-def _time_plot(results, labels, column, ylabel: str, title: str) -> Figure:
+def _run_kind(items) -> str:
+    """' (paper mode, rate formulation)'-style title suffix when every result shares them."""
+    cfgs = [getattr(r, "config", None) for r in items]
+    if any(c is None or _spec_of(r) is not None for c, r in zip(cfgs, items, strict=True)):
+        return ""
+    meshes = {getattr(c, "mesh", None) for c in cfgs}
+    forms = {c.formulation for c in cfgs}
+    cavities = {c.cavity for c in cfgs}
+    parts = []
+    if len(meshes) == 1 and None not in meshes:
+        m = meshes.pop()
+        parts.append("paper mode" if m == "paper" else f"{m} mesh")
+    if len(forms) == 1:
+        parts.append(f"{forms.pop()} formulation")
+    if len(cavities) == 1 and cavities != {"delayed"}:
+        parts.append(f"{cavities.pop()} cavity")
+    return f" ({', '.join(parts)})" if parts else ""
+
+
+def _time_plot(results, labels, column, ylabel: str, title: str,
+               bound: str | None = None) -> Figure:
+    """One line per result against time; ``bound``: the DiveBounds field (rad) drawn as
+    dashed ±lines with the side beyond it shaded (after the data lines: get_lines()[k] is the
+    k-th result)."""
     items = _as_list(results)
     fig, ax = _figure()
     for r, label in zip(items, _labels(items, labels), strict=True):
         t = _grid(r)
         ax.plot(t, np.degrees(column(r, t)), label=label)
-    _finish(ax, "time t [s]", ylabel, title)
+    if bound is not None:
+        values = sorted({float(getattr(r.config.bounds, bound)) for r in items})
+        lo_lim, hi_lim = ax.get_ylim()
+        lim = max(abs(lo_lim), abs(hi_lim), *(1.15 * math.degrees(v) for v in values))
+        for k, v in enumerate(values):
+            b = math.degrees(v)
+            for sign in (1.0, -1.0):
+                ax.axhline(sign * b, color="0.35", lw=0.8, ls="--",
+                           label=f"bound ±{b:.3g}°" if sign > 0 else None)
+                ax.axhspan(*sorted((sign * b, sign * lim)), **_SHADE,
+                           label="outside the bound" if (sign > 0 and k == 0) else None)
+        ax.set_ylim(min(lo_lim, -1.05 * max(math.degrees(v) for v in values)),
+                    max(hi_lim, 1.05 * max(math.degrees(v) for v in values)))
+    _finish(ax, "time t [s]", ylabel, title + _run_kind(items))
     return fig
 
 
@@ -115,15 +158,16 @@ def pitch_figure(results, labels: Sequence[str] | None = None) -> Figure:
 
 
 def cavitator_figure(results, labels: Sequence[str] | None = None) -> Figure:
-    """Cavitator deflection delta_N [deg] against time [s] (paper Fig. 8)."""
+    """Cavitator deflection delta_N [deg] against time [s] (paper Fig. 8), its bound dashed
+    and the side beyond it shaded (the paper-mode polynomial overshoots it between nodes)."""
     return _time_plot(results, labels, lambda r, t: np.asarray(r.controls(t))[:, 0],
-                      "cavitator angle δ_N [deg]", "Cavitator control")
+                      "cavitator angle δ_N [deg]", "Cavitator control", bound="delta_N_max")
 
 
 def fin_figure(results, labels: Sequence[str] | None = None) -> Figure:
-    """Fin deflection delta_F [deg] against time [s] (paper Fig. 9)."""
+    """Fin deflection delta_F [deg] against time [s] (paper Fig. 9), its bound drawn."""
     return _time_plot(results, labels, lambda r, t: np.asarray(r.controls(t))[:, 1],
-                      "fin angle δ_F [deg]", "Fin control")
+                      "fin angle δ_F [deg]", "Fin control", bound="delta_F_max")
 
 
 def cavity_figure(result, t: float | None = None, exaggeration: float = 5.0,
@@ -142,34 +186,39 @@ def cavity_figure(result, t: float | None = None, exaggeration: float = 5.0,
     fig, ax = _figure()
     open_ = snap["radius"] > 0.0
     last = min(int(np.count_nonzero(open_)) + 1, open_.size)  # include the closure point
-    ax.plot(snap["centre_x"] - x0, snap["centre_y"] - y0, ":", color="0.5",
+    # depth below the cavitator (positive down, the axis pointing down: the one convention)
+    ax.plot(snap["centre_x"] - x0, y0 - snap["centre_y"], ":", color="0.5",
             label="past cavitator track")
-    ax.plot(snap["upper_x"][:last] - x0, snap["upper_y"][:last] - y0, color="tab:blue",
+    ax.plot(snap["upper_x"][:last] - x0, y0 - snap["upper_y"][:last], color="tab:blue",
             label="cavity boundary (eq. 4)")
-    ax.plot(snap["lower_x"][:last] - x0, snap["lower_y"][:last] - y0, color="tab:blue")
-    ax.fill(snap["body_x"] - x0, snap["body_y"] - y0, color="tab:orange", alpha=0.6,
+    ax.plot(snap["lower_x"][:last] - x0, y0 - snap["lower_y"][:last], color="tab:blue")
+    ax.fill(snap["body_x"] - x0, y0 - snap["body_y"], color="tab:orange", alpha=0.6,
             label="vehicle")
+    ax.invert_yaxis()
     ax.set_aspect(float(exaggeration))
     k = f"{exaggeration:g}"
     contact = (f"transom immersion h0 = {1000.0 * h0:.1f} mm" if h0 > 0.0
                else f"transom gap to the wall {-1000.0 * h0:.1f} mm")
-    _finish(ax, "x − x_N(t) [m]", f"y − y_N(t) [m] (up; vertical scale ×{k})",
+    _finish(ax, "x − x_N(t) [m]", f"depth below the cavitator [m]\n(positive down; "
+            f"vertical ×{k})",
             f"Cavity at t = {snap['t']:.3f} s, {_short_name(result)}, {contact}")
     return fig
 
 
 def replay_figure(verifications, labels: Sequence[str]) -> Figure:
     """Depth error [m] of forward-simulation replays against time [s]: simulated minus
-    collocated height, one line per ``Verification`` (``supercav.manoeuvres.verify``)."""
+    collocated depth (positive: the replay is deeper; the height error y_sim - y_colloc with
+    its sign turned, the one depth convention), one line per ``Verification``
+    (``supercav.manoeuvres.verify``)."""
     items = _as_list(verifications)
     if len(labels) != len(items):
         raise ValueError(f"labels must have {len(items)} entries, got {len(labels)}")
     fig, ax = _figure()
     for v, lab in zip(items, labels, strict=True):
         err = np.asarray(v.replay_error, dtype=float)
-        ax.plot(np.asarray(v.replay_t, dtype=float), err[:, 1], label=lab)
+        ax.plot(np.asarray(v.replay_t, dtype=float), -err[:, 1], label=lab)
     ax.axhline(0.0, color="0.6", lw=0.8)
-    _finish(ax, "time t [s]", "depth error y_sim − y_colloc [m]",
+    _finish(ax, "time t [s]", "depth error, replay − plan [m] (positive: deeper)",
             "Replay of the optimal controls in the delay model")
     return fig
 
@@ -253,11 +302,13 @@ def _curves_figure(table, x: str, group: str | None, column: str, ylabel: str,
                 face = colour if r["status"] == "optimal" else "white"
                 ax.plot(r[x], r[column], marker, color=colour, markerfacecolor=face)
         bad = [r for r in sel if r not in good]
-        if bad:
+        if bad:  # a group with no solved case is named by its crosses
             ax.plot([r[x] for r in bad], [0.02] * len(bad), "x", color=colour, ms=9, mew=2,
-                    transform=ax.get_xaxis_transform(),
-                    label=None if failed_drawn else "× no solution (at the axis)")
+                    transform=ax.get_xaxis_transform(), label=None if good else label)
             failed_drawn = True
+    if failed_drawn:
+        ax.plot([], [], "x", color="0.3", ms=9, mew=2,
+                label="no solution or refused (× at the axis)")
     ax.plot([], [], "o", color="0.3", label="optimal (converged, replay passed)")
     ax.plot([], [], "o", color="0.3", markerfacecolor="white", label="other status")
     _finish(ax, _sweep_label(x), ylabel, title)
@@ -317,7 +368,8 @@ def planing_boundary_figure(table, x: str = "depth", y: str = "speed") -> Figure
             except (ValueError, RuntimeError):  # degenerate (collinear) points: no line
                 pass
     if (~ok).any():
-        ax.scatter(xs[~ok], ys[~ok], marker="X", s=90, color="tab:red", label="no solution")
+        ax.scatter(xs[~ok], ys[~ok], marker="X", s=90, color="tab:red",
+                   label="no solution or refused")
     _ticks(ax, xcat, ycat)
     ax.set_xlabel(_sweep_label(x))
     ax.set_ylabel(_sweep_label(y))
@@ -329,20 +381,27 @@ def planing_boundary_figure(table, x: str = "depth", y: str = "speed") -> Figure
 
 
 def sweep_status_figure(table, x: str = "depth", y: str = "speed") -> Figure:
-    """Status of every case in the (``x``, ``y``) plane: optimal, acceptable, unverified or
-    failed (the infeasible region, where no solution was found)."""
+    """Status of every case in the (``x``, ``y``) plane: optimal, acceptable, unverified,
+    failed (no solution found) or refused before solving (a failed row whose message says so:
+    an input check such as the trim's authority, docs/config.md)."""
     rows = _sweep_rows(table, x, y)
     xs, ys, xcat, ycat = _plane(rows, x, y)
     fig, ax = _figure()
+    refused = np.array([r["status"] == "failed" and str(r.get("message") or "").startswith(
+        "refused before solving") for r in rows])
     for status, (marker, colour) in _STATUS_STYLE.items():
-        sel = np.array([r["status"] == status for r in rows])
+        sel = np.array([r["status"] == status for r in rows]) & ~refused
         if sel.any():
             ax.scatter(xs[sel], ys[sel], marker=marker, s=110, color=colour,
                        edgecolors="k", label=f"{status} ({int(sel.sum())})")
+    if refused.any():
+        ax.scatter(xs[refused], ys[refused], marker="s", s=110, color="0.75", edgecolors="k",
+                   hatch="xx", label=f"refused before solving ({int(refused.sum())})")
     _ticks(ax, xcat, ycat)
     ax.set_xlabel(_sweep_label(x))
     ax.set_ylabel(_sweep_label(y))
-    ax.set_title("Case status (failed: no solution found)")
+    ax.set_title("Case status\n(failed: no solution found; refused: an input check before "
+                 "any solve, e.g. the trim's authority)", fontsize=9)
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     return fig
@@ -361,11 +420,13 @@ def sweep_figures(table, x: str = "depth", y: str | None = "speed") -> dict[str,
 # Guidance (supercav.manoeuvres.guidance): closed loop vs open loop vs nominal plan
 # --------------------------------------------------------------------------------------------
 def guidance_figure(result) -> Figure:
-    """Depth, pitch and deflections of a GuidanceResult: the closed loop, the nominal plan
-    replayed open loop in the same plant, and the nominal plan."""
-    fig = Figure(figsize=(8.0, 8.0), layout="constrained")
+    """Depth, pitch, deflections and their rates of a GuidanceResult: the closed loop, the
+    nominal plan replayed open loop in the same plant, and the nominal plan; the deflection
+    and rate bounds dashed (the flown rates as finite differences of the flown deflections at
+    the loop's output times)."""
+    fig = Figure(figsize=(8.0, 10.0), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(3, 1, sharex=True)
+    axes = fig.subplots(4, 1, sharex=True)
     sol = result.nominal.solution
     tn = np.linspace(sol.t0, sol.tf, 301)
     xn = np.asarray(sol.state(tn))
@@ -386,19 +447,42 @@ def guidance_figure(result) -> Figure:
     ax.plot(tn, xn[:, 7] * d, "k:", lw=1.0, label="nominal δ_F")
     ax.plot(result.t, result.u[:, 0] * d, color="tab:blue", label="closed loop δ_N")
     ax.plot(result.t, result.u[:, 1] * d, color="tab:green", label="closed loop δ_F")
-    bN = result.dive.bounds.delta_N_max * d
-    bF = result.dive.bounds.delta_F_max * d
-    ax.axhline(bN, color="0.5", lw=0.8, ls="--", label=f"|δ_N| bound {bN:.2f}°")
-    ax.axhline(-bN, color="0.5", lw=0.8, ls="--")
-    if bF != bN:
-        ax.axhline(bF, color="0.7", lw=0.8, ls=":", label=f"|δ_F| bound {bF:.2f}°")
-        ax.axhline(-bF, color="0.7", lw=0.8, ls=":")
+    b = result.dive.bounds
+    _pair_bounds(ax, b.delta_N_max * d, b.delta_F_max * d, "°")
     ax.set_ylabel("deflection [deg]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    ax = axes[3]
+    if result.nominal.config.formulation == "rate":
+        un = np.asarray(sol.control(tn))
+        ax.plot(tn, un[:, 0] * d, "k--", lw=1.0, label="nominal dδ_N/dt")
+        ax.plot(tn, un[:, 1] * d, "k:", lw=1.0, label="nominal dδ_F/dt")
+    t = np.asarray(result.t, dtype=float)
+    keep = np.concatenate([[True], np.diff(t) > 1e-12]) if t.size else np.zeros(0, bool)
+    if keep.sum() >= 2:
+        tk, uk = t[keep], np.asarray(result.u, dtype=float)[keep]
+        for k, (name, colour) in enumerate((("δ_N", "tab:blue"), ("δ_F", "tab:green"))):
+            ax.plot(tk, np.gradient(uk[:, k], tk) * d, color=colour, lw=1.0,
+                    label=f"closed loop d{name}/dt (flown)")
+    _pair_bounds(ax, b.rate_N_max * d, b.rate_F_max * d, "°/s")
+    ax.set_ylabel("deflection rate [deg/s]")
     ax.set_xlabel("time t [s]")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
     fig.suptitle(f"Closed-loop guidance: {result.status} ({result.dive.depth:g} m dive)")
     return fig
+
+
+def _pair_bounds(ax, bN: float, bF: float, unit: str) -> None:
+    """Dashed ± bound lines of δ_N and δ_F (one pair, named for both, when they are equal)."""
+    if abs(bN - bF) <= 1e-12 * max(abs(bN), 1.0):
+        pairs = [(bN, "--", "0.5", f"bound ±{bN:.3g}{unit} (δ_N and δ_F)")]
+    else:
+        pairs = [(bN, "--", "0.5", f"|δ_N| bound ±{bN:.3g}{unit}"),
+                 (bF, ":", "0.7", f"|δ_F| bound ±{bF:.3g}{unit}")]
+    for v, ls, colour, label in pairs:
+        ax.axhline(v, color=colour, lw=0.8, ls=ls, label=label)
+        ax.axhline(-v, color=colour, lw=0.8, ls=ls)
 
 
 def guidance_solve_time_figure(result) -> Figure:
@@ -423,12 +507,15 @@ def guidance_comparison_figure(results, labels: Sequence[str]) -> Figure:
     for r, lab in zip(results, labels, strict=True):
         a1.plot(r.t, depth_of(r.x[:, 1]) - depth_of(r.target["y"]), label=lab)
         a2.plot(r.t, r.h0 * 1e3, label=lab)
-    a1.set_ylabel("depth − target depth [m] (positive: deeper)")
+    a1.set_ylabel("depth − target [m]\n(positive: deeper)")
     a2.set_ylabel("transom immersion h0 [mm]")
     a2.set_xlabel("time t [s]")
     for a in (a1, a2):
         a.grid(True, alpha=0.3)
         a.legend(fontsize=8)
+    depths = sorted({float(r.dive.depth) for r in results})
+    fig.suptitle("Closed loop: depth against the target and transom immersion"
+                 + (f" ({depths[0]:g} m dive)" if len(depths) == 1 else ""))
     return fig
 
 
@@ -531,7 +618,7 @@ _SHADE = dict(color="0.55", alpha=0.22, lw=0)
 
 
 def _short_name(result, spec=None) -> str:
-    spec = spec if spec is not None else getattr(result, "spec", None)
+    spec = spec if spec is not None else _spec_of(result)
     if spec is not None:
         return f"'{spec.name}'"
     return f"Δh = {result.config.depth:g} m"
@@ -539,7 +626,7 @@ def _short_name(result, spec=None) -> str:
 
 def _title(result, spec=None) -> str:
     """The figure title: the spec's name, its phases and objective, or the dive's depth change."""
-    spec = spec if spec is not None else getattr(result, "spec", None)
+    spec = spec if spec is not None else _spec_of(result)
     cfg = result.config
     start = f"from {float(depth_of(cfg.y0)):g} m depth at {cfg.speed:g} m/s"
     if spec is None:
@@ -550,7 +637,7 @@ def _title(result, spec=None) -> str:
 
 def _phase_list(result, spec=None) -> list[dict]:
     """Per phase: its solution, bounds, path limits and end conditions (the dive: one phase)."""
-    spec = spec if spec is not None else getattr(result, "spec", None)
+    spec = spec if spec is not None else _spec_of(result)
     sols = getattr(result, "phase_solutions", None)
     if spec is not None and sols is not None and len(sols) == len(spec.phases):
         return [{"k": k, "sol": s, "bounds": ph.bounds, "path": ph.path, "phase": ph}
@@ -560,11 +647,11 @@ def _phase_list(result, spec=None) -> list[dict]:
 
 
 def _rate_formulation(result) -> bool:
-    return getattr(result, "spec", None) is not None or result.config.formulation == "rate"
+    return _spec_of(result) is not None or result.config.formulation == "rate"
 
 
 def _thrust_control(result):
-    spec = getattr(result, "spec", None)
+    spec = _spec_of(result)
     return None if spec is None else spec.thrust
 
 
@@ -606,19 +693,22 @@ def fine_series(result, spec=None, points: int = _FINE) -> list[dict]:
     return out
 
 
-def _excess(v, lo, hi) -> np.ndarray:
-    """Relative excess of v over [lo, hi] (0 inside), relative to the bound it crosses."""
+def _excess(v, lo, hi, scale: float = 1e-300) -> np.ndarray:
+    """Relative excess of v over [lo, hi] (0 inside), relative to the bound it crosses (at
+    least ``scale``: a bound of 0, e.g. h0_max = 0, is measured against the library's
+    CONTACT_SCALE as in ManoeuvreResult.constraint_violations)."""
     v = np.asarray(v, dtype=float)
     e = np.zeros_like(v)
     if hi is not None and math.isfinite(hi):
-        e = np.maximum(e, (v - hi) / max(abs(hi), 1e-300))
+        e = np.maximum(e, (v - hi) / max(abs(hi), scale))
     if lo is not None and math.isfinite(lo):
-        e = np.maximum(e, (lo - v) / max(abs(lo), 1e-300))
+        e = np.maximum(e, (lo - v) / max(abs(lo), scale))
     return e
 
 
 def _bounded(ax, series, key, f: float, lo_hi, label: str, colour: str = "tab:blue",
-             tkey: str = "t", col: int | None = None, ls: str = "-") -> tuple[float, list]:
+             tkey: str = "t", col: int | None = None, ls: str = "-",
+             scale: float = 1e-300) -> tuple[float, list]:
     """Plot series[key] (times series[tkey]) scaled by f in every phase, shade the region
     beyond the bounds lo_hi(phase) of each phase, mark the points beyond them; returns the
     largest relative excess."""
@@ -631,7 +721,7 @@ def _bounded(ax, series, key, f: float, lo_hi, label: str, colour: str = "tab:bl
         ax.plot(t, f * v, ls, color=colour, lw=1.4, label=label if first else None)
         lo, hi = lo_hi(s)
         spans.append((float(t[0]), float(t[-1]), lo, hi))
-        e = _excess(v, lo, hi)
+        e = _excess(v, lo, hi, scale)
         bad = e > _VIOLATION_MARK
         if bad.any():
             ax.plot(t[bad], f * v[bad], "x", color=_BAD, ms=5, mew=1.3, zorder=5)
@@ -696,14 +786,56 @@ def _sym(name):
     return lambda s: (-getattr(s["bounds"], name), getattr(s["bounds"], name))
 
 
+def _contact_limited(series) -> bool:
+    return any(s["path"] is not None and (s["path"].h0_max is not None
+                                          or s["path"].h0_min is not None) for s in series)
+
+
+def _immersion_panel(ax, result, series) -> float:
+    """Transom immersion h0 [mm] (the exact contact model along the plan, as the library's
+    constraint check computes it) against its no-contact limit h0_max, and with a planing limit
+    h0_min the immersion into the planing wall against it; the excess relative to
+    max(limit, CONTACT_SCALE), as in ManoeuvreResult.constraint_violations."""
+    from .manoeuvres.terms import CONTACT_SCALE
+    from .vehicle import transom_immersion as side_immersion
+
+    side = []
+    for s in series:
+        ld = result.loads_exact(s["t"], s["x"])
+        # before the positive part: < 0 is the gap to the wall, the constraint's margin
+        s["h0"] = np.asarray(ld.get("h0_raw", ld["h0"]), dtype=float)
+        p = s["path"]
+        if p is not None and p.h0_min is not None:
+            b = 1.0 if p.planing_wall == "lower" else -1.0
+            s["h_side"] = np.asarray(side_immersion(b, ld["e_T"], ld["R_cT"],
+                                                    result.config.params), dtype=float)
+            side.append(s)
+    worst, spans = _bounded(ax, series, "h0", 1e3, lambda s: (
+        None, None if s["path"] is None else s["path"].h0_max),
+        "h0, transom (< 0: gap to the wall)", scale=CONTACT_SCALE)
+    if side:
+        wall = side[0]["path"].planing_wall
+        w2, sp2 = _bounded(ax, side, "h_side", 1e3, lambda s: (s["path"].h0_min, None),
+                           f"immersion into the {wall} wall", colour="tab:green", ls="--",
+                           scale=CONTACT_SCALE)
+        worst, spans = max(worst, w2), spans + sp2
+    _shade_bounds(ax, spans, 1e3, worst, "h0", "mm")
+    ax.set_ylabel("transom immersion [mm]", fontsize=8)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=6.5, loc="best", ncol=3)
+    return worst
+
+
 def states_figure(result, spec=None) -> Figure:
     """Depth, speed, path angle and pitch, pitch rate and angle of attack against time on the
     fine grid, each with its bounds shaded and any point beyond them marked (a phase's own
-    bounds over its time span; phase boundaries dotted)."""
+    bounds over its time span; phase boundaries dotted); with a contact limit in the spec
+    (``h0_max`` / ``h0_min``) also the transom immersion against it."""
     series = fine_series(result, spec)
-    fig = Figure(figsize=(7.5, 9.0), layout="constrained")
+    contact = _contact_limited(series) and hasattr(result, "loads_exact")
+    fig = Figure(figsize=(7.5, 10.5 if contact else 9.0), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(5, 1, sharex=True)
+    axes = fig.subplots(6 if contact else 5, 1, sharex=True)
     d = 180.0 / math.pi
     ax = axes[0]
     for s in series:
@@ -723,6 +855,8 @@ def states_figure(result, spec=None) -> Figure:
         s["alpha"] = s["x"][:, 4] - s["x"][:, 3]
     _panel(axes[4], series, "alpha", d, _sym("alpha_max"), "angle of attack α [deg]",
            "α = θ − Θ", "deg")
+    if contact:
+        _immersion_panel(axes[5], result, series)
     axes[-1].set_xlabel("time t [s]")
     _phase_lines(axes, series)
     fig.suptitle(f"States: {_title(result, spec)}", fontsize=10)
@@ -797,7 +931,7 @@ def path_figure(result, spec=None) -> Figure:
     with the forbidden side shaded (over the phase's x span; constant beyond their points, as
     in the NLP), the phase boundaries (waypoints) and every end condition on x / depth, points
     below a floor or above a ceiling marked."""
-    spec = spec if spec is not None else getattr(result, "spec", None)
+    spec = spec if spec is not None else _spec_of(result)
     series = fine_series(result, spec)
     fig = Figure(figsize=(7.5, 4.5), layout="constrained")
     FigureCanvasAgg(fig)

@@ -156,8 +156,8 @@ def test_a_campaign_from_the_command_line_resumes_and_guards_its_folder(tmp_path
     proc.communicate(timeout=600)
     again = read_campaign(out).to_pylist()
 
-    def key(r):
-        return r["case_id"], r["status"], r["depth_error_m"], r["plant_time_s"]
+    def key(r):  # repr: a run stopped early has no oracle, and NaN != NaN
+        return r["case_id"], r["status"], repr(r["depth_error_m"]), repr(r["plant_time_s"])
 
     assert sorted(map(key, again)) == sorted(map(key, rows))  # nothing flown twice or lost
     (out / "notes.md").write_text("mine")

@@ -162,7 +162,7 @@ def test_table_output_and_config_precedence(tmp_path):
     assert saved["config"]["bounds"]["delta_N_max_deg"] == pytest.approx(1.5, rel=1e-12)
     assert saved["verification"] is None
     for words in ("final time", "horizontal distance", "maximum pitch", "stage N = 4",
-                  "stage N = 40  x 8 seg.", "unverified", "verification"):
+                  "stage 8 x N = 5", "unverified", "verification"):
         assert words in stdout
     assert f"{saved['final_time_s']:.4f} s" in stdout
 

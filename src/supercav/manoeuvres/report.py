@@ -311,10 +311,12 @@ def summary_lines(record: dict[str, Any]) -> list[str]:
                      f"{100 * record['bound_violation_rel']:.2f} % of the bound (mesh "
                      f"{c.get('mesh', 'paper')})")
     for st in record["stages"]:
-        seg = f" x {st['segments']} seg." if st.get("segments", 1) > 1 else ""
+        k = st.get("segments", 1)
+        mesh = (f"N = {st['nodes']}" if k == 1 or st["nodes"] % k
+                else f"{k} x N = {st['nodes'] // k}")
         mesh_it = (f", {st['mesh_iterations']} mesh iterations"
                    if st.get("mesh_iterations") else "")
-        lines.append(f"  stage N = {st['nodes']:<3d}{seg:<9s} {st['iterations']} iterations, "
+        lines.append(f"  stage {mesh:<15s} {st['iterations']} iterations, "
                      f"build {st['build_time_s']:.2f} s, solve {st['solve_time_s']:.2f} s, "
                      f"{st['status']}{mesh_it}")
     lines += paper_lines(record)

@@ -403,3 +403,17 @@ def test_sensitivities_are_the_finite_differences_of_two_dives(tmp_path):
     assert sens["dtf_ddepth"]["value"] == pytest.approx((tf[1] - tf[0]) / (2 * h), rel=1e-5)
     assert sens["dtf_ddelta_N_max_deg"]["unit"] == "s/deg"
     assert sens["dtf_ddelta_N_max_deg"]["value"] < 0  # more authority, a faster dive
+
+
+@pytest.mark.slow
+def test_a_terminal_hears_each_solve_stage(tmp_path):
+    # issue 22 point 4 / issue 19: the planner's progress(text) reaches the progress line on
+    # a terminal's stderr (a real pseudo-terminal, tests/test_progress_terminal.py's runner),
+    # and --quiet keeps it silent
+    from test_progress_terminal import _on_a_terminal
+
+    _, err = _on_a_terminal(["dive", "--nodes", "4", "--out", str(tmp_path / "a")])
+    for note in ("stage 1/2: 4 nodes", "stage 2/2: 40 nodes", "Solve_Succeeded in"):
+        assert note in err, err[-800:]
+    _, err = _on_a_terminal(["dive", "--nodes", "4", "--quiet", "--out", str(tmp_path / "b")])
+    assert "stage 1/2" not in err and "solving" not in err

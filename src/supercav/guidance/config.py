@@ -296,6 +296,10 @@ class GuidanceConfig:
     # confident correction")
     shrink_telescoped: bool = _g(False, doc="the shrink's variance divided by the effective "
                                             "number of samples (measured, not the default)")
+    # the campaign turns it off: its rows hold no open-loop column, and the replay of the whole
+    # dive was 80 % of the CPU of a run stopped after one period
+    open_loop_replay: bool = _g(True, doc="fly the nominal plan open loop in the same plant for "
+                                          "comparison (GuidanceResult.open_loop)")
 
     def __post_init__(self):
         F.check(self)

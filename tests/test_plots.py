@@ -319,6 +319,14 @@ def obstacle():
     return res
 
 
+def test_overview_of_plans_that_keep_off_the_wall_has_two_panels(obstacle):
+    # no contact limit and the transom never reaches the wall: depth and pitch only
+    raw = obstacle.loads_exact(obstacle.solution.t, np.asarray(obstacle.solution.x))["h0_raw"]
+    assert float(np.max(raw)) < 0.0
+    assert len(plots.manoeuvre_figure([obstacle]).axes) == 2
+    assert len(plots.states_figure(obstacle).axes) == 5
+
+
 def test_path_figure_draws_the_floor_and_states_its_excess(obstacle):
     fig = plots.path_figure(obstacle)
     ax = fig.axes[0]
@@ -454,6 +462,13 @@ def test_states_figure_draws_the_transom_immersion_against_its_limit():
         assert check < 1e-5  # at the panel's marking threshold (1e-6) on another grid
     else:
         assert stated == pytest.approx(check, rel=0.05)
+    # the overview figure gets the immersion panel too, the limit dashed at 0 mm
+    over = plots.manoeuvre_figure([res])
+    assert len(over.axes) == 3 and "immersion" in over.axes[2].get_ylabel()
+    line = over.axes[2].get_lines()[0]
+    assert np.allclose(line.get_ydata(), 1e3 * res.loads_exact(
+        line.get_xdata(), np.asarray(res.solution.state(line.get_xdata())))["h0_raw"])
+    assert any(ln.get_label() == "h0_max = 0 mm" for ln in over.axes[2].get_lines())
     # the same plan drawn against a spec without contact limits: five panels
     climb = load_spec(Path(__file__).resolve().parents[1] / "examples" / "manoeuvres"
                       / "climb.toml")

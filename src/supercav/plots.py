@@ -526,12 +526,17 @@ def guidance_comparison_figure(results, labels: Sequence[str]) -> Figure:
 
 
 def manoeuvre_figure(results, points: int = 401) -> Figure:
-    """Depth below the start against x (top) and pitch against time (bottom) of manoeuvre
+    """Depth below the start against x (top) and pitch against time (middle) of manoeuvre
     results (``supercav.manoeuvres.library.ManoeuvreResult``), each labelled with its spec name;
-    a phase's floor / ceiling drawn as a grey line."""
-    fig = Figure(figsize=(8.0, 6.0))
+    a phase's floor / ceiling drawn as a grey line; when a result has a contact limit or its
+    transom touches the cavity wall, a third panel: the transom immersion h0 [mm] against time
+    (before its positive part, < 0 the gap to the wall; the exact contact model along each
+    plan), the limits h0_max dashed."""
+    contact = _contact_curves(results, points)
+    fig = Figure(figsize=(8.0, 8.5 if contact else 6.0))
     FigureCanvasAgg(fig)
-    ax, bx = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
+    n = 3 if contact else 2
+    ax, bx = fig.add_subplot(n, 1, 1), fig.add_subplot(n, 1, 2)
     for res in results:
         sol = res.solution
         t = np.linspace(float(sol.t0), float(sol.tf), points)
@@ -553,8 +558,39 @@ def manoeuvre_figure(results, points: int = 401) -> Figure:
     bx.set_xlabel("time t [s]")
     bx.set_ylabel("pitch θ [deg]")
     bx.legend(fontsize=8)
+    if contact:
+        curves, limits = contact
+        cx = fig.add_subplot(n, 1, 3, sharex=bx)
+        for (name, t, h), line in zip(curves, bx.get_lines(), strict=True):
+            cx.plot(t, 1e3 * h, color=line.get_color(), label=name)
+        for v in sorted(limits):
+            cx.axhline(1e3 * v, color="0.35", lw=0.8, ls="--",
+                       label=f"h0_max = {1e3 * v:g} mm")
+        cx.axhline(0.0, color="0.6", lw=0.6)
+        cx.set_xlabel("time t [s]")
+        cx.set_ylabel("transom immersion h0 [mm]\n(< 0: gap to the wall)")
+        cx.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def _contact_curves(results, points: int):
+    """((name, t, h0 before its positive part) per result, the h0_max limits) when a result
+    has a contact limit or touches the wall; None otherwise (or without a contact model)."""
+    if not all(hasattr(r, "loads_exact") and getattr(r, "spec", None) is not None
+               for r in results):
+        return None
+    curves, limits = [], set()
+    for res in results:
+        sol = res.solution
+        t = np.linspace(float(sol.t0), float(sol.tf), points)
+        x = np.asarray(sol.state(t), dtype=float)
+        h = np.asarray(res.loads_exact(t, x)["h0_raw"], dtype=float)
+        curves.append((res.spec.name, t, h))
+        limits |= {ph.path.h0_max for ph in res.spec.phases if ph.path.h0_max is not None}
+    if not limits and not any(float(np.max(h)) > 0.0 for _, _, h in curves):
+        return None
+    return curves, limits
 
 
 def thrust_figure(results, points: int = 401) -> Figure:
@@ -797,6 +833,19 @@ def _contact_limited(series) -> bool:
                                           or s["path"].h0_min is not None) for s in series)
 
 
+def _touches_wall(result, series) -> bool:
+    """The plan's transom reaches the cavity wall somewhere (h0 before its positive part > 0,
+    the exact contact model along the plan); a result without a spec (no contact model here)
+    never does."""
+    if getattr(result, "spec", None) is None and not hasattr(result, "loads_exact"):
+        return False
+    try:
+        return any(float(np.max(result.loads_exact(s["t"], s["x"])["h0_raw"])) > 0.0
+                   for s in series)
+    except (AttributeError, KeyError, ValueError):
+        return False
+
+
 def _immersion_panel(ax, result, series) -> float:
     """Transom immersion h0 [mm] (the exact contact model along the plan, as the library's
     constraint check computes it) against its no-contact limit h0_max, and with a planing limit
@@ -836,9 +885,11 @@ def states_figure(result, spec=None) -> Figure:
     """Depth, speed, path angle and pitch, pitch rate and angle of attack against time on the
     fine grid, each with its bounds shaded and any point beyond them marked (a phase's own
     bounds over its time span; phase boundaries dotted); with a contact limit in the spec
-    (``h0_max`` / ``h0_min``) also the transom immersion against it."""
+    (``h0_max`` / ``h0_min``), or when the plan's transom touches the cavity wall, also the
+    transom immersion (against the limit)."""
     series = fine_series(result, spec)
-    contact = _contact_limited(series) and hasattr(result, "loads_exact")
+    contact = hasattr(result, "loads_exact") and (_contact_limited(series)
+                                                  or _touches_wall(result, series))
     fig = Figure(figsize=(7.5, 10.5 if contact else 9.0), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(6 if contact else 5, 1, sharex=True)

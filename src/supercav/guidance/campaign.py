@@ -195,7 +195,7 @@ _HORIZON: dict = {}  # per process: (dive key, horizon settings) -> RecedingHori
 #: the draws change the plant, not the planner)
 HORIZON_FIELDS = ("nodes", "history_degree", "cavity", "ipopt_tol", "breaks", "bound_points",
                   "max_solve_cpu_s", "bias_time_s", "max_iter", "rate_weight", "jit",
-                  "bound_controls")
+                  "bound_controls", "bound_deflections")
 
 
 def _horizon(spec: CampaignSpec, g: GuidanceConfig):
@@ -210,7 +210,8 @@ def _horizon(spec: CampaignSpec, g: GuidanceConfig):
         _HORIZON[key] = RecedingHorizon(
             dive, nominal.trim, nominal, g.nodes, g.history_degree, g.cavity, g.ipopt_tol,
             g.breaks, g.bound_points, g.max_solve_cpu_s, g.bias_time_s, g.max_iter,
-            g.rate_weight, jit=g.jit, bound_controls=g.bound_controls)
+            g.rate_weight, jit=g.jit, bound_controls=g.bound_controls,
+            bound_states=(6, 7) if g.bound_deflections else ())
     return _HORIZON[key]
 
 

@@ -98,7 +98,10 @@ class GuidanceConfig:
                                       "(relative) inside the actuators' saturation")
     history_degree: int = _g(6, "-", 1, 12, doc="Chebyshev degree of the parametric past over "
                                                 "[-2L/V_min, 0]")
-    final_hold: float = _g(1.5, "-", 1.0, 10.0, doc="the last plan is applied to its end when "
+    # 4 (0.2 s at the default period): with noise the shrinking-horizon minimum time creeps at
+    # its end (run 4 of the issue's campaign re-planned 0.12-0.2 s remaining for 0.5 s; 1.5
+    # before: t / plant optimum 1.376 -> 1.252, docs/guidance.md)
+    final_hold: float = _g(4.0, "-", 1.0, 10.0, doc="the last plan is applied to its end when "
                                                     "<= this x period remains")
     mass: float = _g(0.0, "-", **_REL, doc="relative error of the plant's mass m (same as "
                                            "`[mismatch] mass`)")
@@ -261,20 +264,23 @@ class GuidanceConfig:
                                                        "optimality error (unset: off)")
     acceptable_iter: int = _g(1, "-", 1, 100, doc="iterations in a row at acceptable_tol that "
                                                   "stop an in-flight attempt")
-    # a failed in-flight attempt: "continuation" (default) re-solves as a continuation in all
-    # the parameters from the previous plan's own prediction of now (where the shifted plan is
-    # nearly optimal) to the measured state, in retry_continuation steps; "staged" re-solves
-    # from that prediction with the correction that plan was made with, then at the measured
+    # a failed in-flight attempt: "staged" (default) re-solves from the previous plan's own
+    # prediction of now with the correction that plan was made with, then at the measured
     # state with that lagged correction, with half and with all of the new correction, and
-    # flies the last of the measured-state stages that converged (measured, not the default:
-    # docs/guidance.md "When a solve fails"); "none" holds the previous
+    # flies the last of the measured-state stages that converged (campaign runs 0-5 + the
+    # acceptance case: 143 of 492 steps failed against 211 of 487 with "continuation"; the
+    # failing re-solves under noise are made infeasible by the new correction, the lagged one
+    # solves them, docs/guidance.md); "continuation" re-solves as a continuation in the state
+    # and past from that prediction to the measured state, in retry_continuation steps (the
+    # default before); "none" holds the previous
     # plan; "uncorrected" retries once warm from the shift with the model correction off, "cold"
     # from a cold start (measured, docs/guidance.md: flying an uncorrected plan in the
     # mismatched plant spoils the state). When the retry fails too, the previous plan is held
-    retry: str = _g("continuation", choices=("uncorrected", "cold", "continuation", "staged",
+    retry: str = _g("staged", choices=("uncorrected", "cold", "continuation", "staged",
                                               "none"),
-                    doc='a failed in-flight attempt: "continuation" (from the previous plan\'s '
-                        'prediction of now to the measured state), "staged", "uncorrected", '
+                    doc='a failed in-flight attempt: "staged" (from the previous plan\'s '
+                        'prediction and correction to the measured state and the new '
+                        'correction), "continuation", "uncorrected", '
                         '"cold" or "none" (hold the previous plan); docs/guidance.md "When a '
                         'solve fails"')
     # J = t_f + rate_weight x integral of the squared normalised deflection rates (0: none)
@@ -300,6 +306,11 @@ class GuidanceConfig:
     # dive was 80 % of the CPU of a run stopped after one period
     open_loop_replay: bool = _g(True, doc="fly the nominal plan open loop in the same plant for "
                                           "comparison (GuidanceResult.open_loop)")
+    # the engine's Bernstein bounds on the deflection states between the nodes (exact: the
+    # plan's deflections respect their bounds everywhere, so the margin need not cover the
+    # overshoot between the nodes)
+    bound_deflections: bool = _g(False, doc="the horizon's deflections held inside their bounds "
+                                            "everywhere (Bernstein coefficients, exact)")
 
     def __post_init__(self):
         F.check(self)

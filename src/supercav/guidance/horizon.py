@@ -70,7 +70,8 @@ class RecedingHorizon:
                  breaks=(0.0, 1.0), bound_points: int = 0, max_cpu_s: float | None = None,
                  bias_time: float | None = None, max_iter: int = 60,
                  rate_weight: float = 0.0, jit: bool | None = None,
-                 bound_controls: bool = False, elastic: dict | None = None):
+                 bound_controls: bool = False, elastic: dict | None = None,
+                 bound_states: tuple = ()):
         if config.formulation != "rate":
             raise ValueError("formulation: guidance needs the rate formulation (continuous "
                              "deflections)")
@@ -175,7 +176,8 @@ class RecedingHorizon:
         self.solver = Solver(self.problem, self.mesh, guess=self.augment(sol),
                              options=options,
                              parameters=self.defaults, bound_points=int(bound_points),
-                             bound_controls=bool(bound_controls), jit=jit)
+                             bound_controls=bool(bound_controls), jit=jit,
+                             bound_states=tuple(bound_states))
         self.build_time = time.perf_counter() - tic
         self.nodes = int(sum(self.mesh.nodes))
         self.max_degree = int(max(np.atleast_1d(self.mesh.nodes)))

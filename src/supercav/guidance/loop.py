@@ -286,7 +286,8 @@ def _setup(dive, g, planner, nominal, horizon) -> _Run:
         horizon = RecedingHorizon(dive, tr, nominal, g.nodes, g.history_degree, g.cavity,
                                   g.ipopt_tol, g.breaks, g.bound_points, g.max_solve_cpu_s,
                                   g.bias_time_s, g.max_iter, g.rate_weight, jit=g.jit,
-                                  bound_controls=g.bound_controls)
+                                  bound_controls=g.bound_controls,
+                                  bound_states=(6, 7) if g.bound_deflections else ())
     build_time = time.perf_counter() - tic
     u_trim = np.array([tr.delta_N, tr.delta_F], dtype=float)
     x0 = _initial_state(dive, tr, g)

@@ -20,6 +20,7 @@ from scipy.stats import binom
 from supercav.guidance.campaign import (
     COLUMNS,
     TIMING_COLUMNS,
+    campaign_figures,
     campaign_spec_from_dict,
     clopper_pearson,
     dive_campaign,
@@ -133,6 +134,18 @@ def test_20_run_campaign_rows_identical_on_a_rerun(tmp_path):
     assert len({r["noise_seed"] for r in rows}) == 20 and len({r["mass"] for r in rows}) == 20
     assert all(r["status"] == "missed" and "stop_at_s" in r["message"] for r in rows)
     assert all(r["steps"] == 1 and r["final_time_s"] == 0.05 for r in rows)  # it flew
+    # each row keeps its trajectory, downsampled (the dispersion figure): from the plant's start
+    # (the drawn depth offset below the nominal start) to the run's end
+    for r in rows:
+        assert len(r["traj_t_s"]) == len(r["traj_y_m"]) == len(r["traj_pitch_deg"]) == 41
+        assert r["traj_t_s"][0] == 0.0 and r["traj_t_s"][-1] == pytest.approx(0.05)
+        assert r["traj_y_m"][0] == pytest.approx(-10.0 - r["offset_depth_m"], abs=1e-9)
+    trim = {round(r["traj_pitch_deg"][0] - r["offset_pitch_deg"], 9) for r in rows}
+    assert len(trim) == 1  # every run starts at the trim pitch plus its drawn offset
+    figs = campaign_figures(tmp_path / "a")
+    assert [p.name for p in figs] == ["end_errors.png", "time_ratio.png", "step_times.png",
+                                      "trajectories.png"]
+    assert all(p.stat().st_size > 1000 for p in figs)
     summary = json.loads((tmp_path / "a" / "summary.json").read_text())
     assert summary["runs"] == 20 and sum(summary["counts"].values()) == 20
     assert a["counts"] == b["counts"]

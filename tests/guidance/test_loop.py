@@ -172,3 +172,19 @@ def test_one_period_step_by_step(nominal20):
     assert m2.pred_now is not None
     assert correct(fl, m2, corr)
     assert np.any(np.concatenate(corr.coefficients()) != 0.0)
+
+
+@pytest.mark.slow
+def test_rti_step_method_flies_one_sqp_step_per_period(nominal20):
+    """step_method = "rti": the pre-launch plan is IPOPT's, every in-flight step is one of the
+    engine's real-time iterations (status RTI_*, one iteration), a step whose QP failed flies
+    the held plan; the first 0.2 s."""
+    dive, nom = nominal20
+    g = GuidanceConfig(mass=0.05, sigma=0.1, offset_depth_m=0.3, step_method="rti",
+                       stop_at_s=0.2)
+    r = run_guidance(dive, g, nominal=nom)
+    assert r.steps[0].success and r.steps[0].iterations > 1
+    assert len(r.steps) == 4
+    for s in r.steps[1:]:
+        assert s.status.startswith("RTI_") and s.iterations == 1, s.status
+        assert s.action == ("new plan" if s.success else "held previous plan")

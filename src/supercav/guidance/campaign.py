@@ -259,6 +259,11 @@ def run_one(spec: CampaignSpec, index: int) -> dict:
             deflection_bound_deg_F=a["deflection_bound_deg"][1],
             rate_bound_degps_N=a["rate_bound_degps"][0],
             rate_bound_degps_F=a["rate_bound_degps"][1])
+        if r.t.size > 1:
+            tt = np.linspace(float(r.t[0]), float(r.t[-1]), TRAJ_POINTS)
+            row.update(traj_t_s=tt.tolist(), traj_y_m=np.interp(tt, r.t, r.x[:, 1]).tolist(),
+                       traj_pitch_deg=(np.interp(tt, r.t, r.x[:, 4]) * 180.0 / math.pi
+                                       ).tolist())
     except Exception as exc:  # noqa: BLE001 - a run that raised is a failed row
         row.update(status="failed", message=f"{type(exc).__name__}: {exc}"[:500])
     row["wall_s"] = time.perf_counter() - tic
@@ -276,11 +281,17 @@ COLUMNS = ("case_id", "index", "seed", "mass", "inertia", "sigma", "cavitator_dr
            "max_command_deg_F", "max_command_rate_degps_N", "max_command_rate_degps_F",
            "max_flown_deg_N", "max_flown_deg_F", "max_flown_rate_degps_N",
            "max_flown_rate_degps_F", "deflection_bound_deg_N", "deflection_bound_deg_F",
-           "rate_bound_degps_N", "rate_bound_degps_F", "wall_s")
+           "rate_bound_degps_N", "rate_bound_degps_F", "wall_s", "traj_t_s", "traj_y_m",
+           "traj_pitch_deg")
+#: the run's trajectory downsampled to this many times, uniform over the flight (the
+#: trajectories' dispersion figure)
+TRAJ_POINTS = 41
+_LIST = {"traj_t_s", "traj_y_m", "traj_pitch_deg"}
 _INT = {"index", "seed", "noise_seed", "steps", "failed_steps", "fallback_steps",
         "infeasible_steps"}
 _STR = {"case_id", "status", "message"}
-_DEFAULTS = {k: (-1 if k in _INT else "" if k in _STR else float("nan")) for k in COLUMNS}
+_DEFAULTS = {k: (-1 if k in _INT else "" if k in _STR else [] if k in _LIST
+                 else float("nan")) for k in COLUMNS}
 _DEFAULTS.update({k: 0.0 for k in ("mass", "inertia", "sigma", "cavitator_drag", "fin_lift",
                                    "offset_depth_m", "offset_pitch_deg", "offset_speed_mps")})
 #: the columns that are measurements of the machine, not results (differ between reruns)
@@ -312,7 +323,8 @@ def _schema():
     import pyarrow as pa
 
     return pa.schema([(k, pa.int64() if k in _INT else pa.string() if k in _STR
-                       else pa.float64()) for k in COLUMNS])
+                       else pa.list_(pa.float64()) if k in _LIST else pa.float64())
+                      for k in COLUMNS])
 
 
 def _write_part(results: Path, row: dict) -> Path:
@@ -515,7 +527,9 @@ def campaign_figures(out, table=None) -> list[Path]:
     """The campaign's figures under ``out``: ``end_errors.png`` (depth against pitch error per
     run, by status, with the tolerance box), ``time_ratio.png`` (histogram of the time over the
     plant's own optimum, the 1.05 limit marked) and ``step_times.png`` (histogram of the runs'
-    in-flight step CPU median / p99 / max, log axis, the 10 / 40 / 50 ms targets marked)."""
+    in-flight step CPU median / p99 / max, log axis, the 10 / 40 / 50 ms targets marked) and
+    ``trajectories.png`` (the runs' downsampled depth and pitch against time, by status: the
+    dispersion)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -569,6 +583,23 @@ def campaign_figures(out, table=None) -> list[Path]:
     ax.legend(fontsize=8)
     fig.tight_layout()
     paths.append(out / "step_times.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    fig, axs = plt.subplots(2, 1, figsize=(5.5, 5.2), sharex=True)
+    for r in rows:
+        t = r.get("traj_t_s") or []
+        if len(t) < 2:
+            continue
+        c = colours.get(r["status"], "k")
+        axs[0].plot(t, r["traj_y_m"], color=c, lw=0.7, alpha=0.6)
+        axs[1].plot(t, r["traj_pitch_deg"], color=c, lw=0.7, alpha=0.6)
+    axs[0].set_ylabel("y [m]")
+    axs[1].set_ylabel("pitch [deg]")
+    axs[1].set_xlabel("t [s]")
+    axs[0].set_title(f"trajectories of {len(rows)} runs (green reached, orange missed, "
+                     f"red failed)", fontsize=9)
+    fig.tight_layout()
+    paths.append(out / "trajectories.png")
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)
     return paths

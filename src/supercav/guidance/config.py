@@ -311,6 +311,12 @@ class GuidanceConfig:
     # overshoot between the nodes)
     bound_deflections: bool = _g(False, doc="the horizon's deflections held inside their bounds "
                                             "everywhere (Bernstein coefficients, exact)")
+    # the in-flight step: "ipopt" (IPOPT to convergence, with the retries) or "rti" (the
+    # engine's real-time iteration: ONE exact-Hessian SQP step warm from the shifted plan, no
+    # retry; a step whose QP fails flies the fallback; the pre-launch plan is IPOPT's)
+    step_method: str = _g("ipopt", choices=("ipopt", "rti"),
+                          doc='the in-flight step: "ipopt" (to convergence, with the retries) '
+                              'or "rti" (one SQP step, warm from the shifted plan)')
 
     def __post_init__(self):
         F.check(self)

@@ -501,6 +501,11 @@ def plan(run: _Run, fl: _Flight, m: Measurement, p: dict, state8, pred8, guess) 
     try:
         if fl.steps and any(a - 1e-9 <= t < a + d - 1e-9 for a, d in g.fail_windows):
             raise _ForcedFailure("forced failure (fail_windows)")  # fault injection
+        if fl.steps and g.step_method == "rti":  # one SQP step, warm from the shifted plan
+            sol = hz.solver.rti(p, guess if guess is not None else fl.last_ok,
+                                deadline_cpu_s=g.max_step_cpu_s)
+            ok, st, its = bool(sol.success), str(sol.status), 1
+            return _attempt(sol, ok, st, its, p, tic, cpu0, fl)
         _set_step_limits(run, fl)
         sol = hz.solve(p, guess)
         ok, st, its = bool(sol.success), str(sol.status), int(sol.iterations)
@@ -514,6 +519,10 @@ def plan(run: _Run, fl: _Flight, m: Measurement, p: dict, state8, pred8, guess) 
     except Exception as exc:  # noqa: BLE001 - a failed step must not stop the loop
         sol, ok, st, its = None, False, f"{st}; exception: {exc}" if st else \
             f"exception: {exc}", -1
+    return _attempt(sol, ok, st, its, p_used, tic, cpu0, fl)
+
+
+def _attempt(sol, ok, st, its, p_used, tic, cpu0, fl: _Flight) -> PlanAttempt:
     solve_s, cpu_s = time.perf_counter() - tic, time.process_time() - cpu0
     if fl.steps and its > 0:  # running estimate of one IPOPT iteration's CPU time
         one = cpu_s / its

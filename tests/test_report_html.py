@@ -403,7 +403,8 @@ def test_a_real_campaign_page_tables_each_miss_with_its_run_and_why(tmp_path, ca
         k = p.text.index(r["case_id"], i, j)  # the run, then its status and its reason
         assert r["message"] and r["message"] in p.text[k:j]
     pngs = sorted(out.glob("*.png"))
-    assert {q.name for q in pngs} == {"end_errors.png", "time_ratio.png", "step_times.png"}
+    assert {q.name for q in pngs} == {"end_errors.png", "time_ratio.png", "step_times.png",
+                                      "trajectories.png"}
     assert sorted(_images(page)) == sorted(q.read_bytes() for q in pngs)
     assert all(q.stat().st_mode & 0o777 == 0o666 & ~_umask() for q in [*pngs, out / "report.html"])
     if CHROMIUM:

@@ -3,7 +3,10 @@
 Trim; the 10 m and 20 m minimum-time dives in both formulations (rate-limited deflections as
 states, and plain box bounds on the deflections), each verified by forward simulation; the effect
 of the number m of cavity samples; and the quasi-steady (memoryless) cavity solution replayed in
-the delay model. Figures go to docs/figures/. Run: python examples/reproduce.py
+the delay model -- all in paper mode (``mesh = "paper"``: N = 5 then N = 20, bounds at the nodes, as
+the paper and docs/reproduction.md section 1) -- and the default ``segments`` mesh beside it
+(section 10). The figures of docs/reproduction.md are drawn by ``python examples/figures.py --only
+reproduction`` (the one figure script). Run: python examples/reproduce.py
 """
 
 from __future__ import annotations
@@ -12,7 +15,6 @@ import json
 import math
 import sys
 from dataclasses import replace
-from pathlib import Path
 
 from supercav.manoeuvres.dive import DiveConfig, solve_dive
 from supercav.manoeuvres.verify import verify_dive
@@ -43,52 +45,29 @@ def row(label, r, v=None):
 
 
 def main(argv=None) -> int:
-    figs = Path("docs/figures")
-    figs.mkdir(parents=True, exist_ok=True)
     tr = trim()
     print(json.dumps({"trim": {"thrust_N": tr.thrust, "delta_N_deg": tr.delta_N * DEG,
                                "delta_F_deg": tr.delta_F * DEG,
                                "residual_max": tr.residual_max}}), flush=True)
-    results, checks = {}, {}
     for depth in (10.0, 20.0):
         for form in ("rate", "box"):
-            cfg = DiveConfig(depth=depth, formulation=form)
+            cfg = DiveConfig(depth=depth, formulation=form, mesh="paper")
             r = solve_dive(cfg, tr)
             v = verify_dive(r) if r.success else None
-            results[(depth, form)] = r
-            checks[(depth, form)] = v
             row(f"{depth:g} m {form}", r, v)
             # N = 5 stage alone, verified (the issue asks for both stages' mismatch)
-            r5 = replace(r, stages=r.stages[:1])
+            r5 = replace(r, stages=r.stages[:1], nodes_used=r.nodes_used[:1])
             row(f"{depth:g} m {form} N=5 only", r5, verify_dive(r5) if r5.success else None)
     for m in (6, 24):
-        r = solve_dive(DiveConfig(depth=10.0, samples=m), tr)
+        r = solve_dive(DiveConfig(depth=10.0, samples=m, mesh="paper"), tr)
         row(f"10 m rate m={m}", r)
     for depth in (10.0, 20.0):
-        q = solve_dive(DiveConfig(depth=depth, cavity="quasi-steady"), tr)
+        q = solve_dive(DiveConfig(depth=depth, cavity="quasi-steady", mesh="paper"), tr)
         vq = verify_dive(q, local=False) if q.success else None  # replayed in the DELAY model
         row(f"{depth:g} m quasi-steady cavity, replayed in the delay model", q, vq)
-        results[(depth, "quasi")] = q
-        checks[(depth, "quasi")] = vq
-    try:
-        from supercav import plots
-    except ImportError:  # plots not available
-        return 0
-    pairs = [results[(10.0, "rate")], results[(20.0, "rate")]]
-    for name, fn in (("trajectory", plots.trajectory_figure), ("pitch", plots.pitch_figure),
-                     ("cavitator", plots.cavitator_figure), ("fins", plots.fin_figure)):
-        fn(pairs).savefig(figs / f"dive_{name}.png", dpi=120)
-    box = [results[(10.0, "box")], results[(20.0, "box")]]
-    plots.cavitator_figure(box).savefig(figs / "dive_cavitator_box.png", dpi=120)
-    plots.fin_figure(box).savefig(figs / "dive_fins_box.png", dpi=120)
-    plots.pitch_figure([results[(10.0, "rate")], results[(10.0, "quasi")]],
-                       labels=["delayed cavity", "quasi-steady cavity"]).savefig(
-        figs / "dive_pitch_quasi_steady.png", dpi=120)
-    for depth in (10.0, 20.0):
-        vs = [checks[(depth, "rate")], checks[(depth, "quasi")]]
-        if all(v is not None for v in vs):
-            plots.replay_figure(vs, labels=["delay-aware optimum", "quasi-steady optimum"]) \
-                .savefig(figs / f"dive_delay_effect_{depth:g}m.png", dpi=120)
+    for depth in (10.0, 20.0):  # the default mesh (segments, bounds between the nodes)
+        r = solve_dive(DiveConfig(depth=depth), tr)
+        row(f"{depth:g} m rate, default segments mesh", r, verify_dive(r) if r.success else None)
     return 0
 
 

@@ -591,9 +591,11 @@ def campaign_figures(out, table=None) -> list[Path]:
         if len(t) < 2:
             continue
         c = colours.get(r["status"], "k")
-        axs[0].plot(t, r["traj_y_m"], color=c, lw=0.7, alpha=0.6)
+        # depth below the surface, positive down: plots.DEPTH_LABEL's convention
+        axs[0].plot(t, -np.asarray(r["traj_y_m"], dtype=float), color=c, lw=0.7, alpha=0.6)
         axs[1].plot(t, r["traj_pitch_deg"], color=c, lw=0.7, alpha=0.6)
-    axs[0].set_ylabel("y [m]")
+    axs[0].invert_yaxis()
+    axs[0].set_ylabel("depth [m] (positive down)")
     axs[1].set_ylabel("pitch [deg]")
     axs[1].set_xlabel("t [s]")
     axs[0].set_title(f"trajectories of {len(rows)} runs (green reached, orange missed, "

@@ -7,6 +7,7 @@ from __future__ import annotations
 import fcntl
 import os
 import pty
+import re
 import select
 import struct
 import subprocess
@@ -62,3 +63,16 @@ def test_a_dive_on_a_terminal_shows_its_phases(tmp_path):
 def test_json_keeps_the_terminal_quiet(tmp_path):
     first, err = _on_a_terminal(["dive", "--nodes", "4", "--json", "--out", str(tmp_path / "o")])
     assert err == "", err
+
+
+def test_a_guide_flight_on_a_terminal_counts_its_steps(tmp_path):
+    """`supercav guide` (the first 0.15 s: 3 control periods) on a terminal: the flying line
+    names the flight time, the step count and the failed steps as the loop goes (issue 22
+    point 4: guidance steps)."""
+    cfg = tmp_path / "short.toml"
+    cfg.write_text("stop_at_s = 0.15\n")
+    first, err = _on_a_terminal(["guide", "--config", str(cfg), "--out", str(tmp_path / "g")])
+    assert first is not None and first < 2.0, err
+    assert "flying the closed loop" in err
+    steps = [int(s) for s in re.findall(r"step (\d+), \d+ failed", err)]
+    assert steps and steps == sorted(steps) and steps[-1] >= 2, err

@@ -120,15 +120,20 @@ def _results(table):
 
 @pytest.mark.slow
 def test_20_run_campaign_rows_identical_on_a_rerun(tmp_path):
-    """20 runs on a real 2-worker Dask LocalCluster, then the same campaign (same seed) again in
-    this process: the same rows (every column but the timings, which measure the machine); the
-    draws differ between runs (the noise seed, the mismatch)."""
+    """20 runs, then the same campaign (same seed) again: the same rows (every column but the
+    timings, which measure the machine); the draws differ between runs (the noise seed, the
+    mismatch). And on a real 2-worker Dask LocalCluster: its first 4 runs (run i draws from
+    (seed, i) whatever the number of runs) are the same rows as in one process."""
     spec = campaign_spec_from_dict(CHEAP)
-    a = run_campaign(spec, out=tmp_path / "a", workers=2)
+    a = run_campaign(spec, out=tmp_path / "a", workers=0)
     b = run_campaign(spec, out=tmp_path / "b", workers=0)
     ta, tb = read_campaign(tmp_path / "a"), read_campaign(tmp_path / "b")
     assert ta.num_rows == tb.num_rows == 20
     assert repr(_results(ta)) == repr(_results(tb))  # (repr: NaN equals itself)
+    run_campaign(campaign_spec_from_dict(CHEAP4), out=tmp_path / "cluster", workers=2)
+    tc = read_campaign(tmp_path / "cluster")
+    assert tc.num_rows == 4
+    assert repr(_results(tc)) == repr(_results(ta)[:4])
     rows = ta.to_pylist()
     assert [r["index"] for r in rows] == list(range(20))
     assert len({r["noise_seed"] for r in rows}) == 20 and len({r["mass"] for r in rows}) == 20

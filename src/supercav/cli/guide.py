@@ -185,8 +185,9 @@ def _work(args, dive, g, out, inputs) -> int:
     from supercav.manoeuvres import guidance as gd
     from supercav.manoeuvres.report import config_record
 
-    with progress.activity("flying the closed loop", quiet=output.progress_quiet(args)):
-        result = gd.run_guidance(dive, g)
+    with progress.activity("flying the closed loop", quiet=output.progress_quiet(args)) as line:
+        result = gd.run_guidance(
+            dive, g, progress=lambda text: line.set_postfix_str(text, refresh=True))
     record = json_safe(result.summary())
     record["guidance_config"] = json_safe(_config_record(g))
     record["dive_config"] = json_safe(config_record(dive))

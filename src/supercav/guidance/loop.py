@@ -661,12 +661,13 @@ def judge(g: GuidanceConfig, err: dict, extremes: dict, t_end: float, tf_nom: fl
 def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None = None, *,
                  planner: DivePlanner | None = None, nominal: DiveResult | None = None,
                  horizon: RecedingHorizon | None = None, record: list | None = None,
-                 plant_time: float | None = None) -> GuidanceResult:
+                 plant_time: float | None = None, progress=None) -> GuidanceResult:
     """Fly the dive closed loop in the perturbed plant (module docstring) and replay the nominal
     plan open loop in the same plant. ``planner``, ``nominal`` and ``horizon`` may be passed to
     reuse them between runs (their dive config must be ``dive``). ``plant_time``: the plant's
-    own minimum time (:func:`plant_minimum_time`; computed when needed and not given). Never
-    raises for a failed solve or simulation: the status says so.
+    own minimum time (:func:`plant_minimum_time`; computed when needed and not given).
+    ``progress(text)`` hears each step (flight time, steps, failed steps; the CLI's progress
+    line). Never raises for a failed solve or simulation: the status says so.
 
     One control period is the sequence :func:`measure`, :func:`estimate`, :func:`correct`,
     :func:`plan_parameters`, :func:`warm_guess`, :func:`plan`, :func:`choose_command`,
@@ -699,7 +700,11 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
                            "x_true": fl.x_now.copy(), "x_meas": m.x_meas.copy(),
                            "x_est": m.x_est.copy()})
         action = choose_command(run, fl, att, m, cmd)
-        record_step(fl, att, action, corr)
+        rec = record_step(fl, att, action, corr)
+        if progress is not None:
+            failed = sum(not r.success for r in fl.steps)
+            progress(f"t = {rec.t:.2f} s, step {len(fl.steps)}, {failed} failed, "
+                     f"last {rec.status} in {1000 * rec.solve_s:.0f} ms")
         if not fly(run, fl, cmd, act, next_time(run, fl), action, rng):
             break
     return _result(run, fl, act, ol, ol_err, ol_actuators, plant_time)

@@ -8,6 +8,7 @@ import pytest
 from scipy.optimize import brentq
 
 from supercav.tdgpm import Mesh, OptimalControlProblem, solve
+from supercav.tdgpm.problems import jerk_limited_move
 
 A_MAX, J_MAX, DIST = 1.0, 4.0, 1.0
 
@@ -30,13 +31,7 @@ def _s_curve_time() -> float:
 
 
 def _problem() -> OptimalControlProblem:
-    return OptimalControlProblem(
-        n_states=3, n_controls=1,
-        dynamics=lambda t, x, u, past: [x[1], x[2], u[0]],
-        terminal_cost=lambda t0, x0, tf, xf: tf, t0=0.0, tf=(0.1, 10.0),
-        initial_state=[0.0, 0.0, 0.0], final_state=[DIST, 0.0, 0.0],
-        state_bounds=([-10.0, -10.0, -A_MAX], [10.0, 10.0, A_MAX]),
-        control_bounds=([-J_MAX], [J_MAX]))
+    return jerk_limited_move(DIST, 10.0, A_MAX, J_MAX)
 
 
 MESH = Mesh(breaks=tuple(np.linspace(0.0, 1.0, 7)), nodes=5)

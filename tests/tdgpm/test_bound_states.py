@@ -11,7 +11,7 @@ import pytest
 
 from supercav.tdgpm import Mesh, OptimalControlProblem, Solver, solve
 from supercav.tdgpm.nodes import bernstein_basis, bernstein_from_nodes, interpolate, lg_nodes
-from supercav.tdgpm.problems import delay_problem_a
+from supercav.tdgpm.problems import delay_problem_a, jerk_limited_move
 
 A_MAX, J_MAX, V_MAX, DIST = 1.0, 4.0, 0.5, 1.0
 X_MIN_A = 0.341  # above the free optimum's minimum 0.2412 of delay problem A
@@ -20,13 +20,7 @@ EXACT = {"ipopt.bound_relax_factor": 0.0}  # IPOPT relaxes bounds by 1e-8 (relat
 
 
 def _problem() -> OptimalControlProblem:
-    return OptimalControlProblem(
-        n_states=3, n_controls=1,
-        dynamics=lambda t, x, u, past: [x[1], x[2], u[0]],
-        terminal_cost=lambda t0, x0, tf, xf: tf, t0=0.0, tf=(0.1, 10.0),
-        initial_state=[0.0, 0.0, 0.0], final_state=[DIST, 0.0, 0.0],
-        state_bounds=([-10.0, -V_MAX, -A_MAX], [10.0, V_MAX, A_MAX]),
-        control_bounds=([-J_MAX], [J_MAX]))
+    return jerk_limited_move(DIST, V_MAX, A_MAX, J_MAX)
 
 
 def _fine(sol, k=20001):

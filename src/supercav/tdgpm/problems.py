@@ -23,6 +23,7 @@ __all__ = [
     "delay_problem_a",
     "delay_problem_b",
     "delay_problem_c",
+    "jerk_limited_move",
 ]
 
 G_STANDARD = 9.80665  # m/s^2, standard gravity (Dymos brachistochrone example)
@@ -100,3 +101,17 @@ def bang_bang() -> OptimalControlProblem:
         t0=0.0, tf=(1.0, 5.0), initial_state=[1.0, 0.5], final_state=[0.0, 0.0],
         control_bounds=([-1.0], [1.0]),
     )
+
+
+def jerk_limited_move(dist: float = 1.0, v_max: float = 10.0, a_max: float = 1.0,
+                      j_max: float = 4.0) -> OptimalControlProblem:
+    """x''' = j, |j| <= j_max, |x'| <= v_max, |x''| <= a_max, rest to rest over ``dist``,
+    minimise tf: the bang-bang jerk move whose acceleration rides its bound (the between-node
+    bound tests' problem; its minimum time in closed form in tests/tdgpm/test_bound_points.py)."""
+    return OptimalControlProblem(
+        n_states=3, n_controls=1,
+        dynamics=lambda t, x, u, past: [x[1], x[2], u[0]],
+        terminal_cost=lambda t0, x0, tf, xf: tf, t0=0.0, tf=(0.1, 10.0),
+        initial_state=[0.0, 0.0, 0.0], final_state=[dist, 0.0, 0.0],
+        state_bounds=([-10.0, -v_max, -a_max], [10.0, v_max, a_max]),
+        control_bounds=([-j_max], [j_max]))

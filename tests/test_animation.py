@@ -11,6 +11,9 @@ from supercav import animation
 from supercav.manoeuvres.dive import DiveBounds, DiveConfig, solve_dive
 from supercav.manoeuvres.snapshot import transom_immersion
 
+# slow: the quick loop (-m 'not slow') stays near a minute; CI runs every test
+pytestmark = pytest.mark.slow
+
 
 def _frames(path):
     with Image.open(path) as im:

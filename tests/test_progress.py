@@ -10,6 +10,9 @@ from pathlib import Path
 
 import pytest
 
+# slow: the quick loop (-m 'not slow') stays near a minute; CI runs every test
+pytestmark = pytest.mark.slow
+
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 
 CODE = {

@@ -25,6 +25,9 @@ import pytest
 
 from supercav import plots, report_html
 
+# slow: the quick loop (-m 'not slow') stays near a minute; CI runs every test
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 PNG = b"\x89PNG\r\n\x1a\n"
 

@@ -133,6 +133,7 @@ def test_sweep_ipopt_options_are_checked_up_front(tmp_path):
 
 
 # ------------------------------------------------------------------ 4. hangs: time limits
+@pytest.mark.slow
 def test_the_replay_time_limit_fires_and_is_named(tmp_path):
     cfg = tmp_path / "c.toml"
     cfg.write_text("[acceptance]\nmax_wall_s = 0.001\n")
@@ -318,6 +319,7 @@ def test_a_late_pulse_inside_the_window_is_warned(tmp_path):
     assert code == 0 and "warning" in err and "never act" in err
 
 
+@pytest.mark.slow
 def test_a_sweep_case_the_dive_would_refuse_is_a_row_that_says_why():
     from supercav import sweep
 
@@ -328,6 +330,7 @@ def test_a_sweep_case_the_dive_would_refuse_is_a_row_that_says_why():
 
 
 # ------------------------------------------------------------------ 8. concurrent writers
+@pytest.mark.slow
 def test_a_second_writer_to_one_out_is_refused_naming_the_first(tmp_path):
     out = tmp_path / "o"
     with OutputLock(out):
@@ -343,6 +346,7 @@ def test_a_second_writer_to_one_out_is_refused_naming_the_first(tmp_path):
 
 
 # ------------------------------------------------------------------ 9. reproducible records
+@pytest.mark.slow
 def test_a_record_names_versions_argv_and_its_inputs_as_read(tmp_path):
     import hashlib
 

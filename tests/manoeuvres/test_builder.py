@@ -34,6 +34,7 @@ def _record() -> dict:
 
 @pytest.mark.parametrize("mesh", ["paper", "segments"])
 @pytest.mark.parametrize("depth", [10.0, 20.0])
+@pytest.mark.slow
 def test_dives_equal_the_recorded_optima(mesh, depth):
     # acceptance: paper-mode dives equal today's to 1e-12 (the default's too: the same NLP)
     ref = _record()["dives"][f"{mesh}_{depth:g}"]
@@ -49,6 +50,7 @@ _QUICK = ["climb.toml", "no_contact.toml", "obstacle.toml"]
 
 @pytest.mark.parametrize("name", [n if n in _QUICK else pytest.param(n, marks=pytest.mark.slow)
                                   for n in SPECS])
+@pytest.mark.slow
 def test_builtin_specs_equal_the_recorded_final_times(name):
     # acceptance: every built-in spec within 1e-9 s of today's t_f
     ref = _record()["specs"][name]
@@ -103,6 +105,7 @@ def _correction(t, x, u, p):  # dV/dt += bias (0 by default)
 
 
 @pytest.mark.parametrize("which", ["dive", "climb"])
+@pytest.mark.slow
 def test_parametric_start_equals_the_fixed_start(which):
     if which == "dive":
         spec = dive_spec(DiveConfig(depth=10.0, mesh="paper"))

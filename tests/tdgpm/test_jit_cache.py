@@ -16,7 +16,8 @@ import pytest
 
 from supercav.tdgpm.kernels import _compiler
 
-pytestmark = pytest.mark.skipif(_compiler() is None, reason="no C compiler")
+pytestmark = [pytest.mark.skipif(_compiler() is None, reason="no C compiler"),
+              pytest.mark.slow]  # compiles: out of the quick loop (-m "not slow")
 
 _BUILD = """
 import json

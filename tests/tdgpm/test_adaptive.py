@@ -167,7 +167,13 @@ def test_evaluator_delayed_control_and_control_history():
 
 # --------------------------------------------------------------------------- limits and input
 def test_iteration_limit_is_a_status_not_an_exception():
-    r = adaptive_solve(bang_bang(), tolerance=1e-6, max_iterations=2)
+    heard: list[str] = []
+    r = adaptive_solve(bang_bang(), tolerance=1e-6, max_iterations=2, progress=heard.append)
+    # progress hears each mesh iteration with what its record says
+    assert [h.split(":")[0] for h in heard] == ["mesh iteration 1/2", "mesh iteration 2/2"]
+    for h, rec in zip(heard, r.history, strict=True):
+        assert f"{rec.n_segments} segments, {sum(rec.nodes)} nodes" in h
+        assert f"max error {rec.max_error:.1e}" in h and h.endswith(rec.status)
     assert not r.success
     assert r.status == "mesh tolerance not met"
     assert "after 2 iterations" in r.message

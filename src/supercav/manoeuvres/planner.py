@@ -268,7 +268,7 @@ class Planner:
         stages, retried = self._stages(g, params, say)
         if spec.mesh == "auto" and stages and stages[-1].success:
             say("adaptive mesh")
-            stages.append(self._adaptive(spec, tr, stages[-1], params))
+            stages.append(self._adaptive(spec, tr, stages[-1], params, say))
         return result(stages, warmup=warmup, retried=tuple(retried))
 
     def _stages(self, g, params, say):
@@ -297,7 +297,7 @@ class Planner:
             g = sol
         return stages, retried
 
-    def _adaptive(self, spec, tr, guess, params):
+    def _adaptive(self, spec, tr, guess, params, say=_quiet):
         """mesh = "auto": the hp-adaptive mesh (supercav.tdgpm.adaptive). The dive preset: from
         8 x 5 after the coarse stage, the state bounds and the angle of attack also at
         AUTO_BOUND_POINTS points inside every segment, the control bounds on the Bernstein
@@ -313,9 +313,9 @@ class Planner:
                          options=self.options, parameters=params(len(cfg.contact_width)),
                          initial_mesh=Mesh(breaks=np.linspace(0.0, 1.0, 9), nodes=5),
                          bound_points=AUTO_BOUND_POINTS, bound_controls=True, bound_path=True,
-                         max_iterations=AUTO_MAX_ITERATIONS, jit=self.jit)
+                         max_iterations=AUTO_MAX_ITERATIONS, jit=self.jit, progress=say)
         return solve(self.problem, mesh="auto", tolerance=spec.tolerance, guess=guess,
                      options=self.options, parameters=params(len(self.stages) - 1),
                      initial_mesh=guess.mesh, bound_points=BOUND_POINTS, bound_controls=True,
                      bound_path=PATH_POINTS if self.pointwise else True,
-                     max_iterations=spec.mesh_iterations, jit=self.jit)
+                     max_iterations=spec.mesh_iterations, jit=self.jit, progress=say)

@@ -666,7 +666,8 @@ def adaptive_solve(ocp: OptimalControlProblem, tolerance: float = 1e-6, initial_
                    scaling: dict | None = None, check_controls: bool = True,
                    bound_points: int = 0, bound_controls: bool = False, bound_path: bool = False,
                    jit: bool | None = None, backend: str = "ipopt",
-                   bound_states=()) -> AdaptiveResult:
+                   bound_states=(), progress: Callable[[str], None] | None = None
+                   ) -> AdaptiveResult:
     """Solve ``ocp`` on an hp-adaptive mesh refined until every segment meets ``tolerance``.
 
     Parameters
@@ -695,6 +696,8 @@ def adaptive_solve(ocp: OptimalControlProblem, tolerance: float = 1e-6, initial_
         polynomials' Bernstein coefficients).
     jit : passed to the default ``solve_fn`` (compiled kernels; None: SUPERCAV_JIT).
     backend : passed to the default ``solve_fn`` ("ipopt" or "fatrop", :class:`Solver`).
+    progress : ``progress(text)`` hears each mesh iteration (its segments, nodes, largest error
+        estimate and solver status), e.g. the CLI's progress line; None: silent.
 
     Never raises for non-convergence: see :class:`AdaptiveResult` ``success`` / ``status``.
     """
@@ -765,6 +768,10 @@ def adaptive_solve(ocp: OptimalControlProblem, tolerance: float = 1e-6, initial_
             for b in _delay_breaks(dl, sol.t0, sol.tf, ocp.tf_bounds[0], True) if b.kind == "tf")
         rec["delay_misalignment"] = math.inf if missing else misalign
         met = all(s.needs() <= tol for s in segs) and not missing and misalign <= tol
+        if progress is not None:
+            progress(f"mesh iteration {it + 1}/{max_iterations}: {len(segs)} segments, "
+                     f"{sum(mesh.nodes)} nodes, max error {max(errs):.1e} (tolerance {tol:g}), "
+                     f"{sol.status}")
         if not sol.success:
             history.append(MeshRecord(**rec))
             status = "solver failed"

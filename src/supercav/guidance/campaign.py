@@ -538,6 +538,13 @@ def campaign_figures(out, table=None) -> list[Path]:
     out = Path(out)
     rows = (read_campaign(out) if table is None else table).to_pylist()
     paths = []
+
+    def save(fig, name: str) -> None:
+        fig.tight_layout()
+        paths.append(out / name)
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+
     colours = {"reached": "tab:green", "missed": "tab:orange", "failed": "tab:red"}
     fig, ax = plt.subplots(figsize=(5.5, 4.2))
     for st, c in colours.items():
@@ -551,10 +558,7 @@ def campaign_figures(out, table=None) -> list[Path]:
     ax.set_yscale("symlog", linthresh=0.2)
     ax.legend(fontsize=8)
     ax.set_title(f"end errors, {len(rows)} runs")
-    fig.tight_layout()
-    paths.append(out / "end_errors.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    save(fig, "end_errors.png")
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     v = [r["time_ratio_plant"] for r in rows if r["time_ratio_plant"] is not None
          and np.isfinite(r["time_ratio_plant"])]
@@ -564,10 +568,7 @@ def campaign_figures(out, table=None) -> list[Path]:
     ax.set_xlabel("closed-loop time / the plant's own minimum time")
     ax.set_ylabel("runs")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    paths.append(out / "time_ratio.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    save(fig, "time_ratio.png")
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     for key, c in (("step_cpu_median_s", "tab:green"), ("step_cpu_p99_s", "tab:orange"),
                    ("step_cpu_max_s", "tab:red")):
@@ -580,11 +581,10 @@ def campaign_figures(out, table=None) -> list[Path]:
     ax.set_xscale("log")
     ax.set_xlabel("in-flight step CPU time per run [ms] (targets 10 / 40 / 50 ms)")
     ax.set_ylabel("runs")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    paths.append(out / "step_times.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    ax.set_title(f"step CPU time per run, {len(rows)} runs", fontsize=9)
+    if ax.get_legend_handles_labels()[0]:  # a campaign of stopped runs has no in-flight step
+        ax.legend(fontsize=8)
+    save(fig, "step_times.png")
     fig, axs = plt.subplots(2, 1, figsize=(5.5, 5.2), sharex=True)
     for r in rows:
         t = r.get("traj_t_s") or []
@@ -600,8 +600,5 @@ def campaign_figures(out, table=None) -> list[Path]:
     axs[1].set_xlabel("t [s]")
     axs[0].set_title(f"trajectories of {len(rows)} runs (green reached, orange missed, "
                      f"red failed)", fontsize=9)
-    fig.tight_layout()
-    paths.append(out / "trajectories.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    save(fig, "trajectories.png")
     return paths

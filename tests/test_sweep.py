@@ -20,6 +20,18 @@ from supercav.cli import main
 from supercav.manoeuvres.dive import DiveConfig
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
+
+
+def _fresh_process(code: str, arg, timeout: float):
+    """The JSON that ``code`` prints, run in a fresh one-thread Python process with ``arg`` as
+    JSON in sys.argv[1] (the single runs a sweep's rows are compared with)."""
+    env = dict(os.environ, PYTHONPATH=SRC, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
+               MKL_NUM_THREADS="1")
+    done = subprocess.run([sys.executable, "-c", code, json.dumps(arg)], env=env,
+                          capture_output=True, text=True, check=True, timeout=timeout)
+    return json.loads(done.stdout)
+
+
 NODES = (4, 8)
 
 GRID = """
@@ -182,11 +194,7 @@ def _single_runs(cases):
             f"print(json.dumps([solve_dive(DiveConfig(depth=d, speed=v, nodes={NODES!r}, "
             "ipopt_options=(('ipopt.tol', 1e-10),)))"
             ".summary() for d, v in cases]))\n")
-    env = dict(os.environ, PYTHONPATH=SRC, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
-               MKL_NUM_THREADS="1")
-    done = subprocess.run([sys.executable, "-c", code, json.dumps(cases)], env=env,
-                          capture_output=True, text=True, check=True, timeout=600)
-    return json.loads(done.stdout)
+    return _fresh_process(code, cases, timeout=600)
 
 
 @pytest.mark.slow
@@ -373,11 +381,7 @@ def _single_plans(texts):
             "    p.write_text(text)\n"
             "    out.append(plan(load_spec(p)).summary())\n"
             "print(json.dumps(out))\n")
-    env = dict(os.environ, PYTHONPATH=SRC, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
-               MKL_NUM_THREADS="1")
-    done = subprocess.run([sys.executable, "-c", code, json.dumps(texts)], env=env,
-                          capture_output=True, text=True, check=True, timeout=900)
-    return json.loads(done.stdout)
+    return _fresh_process(code, texts, timeout=900)
 
 
 @pytest.mark.slow

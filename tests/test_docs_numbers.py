@@ -101,15 +101,13 @@ def test_contact_prose_is_the_table():
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["climb", "s_manoeuvre", "obstacle", "no_contact",
                                   "speed_change"])
-def test_the_table_is_what_the_builtins_plan_today(name):
+def test_the_table_is_what_the_builtins_plan_today(name, builtin_plan):
     import math
 
-    from supercav.manoeuvres.library import assess_manoeuvre, plan
-    from supercav.manoeuvres.spec import load_spec
-    from supercav.manoeuvres.verify import verify_dive
+    from supercav.manoeuvres.library import assess_manoeuvre
 
-    res = plan(load_spec(ROOT / "examples" / "manoeuvres" / f"{name}.toml"))
-    v = verify_dive(res)
+    res = builtin_plan(name)[1]  # planned in this run (tests/conftest.py: once per worker)
+    v = builtin_plan.replay(name)
     row = TABLE[name]
     s = res.summary()
     assert assess_manoeuvre(res, v).status == row["status"]

@@ -306,15 +306,8 @@ def test_states_figure_has_bounds_and_depth_convention(paper_dive):
 
 
 @pytest.fixture(scope="module")
-def obstacle():
-    from pathlib import Path
-
-    from supercav.manoeuvres.library import plan
-    from supercav.manoeuvres.spec import load_spec
-
-    spec = load_spec(Path(__file__).resolve().parents[1] / "examples" / "manoeuvres"
-                     / "obstacle.toml")
-    res = plan(spec)
+def obstacle(builtin_plan):
+    res = builtin_plan("obstacle")[1]  # planned in this run (tests/conftest.py)
     assert res.success
     return res
 
@@ -428,20 +421,13 @@ def test_the_sweep_commands_maps_have_the_usual_mode(tmp_path):
 
 
 @pytest.mark.slow
-def test_states_figure_draws_the_transom_immersion_against_its_limit():
+def test_states_figure_draws_the_transom_immersion_against_its_limit(builtin_plan):
     """The no-contact spec (h0_max = 0): its states figure gets a sixth panel, the transom
     immersion h0 in mm along the plan (the library's exact contact model) with the forbidden side
     of h0_max shaded; the plotted curve is the library's own h0 along the same times, and the
     excess the panel states (if any) is the constraint check's (relative to CONTACT_SCALE)."""
-    from pathlib import Path
-
-    from supercav.manoeuvres.library import plan
-    from supercav.manoeuvres.spec import load_spec
-
-    spec = load_spec(Path(__file__).resolve().parents[1] / "examples" / "manoeuvres"
-                     / "no_contact.toml")
+    spec, res = builtin_plan("no_contact")  # planned in this run (tests/conftest.py)
     assert spec.phases[0].path.h0_max == 0.0
-    res = plan(spec)
     assert res.success
     fig = plots.states_figure(res)
     axes = fig.axes
@@ -470,8 +456,7 @@ def test_states_figure_draws_the_transom_immersion_against_its_limit():
         line.get_xdata(), np.asarray(res.solution.state(line.get_xdata())))["h0_raw"])
     assert any(ln.get_label() == "h0_max = 0 mm" for ln in over.axes[2].get_lines())
     # the same plan drawn against a spec without contact limits: five panels
-    climb = load_spec(Path(__file__).resolve().parents[1] / "examples" / "manoeuvres"
-                      / "climb.toml")
+    climb = builtin_plan.spec("climb")  # the spec only, no solve
     assert len(plots.states_figure(res, spec=climb).axes) == 5
 
 

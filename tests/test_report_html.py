@@ -173,15 +173,13 @@ def dive_page():
 
 
 @pytest.fixture(scope="module")
-def plan_page():
-    from supercav.manoeuvres.library import assess_manoeuvre, plan
+def plan_page(builtin_plan):
+    from supercav.manoeuvres.library import assess_manoeuvre
     from supercav.manoeuvres.report import dive_record
-    from supercav.manoeuvres.spec import load_spec
-    from supercav.manoeuvres.verify import verify_dive
 
     path = ROOT / "examples" / "manoeuvres" / "obstacle.toml"
-    result = plan(load_spec(path))
-    v = verify_dive(result)
+    result = builtin_plan("obstacle")[1]  # planned in this run (tests/conftest.py)
+    v = builtin_plan.replay("obstacle")
     record = dive_record(result, v, assess_manoeuvre(result, v))
     record["constraint_violations"] = result.constraint_violations()
     text = path.read_bytes()

@@ -13,7 +13,6 @@ import pytest
 
 from supercav.manoeuvres.builder import ParametricStart, build_problem, start_parameter
 from supercav.manoeuvres.dive import DiveConfig, DivePlanner, dive_problem, solve_dive
-from supercav.manoeuvres.library import plan
 from supercav.manoeuvres.planner import Planner
 from supercav.manoeuvres.spec import dive_spec, load_spec
 from supercav.vehicle.model import SUPERCAVITATING
@@ -51,10 +50,11 @@ _QUICK = ["climb.toml", "no_contact.toml", "obstacle.toml"]
 @pytest.mark.parametrize("name", [n if n in _QUICK else pytest.param(n, marks=pytest.mark.slow)
                                   for n in SPECS])
 @pytest.mark.slow
-def test_builtin_specs_equal_the_recorded_final_times(name):
-    # acceptance: every built-in spec within 1e-9 s of today's t_f
+def test_builtin_specs_equal_the_recorded_final_times(name, builtin_plan):
+    # acceptance: every built-in spec within 1e-9 s of today's t_f (the plan of this run that
+    # the library's and the docs' tests read too, tests/conftest.py)
     ref = _record()["specs"][name]
-    res = plan(load_spec(EXAMPLES / name))
+    res = builtin_plan(name)[1]
     assert res.solver_status == ref["status"]
     assert abs(res.solution.tf - ref["tf"]) <= 1e-9
 

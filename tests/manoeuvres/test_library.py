@@ -229,13 +229,13 @@ def test_level_trim_given_as_a_start_state_is_the_default_start(start):
 
 
 @pytest.mark.slow
-def test_start_from_the_waypoint_state_and_past_is_the_s_manoeuvre_tail():
+def test_start_from_the_waypoint_state_and_past_is_the_s_manoeuvre_tail(builtin_plan):
     """Principle of optimality with the delay: the S-manoeuvre's second phase is the optimum
     from its waypoint state *and past*. A one-phase spec that starts from the waypoint state
     (omega 3.4 deg/s, the deflections there, the S's thrust) with phase 1's last 0.08 s as the
     sampled past (2 ms apart) finds the same duration and end state (measured: 2.3092337 against
     2.3092342 s, x 27 um apart), and its replay with that past verifies."""
-    s = plan(load_spec(EXAMPLES / "s_manoeuvre.toml"))
+    s = builtin_plan("s_manoeuvre")[1]
     assert s.solver_status == "converged"
     p1, p2 = s.phase_solutions
     t1 = float(p1.tf)
@@ -286,10 +286,10 @@ def test_dive_spec_equals_solve_dive(depth):
 
 # ---------------------------------------------------------------- built-in manoeuvres
 
-def _run(name):
-    spec = load_spec(EXAMPLES / f"{name}.toml")
-    res = plan(spec)
-    ver = verify_dive(res) if res.solver_status != "failed" else None
+def _run(builtin_plan, name):
+    """The built-in's plan and replay of this run (tests/conftest.py: planned once per worker)."""
+    spec, res = builtin_plan(name)
+    ver = builtin_plan.replay(name)
     return spec, res, ver, assess(res, ver)
 
 
@@ -309,8 +309,8 @@ def _check_end(spec, res):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["climb", "s_manoeuvre", "obstacle"])
-def test_builtin_optimal(name):
-    spec, res, ver, a = _run(name)
+def test_builtin_optimal(name, builtin_plan):
+    spec, res, ver, a = _run(builtin_plan, name)
     assert res.solver_status == "converged", res.status
     _check_end(spec, res)
     assert res.constraint_violation_max() <= 0.01
@@ -319,14 +319,14 @@ def test_builtin_optimal(name):
 
 
 @pytest.mark.slow
-def test_speed_change_optimal_with_the_planned_thrust():
+def test_speed_change_optimal_with_the_planned_thrust(builtin_plan):
     """speed_change.toml: 85 -> 75 m/s while diving 10 m, thrust a control; optimal at N = 5
     then 12 x 5; the replay uses the planned thrust history (with the trim thrust instead it
     misses the speed by far more than 0.5 %)."""
     from supercav.manoeuvres.flight import simulate
     from supercav.manoeuvres.verify import _controls_of
 
-    spec, res, ver, _ = _run("speed_change")
+    spec, res, ver, _ = _run(builtin_plan, "speed_change")
     a = assess_manoeuvre(res, ver)
     assert res.solver_status == "converged", res.status
     _check_end(spec, res)
@@ -394,12 +394,12 @@ def test_max_final_speed_beats_min_time():
 
 
 @pytest.mark.slow
-def test_climb_is_up_and_s_passes_the_waypoint():
-    _, climb, _, _ = _run("climb")
+def test_climb_is_up_and_s_passes_the_waypoint(builtin_plan):
+    climb = builtin_plan("climb")[1]
     xs = np.asarray(climb.solution.state(np.linspace(0, climb.solution.tf, 200)))
     assert xs[-1, 1] - xs[0, 1] == pytest.approx(10.0, abs=1e-6)
     assert np.max(xs[:, 1]) <= xs[-1, 1] + 0.5  # no big overshoot above the target
-    _, s, _, _ = _run("s_manoeuvre")
+    s = builtin_plan("s_manoeuvre")[1]
     ph = s.phases_summary()
     assert ph[0]["end_state"]["depth_m"] == pytest.approx(10.0, abs=1e-6)
     assert ph[1]["end_state"]["depth_m"] == pytest.approx(0.0, abs=1e-6)
@@ -407,8 +407,8 @@ def test_climb_is_up_and_s_passes_the_waypoint():
 
 
 @pytest.mark.slow
-def test_obstacle_clears_the_floor():
-    spec, res, _, _ = _run("obstacle")
+def test_obstacle_clears_the_floor(builtin_plan):
+    spec, res = builtin_plan("obstacle")
     sol = res.solution
     t = np.linspace(sol.t0, sol.tf, 2001)
     x = np.asarray(sol.state(t))
@@ -486,8 +486,8 @@ def test_cli_plan_speed_change_writes_the_thrust(tmp_path, capsys):
 # ---------------------------------------------------------------- contact: no_contact vs planing
 
 @pytest.mark.slow
-def test_no_contact_never_touches_the_wall():
-    spec, res, ver, a = _run("no_contact")
+def test_no_contact_never_touches_the_wall(builtin_plan):
+    spec, res, ver, a = _run(builtin_plan, "no_contact")
     assert res.solver_status == "converged", res.status
     _check_end(spec, res)
     assert res.stages[-1].n_states == 9  # the contact integral state
@@ -542,17 +542,17 @@ def test_auto_mesh_refines_to_its_tolerance():
     d = {"name": "auto5", "start": {"depth": 10.0, "speed": 85.0}, "tolerance": 1e-3,
          "phase": [{"end": {"depth": 5.0, "path_angle_deg": 0.0, "pitch_deg": 0.0,
                             "omega_degps": 0.0, "delta_N_deg": "trim", "delta_F_deg": "trim"}}]}
-    seg = plan(spec_from_dict(d))
     res = plan(spec_from_dict(d | {"mesh": "auto"}))
     assert len(res.stages) == 3 and res.solver_status == "converged"
+    seg = res.stages[1]  # the fixed 8 x 5 mesh's optimum (bit for bit plan(mesh="segments")'s)
     last = res.stages[-1]
     assert len(last.mesh_history) >= 2  # it refined
     assert last.mesh_history[-1].max_error <= 1e-3 < last.mesh_history[0].max_error
     assert res.nodes_used[-1] == sum(last.mesh.nodes)
     # the fixed mesh's optimum is feasible for the finer mesh up to its discretisation: the
     # refined minimum time is not longer, and close
-    assert float(last.tf) <= float(seg.solution.tf) + 1e-6
-    assert float(last.tf) == pytest.approx(float(seg.solution.tf), rel=5e-3)
+    assert float(last.tf) <= float(seg.tf) + 1e-6
+    assert float(last.tf) == pytest.approx(float(seg.tf), rel=5e-3)
     assert res.constraint_violation_max() <= 0.01
     assert assess_manoeuvre(res, verify_dive(res)).status == "optimal"
     stages = res.summary()["stages"]

@@ -100,11 +100,13 @@ def test_summary_counts_and_bound():
 
 
 # a cheap campaign: the 20 m dive's pre-launch plan and first control period of each run (a run
-# stopped early has no oracle), SX kernels (no compile), 6 runs (each run draws from (seed, i)
-# whatever the number of runs, so more runs would repeat the same property; 20 runs cost ~45 s)
+# stopped early has no oracle), SX kernels (no compile), 20 runs; a coarse horizon (3 segments of
+# 3 nodes instead of 4 of 4-6: ~0.3 s of CPU a run instead of ~0.85 s, measured) - the rerun
+# property is the horizon's and the draws', whatever its mesh
 CHEAP = {"dive": {"depth": 20.0},
-         "guidance": {"stop_at_s": 0.05, "jit": False},
-         "monte_carlo": {"runs": 6, "seed": 11,
+         "guidance": {"stop_at_s": 0.05, "jit": False, "nodes": [3, 3, 3],
+                      "breaks": [0.0, 0.1, 0.4, 1.0]},
+         "monte_carlo": {"runs": 20, "seed": 11,
                          "mismatch": {"mass": 0.05, "sigma": 0.1},
                          "offset": {"depth": 0.3, "pitch": 0.3},
                          "noise": {"depth_m": 0.001, "speed_mps": 0.01, "angle_deg": 0.01,
@@ -120,8 +122,8 @@ def _results(table):
 
 
 @pytest.mark.slow
-def test_campaign_rows_identical_on_a_rerun(tmp_path):
-    """6 runs, then the same campaign (same seed) again: the same rows (every column but the
+def test_20_run_campaign_rows_identical_on_a_rerun(tmp_path):
+    """20 runs, then the same campaign (same seed) again: the same rows (every column but the
     timings, which measure the machine); the draws differ between runs (the noise seed, the
     mismatch). And on a real 2-worker Dask LocalCluster: its first 4 runs (run i draws from
     (seed, i) whatever the number of runs) are the same rows as in one process."""
@@ -129,17 +131,18 @@ def test_campaign_rows_identical_on_a_rerun(tmp_path):
     a = run_campaign(spec, out=tmp_path / "a", workers=0)
     b = run_campaign(spec, out=tmp_path / "b", workers=0)
     ta, tb = read_campaign(tmp_path / "a"), read_campaign(tmp_path / "b")
-    assert ta.num_rows == tb.num_rows == 6
+    assert ta.num_rows == tb.num_rows == 20
     assert repr(_results(ta)) == repr(_results(tb))  # (repr: NaN equals itself)
     run_campaign(campaign_spec_from_dict(CHEAP4), out=tmp_path / "cluster", workers=2)
     tc = read_campaign(tmp_path / "cluster")
     assert tc.num_rows == 4
     assert repr(_results(tc)) == repr(_results(ta)[:4])
     rows = ta.to_pylist()
-    assert [r["index"] for r in rows] == list(range(6))
-    assert len({r["noise_seed"] for r in rows}) == 6 and len({r["mass"] for r in rows}) == 6
+    assert [r["index"] for r in rows] == list(range(20))
+    assert len({r["noise_seed"] for r in rows}) == 20 and len({r["mass"] for r in rows}) == 20
     assert all(r["status"] == "missed" and "stop_at_s" in r["message"] for r in rows)
     assert all(r["steps"] == 1 and r["final_time_s"] == 0.05 for r in rows)  # it flew
+    assert all(r["failed_steps"] == 0 for r in rows)  # on plans the coarse horizon solved
     # each row keeps its trajectory, downsampled (the dispersion figure): from the plant's start
     # (the drawn depth offset below the nominal start) to the run's end
     for r in rows:
@@ -153,7 +156,7 @@ def test_campaign_rows_identical_on_a_rerun(tmp_path):
                                       "trajectories.png"]
     assert all(p.stat().st_size > 1000 for p in figs)
     summary = json.loads((tmp_path / "a" / "summary.json").read_text())
-    assert summary["runs"] == 6 and sum(summary["counts"].values()) == 6
+    assert summary["runs"] == 20 and sum(summary["counts"].values()) == 20
     assert a["counts"] == b["counts"]
     with pytest.raises(ValueError, match="^out: .* already holds campaign results"):
         run_campaign(spec, out=tmp_path / "a", workers=0)

@@ -406,14 +406,12 @@ def test_sensitivities_are_the_finite_differences_of_two_dives(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_terminal_hears_each_solve_stage(tmp_path):
-    # issue 22 point 4 / issue 19: the planner's progress(text) reaches the progress line on
-    # a terminal's stderr (a real pseudo-terminal, tests/test_progress_terminal.py's runner),
-    # and --quiet keeps it silent
+def test_quiet_keeps_a_terminal_silent(tmp_path):
+    # issue 22 point 4 / issue 19: --quiet keeps the progress line silent on a terminal's
+    # stderr (a real pseudo-terminal, tests/test_progress_terminal.py's runner; that file's
+    # test_a_dive_on_a_terminal_shows_its_phases checks the same command without --quiet
+    # hears each solve stage)
     from test_progress_terminal import _on_a_terminal
 
-    _, err = _on_a_terminal(["dive", "--nodes", "4", "--out", str(tmp_path / "a")])
-    for note in ("stage 1/2: 4 nodes", "stage 2/2: 40 nodes", "Solve_Succeeded in"):
-        assert note in err, err[-800:]
     _, err = _on_a_terminal(["dive", "--nodes", "4", "--quiet", "--out", str(tmp_path / "b")])
     assert "stage 1/2" not in err and "solving" not in err

@@ -128,7 +128,7 @@ def test_sigkill_during_write_phase_leaves_a_complete_set(tmp_path, old_set, wai
     after = read_set(out)
     assert after["run_id"] == before["run_id"] or after["config"]["depth_m"] == 12.0
     # the next run cleans the stale temporary directory of the killed one
-    proc = _start(out, "--depth", "10", "--overwrite-failed", "--no-verify")
+    proc = _start(out, "--depth", "10", "--mesh", "paper", "--overwrite-failed", "--no-verify")
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 1, err  # --no-verify: "unverified"
     assert _temps(out) == []

@@ -58,6 +58,10 @@ def test_a_dive_on_a_terminal_shows_its_phases(tmp_path):
     assert "dive: checking the inputs" in err.splitlines()[0]
     for phase in ("solving: ", "verifying: ", "done in"):
         assert phase in err, err[-500:]
+    # issue 22 point 4 / issue 19: the planner's progress(text) reaches the progress line
+    # (tests/test_cli_dive.py ran the same command a second time for these notes)
+    for note in ("stage 1/2: 4 nodes", "stage 2/2: 40 nodes", "Solve_Succeeded in"):
+        assert note in err, err[-800:]
 
 
 def test_json_keeps_the_terminal_quiet(tmp_path):

@@ -98,7 +98,8 @@ def sections() -> list[tuple[str, list[str]]]:
          "`[controls.thrust]` table",
          ["The spec format is in docs/manoeuvres.md; its `[solver]` table takes the dive "
           "configuration's solver keys above (`nodes`, `samples`, `contact_width`, `cavity`, "
-          "`tolerance`, `jit`, `[solver.bounds]`, `[solver.acceptance]`, `[solver.ipopt]`), each "
+          "`tolerance`, `jit`, `backend`, `[solver.bounds]`, `[solver.acceptance]`, "
+          "`[solver.ipopt]`), each "
           "`[[phase]]` its `bounds` as `[bounds]` above. Thrust as a bounded control with a "
           "rate limit:", "", *F.markdown_table(ThrustControl)]),
         ("### `[phase.path]` table (path constraints of one phase)",

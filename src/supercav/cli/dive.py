@@ -91,6 +91,7 @@ def setup(p: argparse.ArgumentParser) -> None:
                         "~/.cache/supercav/kernels (the first use compiles for ~20 s; later "
                         "solves are about 2x faster; same optimum; default off, or the "
                         "environment variable SUPERCAV_JIT=1)")
+    add_backend_option(p)
     p.add_argument("--config", metavar="FILE.toml",
                    help="dive configuration TOML (DiveConfig keys, [bounds] with NAME_deg for "
                         "angles, [ipopt] numerical options); explicit options above override it "
@@ -114,6 +115,15 @@ def setup(p: argparse.ArgumentParser) -> None:
                         "is written beside it, in DIR.<status>)")
 
 
+def add_backend_option(p: argparse.ArgumentParser) -> None:
+    """``--backend ipopt|fatrop`` (``dive`` and ``plan``; the config's ``backend`` key)."""
+    p.add_argument("--backend", choices=["ipopt", "fatrop"], default=None,
+                   help="NLP solver of every stage: 'ipopt' (the reference) or 'fatrop' (the "
+                        "stage-structured layout; where it cannot take a stage or does not "
+                        "converge, IPOPT solves it and result.json says so per stage; default "
+                        "ipopt, or the config's backend key)")
+
+
 def dive_config(args: argparse.Namespace, inputs: dict[str, bytes]) -> Any:
     """DiveConfig: defaults, then --config FILE, then --vehicle, then explicit options."""
     from supercav.manoeuvres.config import DiveConfig, config_from_dict
@@ -133,7 +143,7 @@ def dive_config(args: argparse.Namespace, inputs: dict[str, bytes]) -> Any:
         except ValueError as exc:
             raise CliError(f"--vehicle: {exc}") from None
     for key in ("depth", "speed", "nodes", "samples", "formulation", "cavity", "mesh",
-                "tolerance", "jit"):
+                "tolerance", "jit", "backend"):
         value = getattr(args, key, None)
         if value is not None:
             try:

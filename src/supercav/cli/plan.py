@@ -9,7 +9,7 @@ from dataclasses import replace
 
 from . import output
 from .common import PROG, CliError, read_input, safe_name
-from .dive import finish, run_pipeline
+from .dive import add_backend_option, finish, run_pipeline
 from .supervisor import set_phase, supervised
 
 HELP = "any manoeuvre from a spec TOML (docs/manoeuvres.md)"
@@ -25,6 +25,7 @@ def setup(p: argparse.ArgumentParser) -> None:
                    help="print one JSON object instead of the table (default: table)")
     p.add_argument("--animate", action="store_true",
                    help="also write animation.gif (the vehicle in its delayed cavity)")
+    add_backend_option(p)
 
 
 def load(path: str):
@@ -56,6 +57,8 @@ def load(path: str):
 
 def run(args: argparse.Namespace) -> int:
     spec, text, tr = load(args.spec)
+    if getattr(args, "backend", None) is not None:  # --backend overrides [solver] backend
+        spec = replace(spec, base=replace(spec.base, backend=args.backend))
     out, lock = output.claim(args.out if args.out else f"out/plan/{safe_name(spec.name)}",
                              args.force)
     with lock:

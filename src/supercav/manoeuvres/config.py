@@ -30,6 +30,9 @@ _FORMULATIONS = ("rate", "box")
 _CAVITIES = ("delayed", "quasi-steady")
 _GUESSES = ("glide", "straight")
 _MESHES = ("paper", "segments", "auto")
+# the NLP backends of the engine (supercav.tdgpm.solver.BACKENDS; not imported here, so that
+# reading a config does not load CasADi; tests/tdgpm/test_backend_edges.py keeps them equal)
+_BACKENDS = ("ipopt", "fatrop")
 
 # Largest LG node count of one stage. Measured with the kernel engine on the 2-core machine (the
 # default dive with --nodes 5,N: build + both solves, CPU seconds on one core, peak RSS of the
@@ -206,6 +209,12 @@ class DiveConfig:
                           "~/.cache/supercav/kernels; the first use compiles for ~20 s; "
                           "docs/tdgpm.md); false: the environment variable SUPERCAV_JIT decides "
                           "(default off)")
+    backend: str = _spec("ipopt", "", choices=_BACKENDS,
+                         doc="NLP solver of every stage: 'ipopt' (the reference) or 'fatrop' "
+                             "(the stage-structured layout of docs/tdgpm.md); where it cannot "
+                             "take a stage's NLP or does not converge, the stage is solved by "
+                             "IPOPT and result.json says so under each stage's "
+                             "'backend_used' and 'fallback'")
     ipopt_options: tuple[tuple[str, Any], ...] = _spec((), key="ipopt", kind="raw",
                                                        parse=_ipopt_table,
                                                        doc="the [ipopt] table")

@@ -145,6 +145,7 @@ class Planner:
         self.problem = build_problem(spec, tr, start=start)
         self.options = dict(cfg.ipopt_options) or None
         self.jit = True if cfg.jit else None  # None: the environment variable SUPERCAV_JIT
+        self.backend = cfg.backend  # "ipopt" or "fatrop" (tdgpm.Solver; IPOPT where it cannot)
         self.pointwise = any(ph.path.pointwise for ph in spec.phases)
         self.stages = stage_meshes(spec.mesh, cfg.nodes, spec.fine_segments,
                                    auto_fine=not self.dive)
@@ -160,7 +161,8 @@ class Planner:
             q = self._quasi_steady(spec)
             self._warmup = Solver(build_problem(q, tr, 0, start=start), cfg.nodes[0],
                                   guess=plain_guess(q, trs), options=self.options,
-                                  parameters=problem_parameters(q, trs, 0, start), jit=self.jit)
+                                  parameters=problem_parameters(q, trs, 0, start), jit=self.jit,
+                                  backend=self.backend)
         self.build_time = time.perf_counter() - tic
 
     @property
@@ -181,7 +183,7 @@ class Planner:
         n_ph = len(self.spec.phases)
         mesh = [stage.mesh] * n_ph if n_ph > 1 else stage.mesh
         return Solver(self.problem, mesh, guess=guess, options=self.options,
-                      parameters=parameters, jit=self.jit,
+                      parameters=parameters, jit=self.jit, backend=self.backend,
                       **solver_bounds(stage, self.pointwise))
 
     def trim(self, speed: float):
@@ -313,9 +315,11 @@ class Planner:
                          options=self.options, parameters=params(len(cfg.contact_width)),
                          initial_mesh=Mesh(breaks=np.linspace(0.0, 1.0, 9), nodes=5),
                          bound_points=AUTO_BOUND_POINTS, bound_controls=True, bound_path=True,
-                         max_iterations=AUTO_MAX_ITERATIONS, jit=self.jit, progress=say)
+                         max_iterations=AUTO_MAX_ITERATIONS, jit=self.jit, backend=self.backend,
+                         progress=say)
         return solve(self.problem, mesh="auto", tolerance=spec.tolerance, guess=guess,
                      options=self.options, parameters=params(len(self.stages) - 1),
                      initial_mesh=guess.mesh, bound_points=BOUND_POINTS, bound_controls=True,
                      bound_path=PATH_POINTS if self.pointwise else True,
-                     max_iterations=spec.mesh_iterations, jit=self.jit, progress=say)
+                     max_iterations=spec.mesh_iterations, jit=self.jit, backend=self.backend,
+                     progress=say)

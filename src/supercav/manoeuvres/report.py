@@ -225,7 +225,7 @@ def config_record(cfg: Any) -> dict[str, Any]:
         "samples": cfg.samples, "formulation": cfg.formulation, "cavity": cfg.cavity,
         "contact_width_m": list(cfg.contact_width), "final_speed_mps": cfg.final_speed,
         "tf_guess_s": cfg.tf_guess, "guess": cfg.guess, "mesh": cfg.mesh,
-        "tolerance": cfg.tolerance, "bounds": bounds,
+        "tolerance": cfg.tolerance, "backend": cfg.backend, "bounds": bounds,
         "acceptance": cfg.acceptance.as_dict(),
         "ipopt_options": dict(cfg.ipopt_options),
         "vehicle": dataclasses.asdict(cfg.params),

@@ -368,7 +368,8 @@ class ManoeuvreResult(StagedStatus):
 
     def _stage_summaries(self) -> list[dict]:
         """Each stage: its nodes, segments, iterations, status, times, adaptive mesh
-        iterations and whether it was retried."""
+        iterations, whether it was retried, the backend that solved it (``backend_used``) and,
+        where the fatrop backend fell back to IPOPT, why (``fallback``, else None)."""
         return [{"nodes": int(n), "segments": int(
                     (s.phases[0] if hasattr(s, "phases") else s).mesh.n_segments),
                  "iterations": int(s.iterations), "status": str(s.status),
@@ -376,7 +377,9 @@ class ManoeuvreResult(StagedStatus):
                  "build_time_s": float(s.timings.get("build", float("nan"))),
                  "solve_time_s": float(s.timings.get("solve", float("nan"))),
                  "mesh_iterations": len(getattr(s, "mesh_history", ())),
-                 "retried": k in self.retried}
+                 "retried": k in self.retried,
+                 "backend_used": str(s.stats.get("backend", "ipopt")),
+                 "fallback": s.stats.get("fatrop_fallback")}
                 for k, (n, s) in enumerate(zip(self.nodes_used, self.stages, strict=True))]
 
 

@@ -22,6 +22,11 @@ from .transcription import Transcription
 __all__ = ["Solver", "solve_fixed", "initial_guess", "BACKENDS"]
 
 BACKENDS = ("ipopt", "fatrop")
+# FATROP's iteration cap when fatrop_options sets none: where it converges it needs 5-20
+# iterations (the validation problems, the dive's coarse stage: 17); on the dive's 8 x 5 stage it
+# ran 3001 iterations without converging (213 s at 71 ms each, measured 20 Dec 2026) before the
+# stage fell back to IPOPT (37 iterations, 1 s)
+FATROP_MAX_ITER = 100
 
 _DEFAULT_OPTIONS = {
     "ipopt.print_level": 0,
@@ -215,7 +220,8 @@ class Solver:
                                     ["x", "p", "lam_f", "lam_g"],
                                     ["f", "g", "grad_gamma_x", "grad_gamma_p"])}
         fopts = {"print_level": 0, "tol": float(self.options.get("ipopt.tol", 1e-8)),
-                 "max_iter": int(self.options.get("ipopt.max_iter", 3000))}
+                 "max_iter": min(int(self.options.get("ipopt.max_iter", 3000)),
+                                 FATROP_MAX_ITER)}
         fopts.update(self.fatrop_options)
         opts = {"structure_detection": "manual", "N": lay.N, "nx": lay.nx, "nu": lay.nu,
                 "ng": lay.ng, "fatrop": fopts, "print_time": False, "calc_lam_p": False,
@@ -253,10 +259,14 @@ class Solver:
                                       "fatrop_return_status": st.get("return_status")}
                     return ({"x": vv[lay.home], "f": r["f"], "lam_g": lam_g,
                              "lam_x": np.array(r["lam_x"]).ravel()[lay.home]}, fsol)
-                # not converged: this solve again with IPOPT, from the same point, said once
+                # not converged: this solve again with IPOPT, from the same point, said once;
+                # the solver's later solves go to IPOPT directly (fallback_reason)
                 why = (f"FATROP did not converge (return flag {st.get('return_status')} after "
                        f"{st.get('iter_count')} iterations)")
-                _notice(f"fatrop-run:{id(self)}", f"{why}; this solve falls back to IPOPT")
+                _notice(f"fatrop-run:{id(self)}", f"{why}; this solve falls back to IPOPT, "
+                                                  f"and so do this solver's next ones")
+                self._fatrop = None
+                self.fallback_reason = why
                 self._last_run = {"backend": "ipopt", "fatrop_fallback": why,
                                   "fatrop_iterations": int(st.get("iter_count", -1)),
                                   "fatrop_time": float(st.get("fatrop", {}).get("time_total",

@@ -24,6 +24,10 @@ __all__ = [
     "delay_problem_b",
     "delay_problem_c",
     "jerk_limited_move",
+    "bryson_denham",
+    "lq_free_end",
+    "lq_fixed_end",
+    "BRYSON_DENHAM_J",
 ]
 
 G_STANDARD = 9.80665  # m/s^2, standard gravity (Dymos brachistochrone example)
@@ -115,3 +119,37 @@ def jerk_limited_move(dist: float = 1.0, v_max: float = 10.0, a_max: float = 1.0
         initial_state=[0.0, 0.0, 0.0], final_state=[dist, 0.0, 0.0],
         state_bounds=([-10.0, -v_max, -a_max], [10.0, v_max, a_max]),
         control_bounds=([-j_max], [j_max]))
+
+
+BRYSON_DENHAM_J = 4.0  # J* = 4 / (9 l) for l = 1/9 (Bryson & Ho, Applied Optimal Control, 3.11)
+
+
+def bryson_denham(ell: float = 1.0 / 9.0) -> OptimalControlProblem:
+    """x' = v, v' = u, (x, v) from (0, 1) to (0, -1) on [0, 1], x <= ell, J = 1/2 int u^2:
+    J* = 4 / (9 ell) for ell <= 1/6 (boundary arc on [3 ell, 1 - 3 ell])."""
+    return OptimalControlProblem(
+        n_states=2, n_controls=1,
+        dynamics=lambda t, x, u, past: [x[1], u[0]],
+        running_cost=lambda t, x, u: 0.5 * u[0] ** 2,
+        t0=0.0, tf=1.0, initial_state=[0.0, 1.0], final_state=[0.0, -1.0],
+        state_bounds=([None, None], [ell, None]))
+
+
+def lq_free_end() -> OptimalControlProblem:
+    """min 1/2 int_0^1 (x^2 + u^2), x' = u, x(0) = 1, x(1) free: J* = tanh(1) / 2,
+    costate sinh(1 - t) / cosh(1)."""
+    return OptimalControlProblem(
+        n_states=1, n_controls=1,
+        dynamics=lambda t, x, u, past: [u[0]],
+        running_cost=lambda t, x, u: 0.5 * (x[0] ** 2 + u[0] ** 2),
+        t0=0.0, tf=1.0, initial_state=[1.0])
+
+
+def lq_fixed_end() -> OptimalControlProblem:
+    """min 1/2 int_0^1 (x^2 + u^2), x' = -x + u, x(0) = 1, x(1) = 0 (closed form by the matrix
+    exponential, tests/tdgpm/test_classic.py)."""
+    return OptimalControlProblem(
+        n_states=1, n_controls=1,
+        dynamics=lambda t, x, u, past: [-x[0] + u[0]],
+        running_cost=lambda t, x, u: 0.5 * (x[0] ** 2 + u[0] ** 2),
+        t0=0.0, tf=1.0, initial_state=[1.0], final_state=[0.0])

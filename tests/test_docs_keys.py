@@ -136,10 +136,19 @@ KEY_TABLES = [
     ("`[monte_carlo.offset]` table", _campaign, {"monte_carlo": {"offset": {PROBE: 1}}}, set()),
     ("`[monte_carlo.noise]` table", _campaign, {"monte_carlo": {"noise": {PROBE: 1}}}, set()),
     ("`[monte_carlo.pulse]` table", _campaign, {"monte_carlo": {"pulse": {PROBE: 1}}}, set()),
-    ("Manoeuvre spec", spec_from_dict, {"controls": {"thrust": {PROBE: 1}}, "phase": ONE_PHASE},
+    ("Manoeuvre spec", spec_from_dict, {PROBE: 1, "phase": ONE_PHASE},
+     {"start", "solver", "controls"}),
+    ("`[start]` table", spec_from_dict, {"start": {PROBE: 1}, "phase": ONE_PHASE}, {"state"}),
+    ("`[start.state]` table", spec_from_dict, {"start": {"state": {PROBE: 1}},
+                                               "phase": ONE_PHASE}, set()),
+    ("`[start.past]` table", spec_from_dict, {"start": {"past": {PROBE: 1}}, "phase": ONE_PHASE},
      set()),
+    ("`[[phase]]` tables", spec_from_dict, {"phase": [{PROBE: 1}]}, {"end", "bounds", "path"}),
+    ("`[phase.end]` table", spec_from_dict, {"phase": [{"end": {PROBE: 1}}]}, set()),
     ("`[phase.path]` table", spec_from_dict, {"phase": [{"end": {"depth": 1.0},
                                                          "path": {PROBE: 1}}]}, set()),
+    ("`[controls.thrust]` table", spec_from_dict, {"controls": {"thrust": {PROBE: 1}},
+                                                   "phase": ONE_PHASE}, set()),
     ("Sweep file (", _sweep, {"sweep": {PROBE: 1}}, set()),
     ("Sweep file: the other tables", _sweep, {PROBE: 1}, {"sweep"}),
 ]
@@ -150,8 +159,36 @@ KEY_TABLES = [
 def test_documented_keys_are_the_accepted_keys(heading, reader, probe, tables):
     assert set(doc_table(CONFIG_MD, heading)) == allowed(reader, probe) - tables
     for t in tables:  # each other table is documented under its own heading
-        assert f"[{t}]" in CONFIG_MD or f"[monte_carlo.{t}]" in CONFIG_MD or \
-            f"[[{t}]]" in CONFIG_MD or f"`[{t}]`" in CONFIG_MD, t
+        assert any(f"[{p}{t}]" in CONFIG_MD
+                   for p in ("", "[", "monte_carlo.", "start.", "phase.", "controls.")), t
+
+
+def test_the_controls_table_has_the_one_documented_key():
+    assert allowed(spec_from_dict, {"controls": {PROBE: 1}, "phase": ONE_PHASE}) == {"thrust"}
+    assert "`thrust` is the one key of `[controls]`" in CONFIG_MD
+
+
+def test_a_file_of_the_documented_spec_defaults_reads_as_the_defaults():
+    """Every documented default of the spec's tables written out (the end depth the last phase
+    needs added) reads to the spec of a file that leaves them all out."""
+    from supercav.manoeuvres.spec import ManoeuvreSpec, StartState
+
+    text = _file_of_defaults(CONFIG_MD, "Manoeuvre spec")
+    text += "[start]\n" + _file_of_defaults(CONFIG_MD, "`[start]` table")
+    text += "[start.state]\n" + _file_of_defaults(CONFIG_MD, "`[start.state]` table")
+    text += "[[phase]]\n" + _file_of_defaults(CONFIG_MD, "`[[phase]]` tables")
+    text += "[phase.end]\ndepth = 5.0\n" + _file_of_defaults(CONFIG_MD, "`[phase.end]` table")
+    text += "[phase.path]\n" + _file_of_defaults(CONFIG_MD, "`[phase.path]` table")
+    for line in ("objective = ", "fine_segments = ", "past = ", "pitch_deg = ",
+                 "duration_min_s = ", "contact_limit = "):
+        assert line in text, line  # each table wrote its defaults
+    got = spec_from_dict(tomllib.loads(text))
+    bare = spec_from_dict({"start": {"state": {}}, "phase": [{"end": {"depth": 5.0}}]})
+    assert got == bare
+    assert got.start == StartState() and got.base == DiveConfig(formulation="rate")
+    for f in dataclasses.fields(ManoeuvreSpec):  # the documented top-level defaults
+        if f.default is not dataclasses.MISSING and f.name not in ("start", "thrust"):
+            assert getattr(got, f.name) == f.default, f.name
 
 
 def test_a_file_of_the_documented_dive_defaults_reads_as_the_defaults():

@@ -35,7 +35,17 @@ from supercav.manoeuvres.config import (
     config_from_dict,
     load_config,
 )
-from supercav.manoeuvres.spec import PathLimits, ThrustControl, spec_from_dict
+from supercav.manoeuvres.spec import (
+    EndTable,
+    PastSamples,
+    PathLimits,
+    PhaseSpec,
+    SpecFile,
+    StartState,
+    StartTable,
+    ThrustControl,
+    spec_from_dict,
+)
 from supercav.vehicle.params import VehicleParams, load_params, params_from_dict
 
 ONE_PHASE = [{"end": {"depth": 1.0}}]
@@ -47,6 +57,11 @@ def _with_thrust(table: dict):
 
 def _with_path(table: dict):
     return spec_from_dict({"phase": [{"end": {"depth": 1.0}, **table["phase[0]"]}]})
+
+
+def _with_end(table: dict):
+    phase = table["phase[0]"]
+    return spec_from_dict({"phase": [{**phase, "end": {"depth": 1.0, **phase.get("end", {})}}]})
 
 
 def _nest(path: str, table: dict) -> dict:
@@ -70,6 +85,11 @@ OBJECTS = [
     (PulseDraw, "monte_carlo.pulse", campaign_spec_from_dict, {}),
     (ThrustControl, "controls.thrust", _with_thrust, {"max_N": 5000.0, "rate_max_N_s": 1e4}),
     (PathLimits, "phase[0].path", _with_path, {}),
+    (SpecFile, "", _with_thrust, {}),
+    (StartTable, "start", _with_thrust, {}),
+    (StartState, "start.state", _with_thrust, {}),
+    (PhaseSpec, "phase[0]", _with_end, {}),
+    (EndTable, "phase[0].end", _with_end, {}),
 ]
 CASES = [(cls, where, reader, extra, key, f) for cls, where, reader, extra in OBJECTS
          for key, f in F.numeric_fields(cls)]
@@ -144,8 +164,38 @@ def test_a_number_inside_the_range_is_accepted(cls, where, reader, extra, key, f
                                            f"{F.range_text(f)}"), exc
 
 
+# the list fields: every sample of a column is a number in the field's range
+LIST_OBJECTS = [(PastSamples, "start.past", _with_thrust, {
+    "t_s": [-0.1, -0.05, 0.0], "x_m": [-8.5, -4.25, 0.0], "depth_m": [0.0, 0.0, 0.0],
+    "speed_mps": [85.0, 85.0, 85.0], "path_angle_deg": [0.0, 0.0, 0.0],
+    "pitch_deg": [0.0, 0.0, 0.0], "omega_degps": [0.0, 0.0, 0.0]})]
+LIST_CASES = [(cls, where, reader, good, key, f) for cls, where, reader, good in LIST_OBJECTS
+              for key, f in F.file_keys(cls).items() if f.metadata["kind"] == "reals"]
+
+
+@pytest.mark.parametrize("cls, where, reader, good, key, f", LIST_CASES,
+                         ids=[f"{c[0].__name__}.{c[4]}" for c in LIST_CASES])
+@settings(max_examples=8, deadline=None)
+@given(data=st.data())
+def test_a_list_with_one_number_out_of_range_is_refused_naming_it(cls, where, reader, good,
+                                                                  key, f, data):
+    """One sample outside the column's range: one line naming that sample (``key[i]``); the
+    list with every sample inside the range is accepted."""
+    bad = data.draw(outside(f))
+    i = data.draw(st.integers(0, len(good[key]) - 1))
+    column = list(good[key])
+    column[i] = bad
+    with pytest.raises(ValueError) as err:
+        reader(_nest(where, {**good, key: column}))
+    msg = str(err.value)
+    assert "\n" not in msg and msg.startswith(f"{where}.{key}[{i}]: must be in "), msg
+    lo, hi, _, _ = _edge_range(f)
+    assert f"{lo:g}" in msg and f"{hi:g}" in msg, msg
+    assert reader(_nest(where, good)).start.past is not None
+
+
 def test_every_settings_object_declares_its_fields_with_the_helper():
-    for cls, *_ in OBJECTS:
+    for cls, *_ in OBJECTS + LIST_OBJECTS:
         for key, f in F.file_keys(cls).items():
             assert f.metadata.get("setting"), (cls.__name__, key)
             assert f.metadata["doc"], (cls.__name__, key)

@@ -23,6 +23,9 @@ Kinds of field (``kind``, inferred from the default when not given):
 ``reals`` / ``ints``  a non-empty list of them, each in [lo, hi] (``scalar=True``: a single
           value is also taken)
 ``spread`` a number w >= 0 (uniform in [-w, w]) or a table ``{low, high}``, each in [lo, hi]
+``condition`` an end condition: a number (fixed), a ``[lo, hi]`` pair (a range), each in
+          [lo, hi] of the field, or one of ``choices`` (named values such as ``"trim"``);
+          read as ``(lo, hi)`` in SI or the name
 ``table`` a nested settings class ``cls``, read from the sub-table of its key
 ``tables`` a table or an array of tables, each a settings class ``cls``
 ``raw``   checked by the class itself (``parse``: a function ``(value, name, current)`` giving
@@ -39,14 +42,16 @@ from typing import Any
 
 from . import _validate as V
 
-__all__ = ["setting", "check", "read", "load", "in_file", "file_keys", "edge_key",
+__all__ = ["setting", "like", "check", "read", "load", "in_file", "file_keys", "edge_key",
            "markdown_table", "default_text", "range_text", "numeric_fields", "KINDS"]
 
 _DEG = math.pi / 180.0
 #: unit inside -> (suffix of the key in a file, unit in a file)
 EDGE_UNITS = {"rad": ("_deg", "deg"), "rad/s": ("_degps", "deg/s")}
-KINDS = ("real", "int", "bool", "choice", "str", "reals", "ints", "spread", "table", "tables",
-         "raw")
+KINDS = ("real", "int", "bool", "choice", "str", "reals", "ints", "spread", "condition",
+         "table", "tables", "raw")
+#: kinds whose values are numbers in the field's unit (``_deg`` / ``_degps`` keys for angles)
+_NUMBER_KINDS = ("real", "reals", "spread", "condition")
 
 
 def setting(default: Any = MISSING, unit: str = "", lo: float | None = None,
@@ -82,6 +87,23 @@ def setting(default: Any = MISSING, unit: str = "", lo: float | None = None,
     return field(**kw)
 
 
+def like(cls, name: str, **override):
+    """A field with the settings (metadata and default) of ``cls``'s field ``name``, for a
+    file table that takes a value of that object as it is (``override``: ``setting``
+    arguments to change, e.g. ``default=None, optional=True``)."""
+    f = next(x for x in fields(cls) if x.name == name)
+    kw = {k: v for k, v in _meta(f).items() if k != "setting"}
+    kw["choices"] = tuple(kw.get("choices", ()))
+    if f.default is not MISSING:
+        kw["default"] = f.default
+    elif f.default_factory is not MISSING:  # type: ignore[misc]
+        kw["default_factory"] = f.default_factory  # type: ignore[misc]
+    kw.update(override)
+    if "default" in override:
+        kw.pop("default_factory", None)
+    return setting(**kw)
+
+
 def _infer_kind(default: Any, choices: tuple, cls: Any) -> str:
     if cls is not None:
         return "tables" if isinstance(default, tuple) else "table"
@@ -115,7 +137,7 @@ def edge_key(f) -> tuple[str, str, float]:
     if m.get("key"):
         return m["key"], EDGE_UNITS.get(unit, (None, unit))[1], _DEG if unit in EDGE_UNITS \
             else 1.0
-    if unit in EDGE_UNITS and m.get("kind") in ("real", "reals", "spread"):
+    if unit in EDGE_UNITS and m.get("kind") in _NUMBER_KINDS:
         suffix, edge_unit = EDGE_UNITS[unit]
         return f.name + suffix, edge_unit, _DEG
     return f.name, unit, 1.0
@@ -188,6 +210,8 @@ def check_value(f, value: Any, name: str | None = None, edge: bool = False) -> A
                          f"{_allowed(m, factor, edge_unit)} (got {V.show(value)})")
     if kind == "spread":
         return _spread(value, name, m, factor, edge_unit)
+    if kind == "condition":
+        return _condition(value, name, m, factor, edge_unit)
     if kind == "table":
         if is_dataclass(value) and not isinstance(value, type):
             if m.get("cls") is not None and not isinstance(value, m["cls"]):
@@ -232,6 +256,31 @@ def _spread(value: Any, name: str, m: dict, factor: float, unit: str) -> tuple[f
     bound = None if hi is None else min(hi, -lo) if lo is not None else hi
     w = V.real(value, name, 0.0, bound, unit)
     return -w * factor, w * factor
+
+
+def _condition(value: Any, name: str, m: dict, factor: float,
+               unit: str) -> tuple[float, float] | str:
+    """A number (fixed: ``(v, v)``), a ``[lo, hi]`` pair with lo <= hi, each inside the field's
+    range, or one of its ``choices``."""
+    choices = m.get("choices", ())
+    if isinstance(value, str) and value in choices:
+        return value
+    if isinstance(value, (list, tuple)):
+        if len(value) != 2:
+            raise ValueError(f"{name}: must be a number or a [lo, hi] pair "
+                             f"(got {V.show(value)})")
+        a = _one("real", value[0], f"{name}[0]", m, factor, unit)
+        b = _one("real", value[1], f"{name}[1]", m, factor, unit)
+        if a > b:
+            raise ValueError(f"{name}: must be [lo, hi] with lo <= hi (got {V.show(value)})")
+        return a, b
+    if isinstance(value, str):
+        named = ", ".join(repr(c) for c in choices)
+        either = f"a number, a [lo, hi] pair or one of {named}" if named else \
+            "a number or a [lo, hi] pair"
+        raise ValueError(f"{name}: must be {either} (got {V.show(value)})")
+    v = _one("real", value, name, m, factor, unit)
+    return v, v
 
 
 def _plural(kind: str) -> str:
@@ -348,7 +397,9 @@ def _unknown(cls, key: str, where: str, allowed: list[str]) -> ValueError:
             if key == f.name:
                 return V.angle_key_error(where, key, suffix)
             return ValueError(f"{where}{key}: wrong unit suffix: use {where}{f.name}{suffix}")
-    return ValueError(f"{where}{key}: unknown key (allowed: {', '.join(sorted(allowed))})")
+    hint = getattr(cls, "__file_hints__", {}).get(key)
+    return ValueError(f"{where}{key}: unknown key (allowed: {', '.join(sorted(allowed))})"
+                      + (f" ({hint})" if hint else ""))
 
 
 def _default(f) -> Any:
@@ -437,7 +488,9 @@ def range_text(f) -> str:
                 "ints": f"list of integers, each {_in(rng)}" + (" (or one)" if m["scalar"]
                                                                  else ""),
                 "spread": f"w in [0, {hi:g}] (uniform +-w) or {{low, high}} in {rng}"
-                if hi is not None else "w >= 0 (uniform +-w) or {low, high}"}[kind]
+                if hi is not None else "w >= 0 (uniform +-w) or {low, high}",
+                "condition": f"a number or [lo, hi], each {_in(rng)}"
+                + "".join(f" or '{c}'" for c in m["choices"])}[kind]
     if extra:
         text = f"{text}, {extra}" if text else extra
     if m.get("optional"):
@@ -466,12 +519,12 @@ def markdown_table(cls, prefix: str = "", skip: Iterable[str] = ()) -> list[str]
 
 
 def numeric_fields(cls) -> list[tuple[str, Any]]:
-    """(key in a file, field) of every real or integer field with a range (for the property
-    test and the docs)."""
+    """(key in a file, field) of every real, integer or end-condition field with a range (for
+    the property test and the docs)."""
     out = []
     for key, f in file_keys(cls).items():
         m = _meta(f)
-        if m.get("kind") in ("real", "int") and (m.get("lo") is not None
+        if m.get("kind") in ("real", "int", "condition") and (m.get("lo") is not None
                                                  or m.get("hi") is not None):
             out.append((key, f))
     return out

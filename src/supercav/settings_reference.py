@@ -52,7 +52,16 @@ def sections() -> list[tuple[str, list[str]]]:
         DiveConfig,
         ReplayThresholds,
     )
-    from .manoeuvres.spec import PathLimits, ThrustControl
+    from .manoeuvres.spec import (
+        EndTable,
+        PastSamples,
+        PathLimits,
+        PhaseSpec,
+        SpecFile,
+        StartState,
+        StartTable,
+        ThrustControl,
+    )
     from .sweep.spec import SweepFile, SweepOptions
     from .vehicle.params import VehicleParams
 
@@ -94,15 +103,31 @@ def sections() -> list[tuple[str, list[str]]]:
         ("### `[monte_carlo.noise]` table (standard deviations of every run's measurements)",
          F.markdown_table(NoiseStd)),
         ("### `[monte_carlo.pulse]` table", F.markdown_table(PulseDraw)),
-        ("### Manoeuvre spec (`supercav plan SPEC.toml`, docs/manoeuvres.md): "
-         "`[controls.thrust]` table",
-         ["The spec format is in docs/manoeuvres.md; its `[solver]` table takes the dive "
+        ("### Manoeuvre spec (`supercav plan SPEC.toml`, docs/manoeuvres.md): top level",
+         ["The spec format is in docs/manoeuvres.md. Top-level keys below; tables `[start]`, "
+          "`[solver]`, `[[phase]]` and `[controls]`. The `[solver]` table takes the dive "
           "configuration's solver keys above (`nodes`, `samples`, `contact_width`, `cavity`, "
-          "`tolerance`, `jit`, `[solver.bounds]`, `[solver.acceptance]`, `[solver.ipopt]`), each "
-          "`[[phase]]` its `bounds` as `[bounds]` above. Thrust as a bounded control with a "
-          "rate limit:", "", *F.markdown_table(ThrustControl)]),
+          "`tf_guess`, `tolerance`, `jit`, `[solver.bounds]`, `[solver.acceptance]`, "
+          "`[solver.ipopt]`; not `depth`, `y0`, `speed`, `formulation`, `final_speed`, `mesh`, "
+          "`guess`: the start, the phases and the top-level `mesh` define those). Every table "
+          "is read by the one reader against these fields (`supercav.manoeuvres.spec`).", "",
+          *F.markdown_table(SpecFile)]),
+        ("### `[start]` table (depth below the surface, positive down)",
+         F.markdown_table(StartTable)),
+        ("### `[start.state]` table (a given start state; each key optional)",
+         F.markdown_table(StartState)),
+        ("### `[start.past]` table (the past as samples: one list per column, equal lengths, "
+         "at least two)", F.markdown_table(PastSamples)),
+        ("### `[[phase]]` tables (one per phase, in order; tables `[phase.end]`, "
+         "`[phase.bounds]` as `[bounds]` above, default the solver's, and `[phase.path]`)",
+         F.markdown_table(PhaseSpec)),
+        ("### `[phase.end]` table (end conditions: a number is fixed, `[lo, hi]` a range, "
+         "absent free; depth and x relative to the start point)",
+         F.markdown_table(EndTable)),
         ("### `[phase.path]` table (path constraints of one phase)",
          F.markdown_table(PathLimits)),
+        ("### `[controls.thrust]` table (thrust as a bounded control with a rate limit; "
+         "`thrust` is the one key of `[controls]`)", F.markdown_table(ThrustControl)),
         ("### Sweep file (`supercav sweep FILE.toml`, docs/sweep.md): `[sweep]` table",
          F.markdown_table(SweepOptions)),
         ("### Sweep file: the other tables", F.markdown_table(SweepFile, skip=("sweep",))),

@@ -15,14 +15,14 @@ are given in degrees (``_deg`` keys), rates in deg/s
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
 from .. import _validate as V
 from .. import fields as F
 from ..vehicle.states import State
-from .config import DiveBounds, DiveConfig, config_from_dict
+from .config import DiveBounds, DiveConfig
 
 __all__ = ["EndCondition", "PathLimits", "PhaseSpec", "ManoeuvreSpec", "ThrustControl",
            "StartState",
@@ -33,19 +33,6 @@ _s = F.setting  # the settings metadata helper (supercav.fields)
 OBJECTIVES = ("min_time", "min_effort", "mix", "max_final_speed")
 #: state index of the thrust when it is a control ([controls] thrust): after the deflections
 THRUST = State.THRUST
-# end-condition key in a file -> (state index, factor to SI, unit shown, range allowed in SI)
-END_KEYS = {
-    "x": (State.X, 1.0, "m", (0.0, 1.0e4)),
-    "depth": (State.Y, 1.0, "m", (-1.0e3, 1.0e3)),
-    "speed": (State.V, 1.0, "m/s", (1.0, 300.0)),
-    "path_angle_deg": (State.GAMMA, _DEG, "deg", (-45 * _DEG, 45 * _DEG)),
-    "pitch_deg": (State.PITCH, _DEG, "deg", (-45 * _DEG, 45 * _DEG)),
-    "omega_degps": (State.OMEGA, _DEG, "deg/s", (-180 * _DEG, 180 * _DEG)),
-    "delta_N_deg": (State.DELTA_N, _DEG, "deg", (-10 * _DEG, 10 * _DEG)),
-    "delta_F_deg": (State.DELTA_F, _DEG, "deg", (-10 * _DEG, 10 * _DEG)),
-    "thrust_N": (THRUST, 1.0, "N", (0.0, 1.0e6)),  # only with [controls] thrust
-}
-_TRIMMABLE = (State.DELTA_N, State.DELTA_F, THRUST)
 
 
 @dataclass(frozen=True)
@@ -60,24 +47,62 @@ class EndCondition:
     end_trim: bool = False
 
 
-def _end_condition(key: str, value: Any, prefix: str) -> EndCondition:
-    idx, factor, unit, (lo, hi) = END_KEYS[key]
-    name = prefix + key
-    if value in ("trim", "end_trim"):
-        if idx not in _TRIMMABLE:
-            raise ValueError(f"{name}: {value!r} is allowed for delta_N_deg / delta_F_deg / "
-                             f"thrust_N only")
-        return EndCondition(0.0, 0.0, trim=value == "trim", end_trim=value == "end_trim")
-    if isinstance(value, list):
-        if len(value) != 2:
-            raise ValueError(f"{name}: must be a number or a [lo, hi] pair (got {value!r})")
-        a = V.real(value[0], name + "[0]", lo / factor, hi / factor, unit) * factor
-        b = V.real(value[1], name + "[1]", lo / factor, hi / factor, unit) * factor
-        if a > b:
-            raise ValueError(f"{name}: must be [lo, hi] with lo <= hi (got {value!r})")
-        return EndCondition(a, b)
-    v = V.real(value, name, lo / factor, hi / factor, unit) * factor
-    return EndCondition(v, v)
+_TRIM = ("trim", "end_trim")
+_ANGLE, _RATE = 45 * _DEG, 180 * _DEG
+_DEFL = 10 * _DEG
+
+
+def _end(default_doc: str, unit: str, lo: float, hi: float, trims: bool = False, **kw):
+    return _s(None, unit, lo, hi, kind="condition", optional=True,
+              choices=_TRIM if trims else (), doc=default_doc, **kw)
+
+
+@dataclass(frozen=True)
+class EndTable:
+    """``[phase.end]``: the end conditions of a phase, each a number (fixed), a ``[lo, hi]``
+    pair (a range) or absent (free); the deflections and the thrust may also be ``"trim"`` /
+    ``"end_trim"`` (read as ``(lo, hi)`` in SI or the name)."""
+
+    x: Any = _end("x at the phase's end, metres ahead of the start", "m", 0.0, 1.0e4)
+    depth: Any = _end("depth below the START point (positive down: -10 is 10 m up); the last "
+                      "phase must give it", "m", -1.0e3, 1.0e3)
+    speed: Any = _end("speed V", "m/s", 1.0, 300.0)
+    path_angle: Any = _end("path angle Theta", "rad", -_ANGLE, _ANGLE)
+    pitch: Any = _end("pitch theta", "rad", -_ANGLE, _ANGLE)
+    omega: Any = _end("pitch rate", "rad/s", -_RATE, _RATE)
+    delta_N: Any = _end("cavitator deflection; 'trim': the start's trim value, 'end_trim': the "
+                        "level trim at this phase's fixed end speed", "rad", -_DEFL, _DEFL, True)
+    delta_F: Any = _end("fin deflection ('trim' / 'end_trim' as delta_N_deg)", "rad", -_DEFL,
+                        _DEFL, True)
+    thrust: Any = _end("thrust, only with [controls] thrust ('trim' / 'end_trim' as "
+                       "delta_N_deg)", "N", 0.0, 1.0e6, True, key="thrust_N")
+
+    #: the state index each end condition holds
+    STATE = {"x": State.X, "depth": State.Y, "speed": State.V, "path_angle": State.GAMMA,
+             "pitch": State.PITCH, "omega": State.OMEGA, "delta_N": State.DELTA_N,
+             "delta_F": State.DELTA_F, "thrust": THRUST}
+
+    def conditions(self) -> tuple[tuple[int, EndCondition], ...]:
+        """(state index, EndCondition) of every condition given, by state index."""
+        out = []
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is None:
+                continue
+            c = EndCondition(0.0, 0.0, trim=v == "trim", end_trim=v == "end_trim") \
+                if isinstance(v, str) else EndCondition(*v)
+            out.append((EndTable.STATE[f.name], c))
+        return tuple(sorted(out))
+
+
+# end-condition key in a file -> (state index, factor to SI, unit shown, range allowed in SI)
+END_KEYS = {key: (EndTable.STATE[f.name], F.edge_key(f)[2], F.edge_key(f)[1],
+                  (f.metadata["lo"], f.metadata["hi"]))
+            for key, f in F.file_keys(EndTable).items()}
+
+
+def _end_conditions(value: Any, name: str, current: Any) -> tuple[tuple[int, EndCondition], ...]:
+    return F.read(EndTable, value, name + ".").conditions()
 
 
 def _points(value: Any, name: str) -> tuple[tuple[float, float], ...]:
@@ -156,10 +181,6 @@ class ThrustControl:
                              f"(got {self.min_N:g})")
 
 
-def _thrust_from_dict(data: Any) -> ThrustControl:
-    return F.read(ThrustControl, data, "controls.thrust.")
-
-
 @dataclass(frozen=True)
 class StartState:
     """A given start state (``[start] state``, SI / rad; None = the level trim value; without
@@ -170,124 +191,141 @@ class StartState:
     x / depth relative to the start point (the last sample is the start point), linear between
     the samples and constant before the first."""
 
-    path_angle: float = 0.0
-    pitch: float = 0.0
-    omega: float = 0.0
-    delta_N: float | None = None
-    delta_F: float | None = None
-    thrust: float | None = None
-    past: tuple[tuple[float, ...], ...] | None = None  # 7 columns, each a tuple over the samples
+    path_angle: float = _s(0.0, "rad", -_ANGLE, _ANGLE, doc="path angle Theta at the start")
+    pitch: float = _s(0.0, "rad", -_ANGLE, _ANGLE, doc="pitch theta at the start")
+    omega: float = _s(0.0, "rad/s", -_RATE, _RATE, doc="pitch rate at the start")
+    delta_N: float | None = _s(None, "rad", -_DEFL, _DEFL, optional=True, kind="real",
+                               doc="cavitator deflection at the start (unset: the trim)")
+    delta_F: float | None = _s(None, "rad", -_DEFL, _DEFL, optional=True, kind="real",
+                               doc="fin deflection at the start (unset: the trim)")
+    thrust: float | None = _s(None, "N", 0.0, 1.0e6, optional=True, kind="real", key="thrust_N",
+                              doc="thrust at the start (unset: the trim); without thrust "
+                                  "control the constant thrust of the whole manoeuvre")
+    # 7 columns, each a tuple over the samples ([start] past, PastSamples)
+    past: tuple[tuple[float, ...], ...] | None = _s(None, kind="raw", in_file=False)
+
+    __file_hints__ = {k: "the start speed is start.speed, the depth start.depth"
+                      for k in ("speed", "depth", "x")}
 
 
-_STATE_KEYS = {"path_angle_deg": ("path_angle", _DEG, "deg", 45.0),
-               "pitch_deg": ("pitch", _DEG, "deg", 45.0),
-               "omega_degps": ("omega", _DEG, "deg/s", 180.0),
-               "delta_N_deg": ("delta_N", _DEG, "deg", 10.0),
-               "delta_F_deg": ("delta_F", _DEG, "deg", 10.0),
-               "thrust_N": ("thrust", 1.0, "N", 1.0e6)}
-_PAST_COLUMNS = ("t_s", "x_m", "depth_m", "speed_mps", "path_angle_deg", "pitch_deg",
-                 "omega_degps")
+def _column(doc: str, unit: str, lo: float, hi: float):
+    return _s((), unit, lo, hi, kind="reals", required=True, doc=doc + ", one per sample")
 
 
-def _past_from_dict(data: Any) -> tuple[tuple[float, ...], ...]:
-    if not isinstance(data, dict):
-        raise ValueError('start.past must be "steady" or a table of samples '
-                         f'({", ".join(_PAST_COLUMNS)})')
-    for key in data:
-        if key not in _PAST_COLUMNS:
-            raise ValueError(f"start.past.{key}: unknown key (allowed: "
-                             f"{', '.join(_PAST_COLUMNS)})")
-    for key in _PAST_COLUMNS:
-        if key not in data:
-            raise ValueError(f"start.past.{key}: must be given (a list, one value per sample)")
-    n = None
-    cols = []
-    limits = {"t_s": (-10.0, 0.0), "x_m": (-1.0e4, 1.0e4), "depth_m": (-1.0e3, 1.0e3),
-              "speed_mps": (1.0, 300.0), "path_angle_deg": (-45.0, 45.0),
-              "pitch_deg": (-45.0, 45.0), "omega_degps": (-180.0, 180.0)}
-    for key in _PAST_COLUMNS:
-        v = data[key]
-        if not isinstance(v, list) or len(v) < 2:
-            raise ValueError(f"start.past.{key}: must be a list of at least two numbers")
-        if n is None:
-            n = len(v)
-        elif len(v) != n:
-            raise ValueError(f"start.past.{key}: must have {n} values (as start.past.t_s), got "
-                             f"{len(v)}")
-        lo, hi = limits[key]
-        unit = {"t_s": "s", "x_m": "m", "depth_m": "m", "speed_mps": "m/s",
-                "omega_degps": "deg/s"}.get(key, "deg")
-        col = [V.real(x, f"start.past.{key}[{j}]", lo, hi, unit) for j, x in enumerate(v)]
-        factor = _DEG if key.endswith(("_deg", "_degps")) else 1.0
-        cols.append(tuple(c * factor for c in col))
-    t = cols[0]
-    for j in range(1, len(t)):
-        if t[j] <= t[j - 1]:
-            raise ValueError(f"start.past.t_s[{j}]: must be > start.past.t_s[{j - 1}] (times "
-                             f"strictly increasing), got {t[j]:g} after {t[j - 1]:g}")
-    if t[-1] != 0.0:
-        raise ValueError(f"start.past.t_s[{len(t) - 1}] (the last sample) must be 0 (the start), "
-                         f"got {t[-1]:g}")
-    # the start point is the last sample: x and depth relative to it
-    cols[1] = tuple(x - cols[1][-1] for x in cols[1])
-    cols[2] = tuple(d - cols[2][-1] for d in cols[2])
-    return tuple(cols)
+@dataclass(frozen=True)
+class PastSamples:
+    """``[start] past`` as samples: one list per column, the times strictly increasing to 0,
+    x and depth shifted so that the last sample is the start point."""
+
+    t_s: tuple[float, ...] = _column("time, strictly increasing to exactly 0 (the start)", "s",
+                                     -10.0, 0.0)
+    x_m: tuple[float, ...] = _column("x (shifted: the last sample is the start point)", "m",
+                                     -1.0e4, 1.0e4)
+    depth_m: tuple[float, ...] = _column("depth, positive down (shifted as x_m)", "m", -1.0e3,
+                                         1.0e3)
+    speed_mps: tuple[float, ...] = _column("speed V", "m/s", 1.0, 300.0)
+    path_angle: tuple[float, ...] = _column("path angle Theta", "rad", -_ANGLE, _ANGLE)
+    pitch: tuple[float, ...] = _column("pitch theta", "rad", -_ANGLE, _ANGLE)
+    omega: tuple[float, ...] = _column("pitch rate", "rad/s", -_RATE, _RATE)
+
+    def __post_init__(self):
+        cols = [(F.edge_key(f)[0], getattr(self, f.name)) for f in fields(self)]
+        for key, col in cols:
+            if len(col) < 2:
+                raise ValueError(f"start.past.{key}: must be a list of at least two numbers")
+            if len(col) != len(self.t_s):
+                raise ValueError(f"start.past.{key}: must have {len(self.t_s)} values (as "
+                                 f"start.past.t_s), got {len(col)}")
+        t = self.t_s
+        for j in range(1, len(t)):
+            if t[j] <= t[j - 1]:
+                raise ValueError(f"start.past.t_s[{j}]: must be > start.past.t_s[{j - 1}] "
+                                 f"(times strictly increasing), got {t[j]:g} after {t[j - 1]:g}")
+        if t[-1] != 0.0:
+            raise ValueError(f"start.past.t_s[{len(t) - 1}]: the last sample must be 0 (the "
+                             f"start) (got {t[-1]:g})")
+
+    def columns(self) -> tuple[tuple[float, ...], ...]:
+        """(t, x, depth, V, Theta, theta, omega) with x and depth relative to the last
+        sample (StartState.past)."""
+        cols = [getattr(self, f.name) for f in fields(self)]
+        cols[1] = tuple(x - cols[1][-1] for x in cols[1])
+        cols[2] = tuple(d - cols[2][-1] for d in cols[2])
+        return tuple(cols)
 
 
-def _start_from_dict(start: dict) -> tuple[dict, StartState | None]:
-    """(DiveConfig keywords, StartState or None) of the [start] table."""
-    for key in start:
-        if key not in ("depth", "speed", "state", "past"):
-            raise ValueError(f"start.{key}: unknown key (allowed: depth, speed, state, past)")
-    kw: dict[str, Any] = {}
-    if "depth" in start:
-        kw["y0"] = -V.real(start["depth"], "start.depth", 0.0, 1.0e4, "m", lo_open=True)
-    if "speed" in start:
-        kw["speed"] = V.real(start["speed"], "start.speed", 0.0, 300.0, "m/s", lo_open=True)
-    if "state" not in start and "past" not in start:
+def _past(value: Any, name: str, current: Any) -> Any:
+    if value == "steady":
+        return value
+    if not isinstance(value, dict):
+        keys = ", ".join(F.file_keys(PastSamples))
+        raise ValueError(f'{name}: must be "steady" or a table of samples ({keys}) (got '
+                         f'{V.show(value)})')
+    return F.read(PastSamples, value, name + ".")
+
+
+_DIVE = DiveConfig()
+
+
+@dataclass(frozen=True)
+class StartTable:
+    """``[start]``: level trim flight at ``depth`` / ``speed`` (also the past before t = 0),
+    or a given ``state`` and its ``past``."""
+
+    depth: float = _s(-_DIVE.y0, "m", 0.0, 1.0e4, lo_open=True, doc="m below the surface")
+    speed: float = _s(_DIVE.speed, "m/s", 0.0, 300.0, lo_open=True,
+                      doc="start speed (with samples in past: their last speed)")
+    state: StartState | None = _s(None, kind="table", cls=StartState, optional=True,
+                                  doc="a given start state ([start.state])")
+    past: Any = _s("steady", kind="raw", parse=_past, allowed="'steady' or a table of samples",
+                   doc="'steady': the straight track through the start point at its speed, "
+                       "path angle and pitch; or samples ([start.past])")
+
+
+def _start(table: StartTable, given: dict) -> tuple[dict, StartState | None]:
+    """(DiveConfig keywords, StartState or None) of the [start] table (``given``: its keys as
+    the file gave them)."""
+    kw: dict[str, Any] = {"y0": -table.depth, "speed": table.speed}
+    if "state" not in given and "past" not in given:
         return kw, None
-    state = start.get("state", {})
-    if not isinstance(state, dict):
-        raise ValueError("start.state: must be a table (path_angle_deg, pitch_deg, omega_degps, "
-                         "delta_N_deg, delta_F_deg, thrust_N)")
-    st: dict[str, Any] = {}
-    for key, value in state.items():
-        if key not in _STATE_KEYS:
-            bare = {"path_angle": "path_angle_deg", "pitch": "pitch_deg", "omega": "omega_degps",
-                    "delta_N": "delta_N_deg", "delta_F": "delta_F_deg"}.get(key)
-            hint = f" (angles in degrees: use start.state.{bare})" if bare else ""
-            extra = (" (the start speed is start.speed, the depth start.depth)"
-                     if key in ("speed", "depth", "x") else "")
-            raise ValueError(f"start.state.{key}: unknown key (allowed: "
-                             f"{', '.join(_STATE_KEYS)}){hint}{extra}")
-        name, factor, unit, lim = _STATE_KEYS[key]
-        lo = 0.0 if key == "thrust_N" else -lim
-        st[name] = V.real(value, f"start.state.{key}", lo, lim, unit) * factor
-    past = start.get("past", "steady")
-    if past == "steady":
-        return kw, StartState(**st)
-    cols = _past_from_dict(past)
+    state = table.state or StartState()
+    if table.past == "steady":
+        return kw, state
+    cols = table.past.columns()
     for key in ("path_angle_deg", "pitch_deg", "omega_degps"):
-        if key in state:
-            raise ValueError(f"start.state.{key} is given by the last sample of start.past "
+        if key in given.get("state", {}):
+            raise ValueError(f"start.state.{key}: given by the last sample of start.past "
                              f"(remove one of them)")
     v_end = cols[3][-1]
-    if "speed" in kw and abs(kw["speed"] - v_end) > 1e-9 * v_end:
-        raise ValueError(f"start.speed must equal the last sample of start.past.speed_mps "
-                         f"({v_end:g} m/s), got {kw['speed']:g}")
+    if "speed" in given and abs(kw["speed"] - v_end) > 1e-9 * v_end:
+        raise ValueError(f"start.speed: must equal the last sample of start.past.speed_mps "
+                         f"({v_end:g} m/s) (got {kw['speed']:g})")
     kw["speed"] = v_end
-    st.update(path_angle=cols[4][-1], pitch=cols[5][-1], omega=cols[6][-1])
-    return kw, StartState(past=cols, **st)
+    return kw, replace(state, past=cols, path_angle=cols[4][-1], pitch=cols[5][-1],
+                       omega=cols[6][-1])
+
+
+def _path(value: Any, name: str, current: Any) -> PathLimits:
+    kw = F.read_kw(PathLimits, value, name + ".")
+    if "h0_min" in kw and kw.get("h0_max") is not None and kw["h0_max"] < kw["h0_min"]:
+        raise ValueError(f"{name}.h0_max: must be >= h0_min = {kw['h0_min']:g} m (got "
+                         f"{kw['h0_max']:g})")
+    return PathLimits(**kw)
 
 
 @dataclass(frozen=True)
 class PhaseSpec:
     """One phase: end conditions (state index -> EndCondition), bounds, path constraints."""
 
-    end: tuple[tuple[int, EndCondition], ...]
-    bounds: DiveBounds = field(default_factory=DiveBounds)
-    path: PathLimits = field(default_factory=PathLimits)
-    duration_min: float = 0.0  # s, the phase lasts at least this long (0: any length > 0)
+    end: tuple[tuple[int, EndCondition], ...] = _s(
+        (), kind="table", cls=EndTable, parse=_end_conditions,
+        doc="end conditions ([phase.end]); none: every end state free")
+    bounds: DiveBounds = _s(default_factory=DiveBounds, kind="table", cls=DiveBounds,
+                            doc="the box bounds ([phase.bounds]; default: the solver's)")
+    path: PathLimits = _s(default_factory=PathLimits, kind="table", cls=PathLimits,
+                          parse=_path, doc="path constraints ([phase.path])")
+    duration_min: float = _s(0.0, "s", 0.0, 100.0, key="duration_min_s",
+                             doc="the phase lasts at least this long (0: any length > 0)")
 
     @property
     def contact(self) -> bool:
@@ -309,40 +347,48 @@ class ManoeuvreSpec:
     hp-adaptive mesh of supercav.tdgpm.adaptive from the fine stage, to ``tolerance`` in at
     most ``mesh_iterations`` solves)."""
 
-    name: str
-    phases: tuple[PhaseSpec, ...]
-    base: DiveConfig = field(default_factory=DiveConfig)
-    objective: str = "min_time"
-    time_weight: float = 1.0
-    effort_weight: float = 0.0
-    # J += regularization x the normalised rate effort, whatever the objective (0: none; see
-    # docs/manoeuvres.md "Objective": makes singular / bang-bang arcs regular)
-    regularization: float = 0.0
-    mesh: str = "segments"
-    fine_segments: int = 8
-    tolerance: float = 5e-3  # mesh = "auto": the adaptive mesh's relative error per segment
-    mesh_iterations: int = 15  # mesh = "auto": at most this many adaptive solves
-    thrust: ThrustControl | None = None  # None: the paper's constant trim thrust
-    start: StartState | None = None  # None: level trim flight at base.y0, base.speed
+    name: str = _s(kind="str", doc="the manoeuvre's name (default: the file's name)")
+    phases: tuple[PhaseSpec, ...] = _s(kind="raw", in_file=False)
+    base: DiveConfig = _s(default_factory=DiveConfig, kind="raw", in_file=False)
+    objective: str = _s("min_time", choices=OBJECTIVES,
+                        doc="min_time: J = t_f; min_effort: the normalised rate effort; mix: "
+                            "time_weight t_f + effort_weight x effort; max_final_speed: "
+                            "J = -V(t_f) / V0")
+    time_weight: float = _s(1.0, "", 0.0, 1.0e6, doc="objective = 'mix': the weight of t_f")
+    effort_weight: float = _s(0.0, "", 0.0, 1.0e6,
+                              doc="objective = 'mix': the weight of the effort integral")
+    regularization: float = _s(0.0, "", 0.0, 1.0,
+                               doc="J += this x the normalised rate effort, whatever the "
+                                   "objective (0: none; makes singular / bang-bang arcs "
+                                   "regular, docs/manoeuvres.md 'Objective')")
+    mesh: str = _s("segments", choices=("paper", "segments", "auto"),
+                   doc="'paper': one global segment of nodes[k] per phase and stage; "
+                       "'segments': nodes[0], then fine_segments x 5 nodes per phase with the "
+                       "bounds held between the nodes; 'auto' (one phase): then the "
+                       "hp-adaptive mesh to tolerance")
+    fine_segments: int = _s(8, "", 1, 24, doc="segments of the fine stage (mesh 'segments' "
+                                              "or 'auto')")
+    tolerance: float = _s(5e-3, "", 1e-6, 0.1,
+                          doc="mesh = 'auto': the adaptive mesh's relative error per segment")
+    mesh_iterations: int = _s(15, "", 1, 40, doc="mesh = 'auto': at most this many adaptive "
+                                                 "solves")
+    # None: the paper's constant trim thrust
+    thrust: ThrustControl | None = _s(None, kind="raw", in_file=False)
+    # None: level trim flight at base.y0, base.speed
+    start: StartState | None = _s(None, kind="raw", in_file=False)
     # "dive": the paper's dive (dive_spec; not a TOML key): one phase whose end depth, deflection
     # and rate bounds are runtime parameters (DivePlanner.solve), the dive's y bounds and guess
     # rule, the box formulation allowed (manoeuvres/builder.py)
-    preset: str = ""
+    preset: str = _s("", choices=("", "dive"), in_file=False)
 
     def __post_init__(self):
-        V.integer(self.fine_segments, "fine_segments", 1, 24)
+        F.check(self)  # the scalars' ranges and choices (supercav.fields)
         if not self.phases:
             raise ValueError("phase: at least one [[phase]] is needed")
-        V.choice(self.objective, "objective", OBJECTIVES)
-        V.choice(self.mesh, "mesh", ("paper", "segments", "auto"))
-        object.__setattr__(self, "tolerance",
-                           V.real(self.tolerance, "tolerance", 1e-6, 0.1, ""))
-        V.integer(self.mesh_iterations, "mesh_iterations", 1, 40)
         if self.mesh == "auto" and len(self.phases) > 1:
-            raise ValueError(f"mesh = 'auto' needs one phase (the adaptive mesh is single-phase), "
+            raise ValueError(f"mesh: 'auto' needs one phase (the adaptive mesh is single-phase), "
                              f"got {len(self.phases)}; use mesh = 'segments'")
-        tw = V.real(self.time_weight, "time_weight", 0.0, 1.0e6, "")
-        ew = V.real(self.effort_weight, "effort_weight", 0.0, 1.0e6, "")
+        tw, ew = self.time_weight, self.effort_weight
         if self.objective == "min_time":
             tw, ew = 1.0, 0.0
         elif self.objective == "min_effort":
@@ -351,36 +397,34 @@ class ManoeuvreSpec:
             tw, ew = 0.0, 0.0
             c = self.phases[-1].end_of(State.V)
             if c is not None and c.lo == c.hi:
-                raise ValueError(f"objective = 'max_final_speed' needs a free or bounded final "
+                raise ValueError(f"objective: 'max_final_speed' needs a free or bounded final "
                                  f"speed, but phase[{len(self.phases) - 1}].end.speed is fixed")
         elif tw + ew <= 0.0:
-            raise ValueError("time_weight + effort_weight must be > 0 for objective = 'mix'")
+            raise ValueError("time_weight: time_weight + effort_weight must be > 0 for "
+                             "objective = 'mix'")
         object.__setattr__(self, "time_weight", tw)
         object.__setattr__(self, "effort_weight", ew)
         if tw > 0.0 and ew == 0.0 and \
                 all(q.bounds.tf_min == q.bounds.tf_max for q in self.phases):
-            raise ValueError(f"objective = '{self.objective}' minimises the final time, but "
+            raise ValueError(f"objective: '{self.objective}' minimises the final time, but "
                              f"every phase's bounds.tf_min = tf_max fixes it (use min_effort, "
                              f"mix or max_final_speed with a fixed final time)")
-        object.__setattr__(self, "regularization",
-                           V.real(self.regularization, "regularization", 0.0, 1.0, ""))
-        V.choice(self.preset, "preset", ("", "dive"))
         if self.preset == "dive" and (len(self.phases) > 1 or self.thrust is not None
                                       or self.start is not None
                                       or any(ph.contact for ph in self.phases)):
-            raise ValueError("preset = 'dive' is one phase from level trim without thrust "
+            raise ValueError("preset: 'dive' is one phase from level trim without thrust "
                              "control or contact limits (dive_spec)")
         if self.base.formulation != "rate" and self.preset != "dive":
-            raise ValueError("formulation must be 'rate' in a manoeuvre spec")
+            raise ValueError("solver.formulation: must be 'rate' in a manoeuvre spec")
         for k, ph in enumerate(self.phases):
             if self.thrust is None and ph.end_of(THRUST) is not None:
-                raise ValueError(f"phase[{k}].end.thrust_N needs thrust as a control "
+                raise ValueError(f"phase[{k}].end.thrust_N: needs thrust as a control "
                                  f"([controls] thrust = {{min_N, max_N, rate_max_N_s}})")
             if self.thrust is not None:
                 c = ph.end_of(THRUST)
                 if c is not None and not (c.trim or c.end_trim) and not (
                         self.thrust.min_N <= c.lo and c.hi <= self.thrust.max_N):
-                    raise ValueError(f"phase[{k}].end.thrust_N must lie in [controls.thrust."
+                    raise ValueError(f"phase[{k}].end.thrust_N: must lie in [controls.thrust."
                                      f"min_N, max_N] = [{self.thrust.min_N:g}, "
                                      f"{self.thrust.max_N:g}] N")
             if any(c.end_trim for _, c in ph.end):
@@ -391,7 +435,7 @@ class ManoeuvreSpec:
         st = self.start
         if st is not None and st.thrust is not None and self.thrust is not None:
             if not self.thrust.min_N <= st.thrust <= self.thrust.max_N:
-                raise ValueError(f"start.state.thrust_N must lie in [controls.thrust.min_N, "
+                raise ValueError(f"start.state.thrust_N: must lie in [controls.thrust.min_N, "
                                  f"max_N] = [{self.thrust.min_N:g}, {self.thrust.max_N:g}] N")
         if st is not None:
             b = self.phases[0].bounds
@@ -401,123 +445,115 @@ class ManoeuvreSpec:
                                  ("delta_N_deg", st.delta_N, b.delta_N_max),
                                  ("delta_F_deg", st.delta_F, b.delta_F_max)):
                 if v is not None and abs(v) > lim * (1 + 1e-12):
-                    raise ValueError(f"start.state.{name} must lie within phase[0].bounds "
+                    raise ValueError(f"start.state.{name}: must lie within phase[0].bounds "
                                      f"(|value| <= {lim / _DEG:g}), got {v / _DEG:g}")
             if not b.speed_min <= self.base.speed <= b.speed_max:
-                raise ValueError(f"start.speed must lie in phase[0].bounds [speed_min, "
+                raise ValueError(f"start.speed: must lie in phase[0].bounds [speed_min, "
                                  f"speed_max] = [{b.speed_min:g}, {b.speed_max:g}] m/s")
             if st.past is not None:
                 need = 2.0 * self.base.params.L / b.speed_min
                 if st.past[0][0] > -need:
-                    raise ValueError(f"start.past.t_s[0] must be <= {-need:.4g} s (the cavity "
+                    raise ValueError(f"start.past.t_s[0]: must be <= {-need:.4g} s (the cavity "
                                      f"memory 2 L / speed_min), got {st.past[0][0]:g}")
         if self.phases[-1].end_of(State.Y) is None:
-            raise ValueError(f"phase[{len(self.phases) - 1}].end.depth must be given in the "
+            raise ValueError(f"phase[{len(self.phases) - 1}].end.depth: must be given in the "
                              f"last phase")
 
 
-_PHASE_KEYS = ("end", "bounds", "path", "duration_min_s")
-_TOP_KEYS = ("name", "objective", "time_weight", "effort_weight", "regularization", "mesh",
-             "fine_segments", "tolerance", "mesh_iterations", "vehicle", "start", "solver",
-             "phase", "controls")
+@dataclass(frozen=True)
+class Controls:
+    """``[controls]``: the controls beyond the deflection rates."""
+
+    thrust: ThrustControl | None = _s(None, kind="table", cls=ThrustControl, optional=True,
+                                      doc="thrust as a bounded control with a rate limit "
+                                          "([controls.thrust]); absent: the constant trim "
+                                          "thrust")
 
 
-def _phase_from_dict(data: Any, k: int, base_bounds: DiveBounds) -> PhaseSpec:
-    prefix = f"phase[{k}]."
-    if not isinstance(data, dict):
-        raise ValueError(f"phase[{k}]: must be a table")
-    for key in data:
-        if key not in _PHASE_KEYS:
-            raise ValueError(f"{prefix}{key}: unknown key (allowed: {', '.join(_PHASE_KEYS)})")
-    end = data.get("end", {})
-    if not isinstance(end, dict):
-        raise ValueError(f"{prefix}end: must be a table")
-    conds = []
-    for key, value in end.items():
-        if key not in END_KEYS:
-            bare = {"path_angle": "path_angle_deg", "pitch": "pitch_deg", "omega": "omega_degps",
-                    "delta_N": "delta_N_deg", "delta_F": "delta_F_deg"}.get(key)
-            hint = f" (angles in degrees: use {prefix}end.{bare})" if bare else ""
-            raise ValueError(f"{prefix}end.{key}: unknown key (allowed: "
-                             f"{', '.join(END_KEYS)}){hint}")
-        conds.append((END_KEYS[key][0], _end_condition(key, value, prefix + "end.")))
-    bounds = base_bounds
-    if "bounds" in data:
-        bounds = F.read(DiveBounds, data["bounds"], prefix + "bounds.", base=base_bounds)
-    kw = F.read_kw(PathLimits, data.get("path", {}), prefix + "path.")
-    if "h0_min" in kw and kw.get("h0_max") is not None and kw["h0_max"] < kw["h0_min"]:
-        raise ValueError(f"{prefix}path.h0_max: must be >= h0_min = {kw['h0_min']:g} m (got "
-                         f"{kw['h0_max']:g})")
-    limits = PathLimits(**kw)
-    dmin = 0.0
-    if "duration_min_s" in data:
-        dmin = V.real(data["duration_min_s"], prefix + "duration_min_s", 0.0, 100.0, "s")
-    return PhaseSpec(end=tuple(sorted(conds)), bounds=bounds, path=limits, duration_min=dmin)
+_NOT_SOLVER = ("depth", "y0", "speed", "formulation", "final_speed", "mesh", "guess")
+
+
+def _solver(value: Any, name: str, current: Any) -> DiveConfig:
+    if isinstance(value, dict):
+        for key in _NOT_SOLVER:
+            if key in value:
+                raise ValueError(f"{name}.{key}: not a solver setting here (start.depth, "
+                                 f"start.speed and the [[phase]] tables define the manoeuvre)")
+    return F.read(DiveConfig, value, name + ".", base=DiveConfig(formulation="rate"))
+
+
+def _phase_tables(value: Any, name: str, current: Any) -> tuple[dict, ...]:
+    if not isinstance(value, list) or not value:
+        raise ValueError(f"{name}: at least one [[phase]] table is needed")
+    return tuple(value)  # each read by spec_from_dict, over the solver's bounds
+
+
+def _like(name: str, **override):
+    return F.like(ManoeuvreSpec, name, **override)
+
+
+@dataclass(frozen=True)
+class SpecFile:
+    """The top level of a manoeuvre spec file (docs/manoeuvres.md): the ManoeuvreSpec's own
+    settings as they are, and the tables that make its start, solver settings and phases."""
+
+    name: str | None = _like("name", default=None, optional=True)
+    objective: str = _like("objective")
+    time_weight: float = _like("time_weight")
+    effort_weight: float = _like("effort_weight")
+    regularization: float = _like("regularization")
+    mesh: str = _like("mesh")
+    fine_segments: int = _like("fine_segments")
+    tolerance: float = _like("tolerance")
+    mesh_iterations: int = _like("mesh_iterations")
+    vehicle: str | None = _s(None, optional=True, kind="str",
+                             doc="a vehicle preset name or a vehicle TOML file (default: the "
+                                 "paper's vehicle)")
+    start: StartTable = _s(default_factory=StartTable, kind="table", cls=StartTable,
+                           doc="the start ([start])")
+    solver: DiveConfig = _s(default_factory=lambda: DiveConfig(formulation="rate"),
+                            kind="table", cls=DiveConfig, parse=_solver,
+                            doc="the dive configuration's solver keys ([solver])")
+    phase: tuple[dict, ...] = _s((), kind="raw", parse=_phase_tables, required=True,
+                                 allowed="[[phase]] tables",
+                                 doc="the phases in order ([[phase]])")
+    controls: Controls = _s(default_factory=Controls, kind="table", cls=Controls,
+                            doc="[controls]")
 
 
 def spec_from_dict(data: Any, name: str = "manoeuvre") -> ManoeuvreSpec:
-    """A ManoeuvreSpec from a parsed TOML table (format: docs/manoeuvres.md)."""
+    """A ManoeuvreSpec from a parsed TOML table (format: docs/manoeuvres.md), every table read
+    by the one settings reader (supercav.fields.read) against the metadata of SpecFile,
+    StartTable, StartState, PastSamples, PhaseSpec, EndTable, PathLimits, Controls and
+    ThrustControl."""
     if not isinstance(data, dict):
         raise ValueError("the manoeuvre spec must be a table of keys")
-    for key in data:
-        if key not in _TOP_KEYS:
-            raise ValueError(f"{key}: unknown key (allowed: {', '.join(_TOP_KEYS)})")
-    start = data.get("start", {})
-    if not isinstance(start, dict):
-        raise ValueError("start: must be a table")
-    start_kw, start_state = _start_from_dict(start)
-    solver = data.get("solver", {})
-    if not isinstance(solver, dict):
-        raise ValueError("solver: must be a table")
-    for key in ("depth", "y0", "speed", "formulation", "final_speed", "mesh", "guess"):
-        if key in solver:
-            raise ValueError(f"solver.{key} is not a solver setting here (start.depth, "
-                             f"start.speed and the [[phase]] tables define the manoeuvre)")
-    base = config_from_dict(dict(solver), DiveConfig(formulation="rate"))
-    if "vehicle" in data:
+    file = F.read(SpecFile, data)
+    base = file.solver
+    if file.vehicle is not None:
         from ..vehicle.presets import resolve_vehicle
 
-        if not isinstance(data["vehicle"], str):
-            raise ValueError("vehicle must be a preset name or a TOML file path")
         try:
-            params = resolve_vehicle(data["vehicle"])
+            params = resolve_vehicle(file.vehicle)
         except ValueError as exc:
             raise ValueError(f"vehicle: {exc}") from None
         base = replace(base, params=params)
-    base = replace(base, **start_kw)
-    if isinstance(data.get("mesh", "segments"), str) and \
-            data.get("mesh", "segments") in ("paper", "segments", "auto"):
-        base = replace(base, mesh=data.get("mesh", "segments"))  # the record names the spec's
-    phases = data.get("phase")
-    if not isinstance(phases, list) or not phases:
-        raise ValueError("phase: at least one [[phase]] table is needed")
-    ph = tuple(_phase_from_dict(p, k, base.bounds) for k, p in enumerate(phases))
+    start_kw, start_state = _start(file.start, data.get("start", {}))
+    base = replace(base, **start_kw, mesh=file.mesh)  # the record names the spec's mesh
+    ph = tuple(F.read(PhaseSpec, p, f"phase[{k}].", base=PhaseSpec(bounds=base.bounds))
+               for k, p in enumerate(file.phase))
     for k, p in enumerate(ph):
         c = p.end_of(State.V)
         if c is not None and not (p.bounds.speed_min <= c.lo and c.hi <= p.bounds.speed_max):
-            raise ValueError(f"phase[{k}].end.speed must lie in [bounds.speed_min, "
+            raise ValueError(f"phase[{k}].end.speed: must lie in [bounds.speed_min, "
                              f"bounds.speed_max] = [{p.bounds.speed_min:g}, "
                              f"{p.bounds.speed_max:g}] m/s")
-    nm = data.get("name", name)
-    if not isinstance(nm, str):
-        raise ValueError("name must be a string")
-    controls = data.get("controls", {})
-    if not isinstance(controls, dict):
-        raise ValueError("controls: must be a table")
-    for key in controls:
-        if key != "thrust":
-            raise ValueError(f"controls.{key}: unknown key (allowed: thrust)")
-    thrust = _thrust_from_dict(controls["thrust"]) if "thrust" in controls else None
-    spec = ManoeuvreSpec(name=nm, phases=ph, base=base,
-                         objective=data.get("objective", "min_time"),
-                         time_weight=data.get("time_weight", 1.0),
-                         effort_weight=data.get("effort_weight", 0.0),
-                         regularization=data.get("regularization", 0.0),
-                         mesh=data.get("mesh", "segments"),
-                         fine_segments=data.get("fine_segments", 8),
-                         tolerance=data.get("tolerance", 5e-3),
-                         mesh_iterations=data.get("mesh_iterations", 15), thrust=thrust,
-                         start=start_state)
+    spec = ManoeuvreSpec(name=file.name if file.name is not None else name, phases=ph,
+                         base=base, objective=file.objective, time_weight=file.time_weight,
+                         effort_weight=file.effort_weight, regularization=file.regularization,
+                         mesh=file.mesh, fine_segments=file.fine_segments,
+                         tolerance=file.tolerance, mesh_iterations=file.mesh_iterations,
+                         thrust=file.controls.thrust, start=start_state)
     from .checks import check_spec_physics
 
     check_spec_physics(spec)  # what cannot be flown is refused before any solve

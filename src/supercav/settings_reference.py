@@ -46,21 +46,12 @@ def sections() -> list[tuple[str, list[str]]]:
         OffsetSpread,
         PulseDraw,
     )
+    from .manoeuvres import spec as S
     from .manoeuvres.config import (
         WALL_TIME_DEFAULT_S,
         DiveBounds,
         DiveConfig,
         ReplayThresholds,
-    )
-    from .manoeuvres.spec import (
-        EndTable,
-        PastSamples,
-        PathLimits,
-        PhaseSpec,
-        SpecFile,
-        StartState,
-        StartTable,
-        ThrustControl,
     )
     from .sweep.spec import SweepFile, SweepOptions
     from .vehicle.params import VehicleParams
@@ -111,23 +102,23 @@ def sections() -> list[tuple[str, list[str]]]:
           "`[solver.ipopt]`; not `depth`, `y0`, `speed`, `formulation`, `final_speed`, `mesh`, "
           "`guess`: the start, the phases and the top-level `mesh` define those). Every table "
           "is read by the one reader against these fields (`supercav.manoeuvres.spec`).", "",
-          *F.markdown_table(SpecFile)]),
+          *F.markdown_table(S.SpecFile)]),
         ("### `[start]` table (depth below the surface, positive down)",
-         F.markdown_table(StartTable)),
+         F.markdown_table(S.StartTable)),
         ("### `[start.state]` table (a given start state; each key optional)",
-         F.markdown_table(StartState)),
+         F.markdown_table(S.StartState)),
         ("### `[start.past]` table (the past as samples: one list per column, equal lengths, "
-         "at least two)", F.markdown_table(PastSamples)),
+         "at least two)", F.markdown_table(S.PastSamples)),
         ("### `[[phase]]` tables (one per phase, in order; tables `[phase.end]`, "
          "`[phase.bounds]` as `[bounds]` above, default the solver's, and `[phase.path]`)",
-         F.markdown_table(PhaseSpec)),
+         F.markdown_table(S.PhaseSpec)),
         ("### `[phase.end]` table (end conditions: a number is fixed, `[lo, hi]` a range, "
          "absent free; depth and x relative to the start point)",
-         F.markdown_table(EndTable)),
+         F.markdown_table(S.EndTable)),
         ("### `[phase.path]` table (path constraints of one phase)",
-         F.markdown_table(PathLimits)),
+         F.markdown_table(S.PathLimits)),
         ("### `[controls.thrust]` table (thrust as a bounded control with a rate limit; "
-         "`thrust` is the one key of `[controls]`)", F.markdown_table(ThrustControl)),
+         "`thrust` is the one key of `[controls]`)", F.markdown_table(S.ThrustControl)),
         ("### Sweep file (`supercav sweep FILE.toml`, docs/sweep.md): `[sweep]` table",
          F.markdown_table(SweepOptions)),
         ("### Sweep file: the other tables", F.markdown_table(SweepFile, skip=("sweep",))),

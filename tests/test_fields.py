@@ -286,6 +286,18 @@ def test_a_file_error_names_the_file_then_the_key(tmp_path, loader, text, key):
      "monte_carlo.pulse.probability: must be in [0, 1] (got 2.0)"),
     (["sweep"], "[sweep]\nverify = 1\n[axes]\ndepth = [5.0]\n",
      "sweep.verify: must be true or false (got 1: int)"),
+    (["plan"], "[[phase]]\n[phase.end]\ndepth = 2000.0\n",
+     "phase[0].end.depth: must be in [-1000, 1000] m (got 2000.0)"),
+    (["plan"], "[start.state]\nomega_degps = 200\n[[phase]]\nend = {depth = 5.0}\n",
+     "start.state.omega_degps: must be in [-180, 180] deg/s (got 200)"),
+    (["plan"], "[start.past]\nt_s = [-0.1, 0.5]\n[[phase]]\nend = {depth = 5.0}\n",
+     "start.past.t_s[1]: must be in [-10, 0] s (got 0.5)"),
+    (["plan"], "fine_segments = 30\n[[phase]]\nend = {depth = 5.0}\n",
+     "fine_segments: must be an integer in [1, 24] (got 30)"),
+    (["plan"], "[[phase]]\nend = {depth = 5.0, pitch = 0.1}\n",
+     "phase[0].end.pitch: an angle: give it in degrees as phase[0].end.pitch_deg"),
+    (["plan"], "[[phase]]\nend = {depth = 5.0}\nduration = 1.0\n",
+     "phase[0].duration: unknown key (allowed: bounds, duration_min_s, end, path)"),
 ])
 def test_the_cli_exits_2_with_one_line_naming_the_file_and_the_key(tmp_path, capsys, argv,
                                                                      text, key):

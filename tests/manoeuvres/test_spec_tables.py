@@ -177,5 +177,110 @@ def test_the_record_covers_every_input():
     assert len([n for n in recorded if n.startswith("example:")]) >= 6
 
 
+# ------------------------------------------------------------- the end conditions' one reader
+ONE = {"phase": [{"end": {"depth": 1.0}}]}
+
+
+def _end(**end):
+    from supercav.manoeuvres.spec import spec_from_dict
+
+    return spec_from_dict({"phase": [{"end": {"depth": 1.0, "speed": 85.0} | end}]})
+
+
+@pytest.mark.parametrize("end, message", [
+    ({"pitch_deg": [-1.0, 50.0]}, "phase[0].end.pitch_deg[1]: must be in [-45, 45] deg (got 50.0)"),
+    ({"x": [-5.0, 10.0]}, "phase[0].end.x[0]: must be in [0, 10000] m (got -5.0)"),
+    ({"omega_degps": [2.0, 1.0]}, "phase[0].end.omega_degps: must be [lo, hi] with lo <= hi "
+                                  "(got [2.0, 1.0])"),
+    ({"speed": [80.0]}, "phase[0].end.speed: must be a number or a [lo, hi] pair (got [80.0])"),
+    ({"pitch_deg": "trim"}, "phase[0].end.pitch_deg: must be a number or a [lo, hi] pair "
+                            "(got 'trim')"),
+    ({"delta_F_deg": "level"}, "phase[0].end.delta_F_deg: must be a number, a [lo, hi] pair "
+                               "or one of 'trim', 'end_trim' (got 'level')"),
+    ({"delta_N_deg": True}, "phase[0].end.delta_N_deg: must be a number in [-10, 10] deg "
+                            "(got True: bool)"),
+    ({"omega": 0.0}, "phase[0].end.omega: an angular rate: give it in degrees per second as "
+                     "phase[0].end.omega_degps"),
+    ({"pitch_degps": 0.0}, "phase[0].end.pitch_degps: wrong unit suffix: use "
+                           "phase[0].end.pitch_deg"),
+])
+def test_an_end_condition_is_refused_in_one_line_naming_it(end, message):
+    with pytest.raises(ValueError) as err:
+        _end(**end)
+    assert str(err.value).startswith(message), err.value
+
+
+def test_an_end_condition_reads_to_si():
+    from supercav.manoeuvres.spec import END_KEYS, EndCondition
+
+    s = _end(pitch_deg=[-1, 2], omega_degps=3, delta_N_deg="trim", delta_F_deg="end_trim",
+             x=[100, 200])
+    deg = math.pi / 180.0
+    got = dict(s.phases[0].end)
+    assert got[END_KEYS["pitch_deg"][0]] == EndCondition(-deg, 2 * deg)
+    assert got[END_KEYS["omega_degps"][0]] == EndCondition(3 * deg, 3 * deg)
+    assert got[END_KEYS["delta_N_deg"][0]] == EndCondition(0.0, 0.0, trim=True)
+    assert got[END_KEYS["delta_F_deg"][0]] == EndCondition(0.0, 0.0, end_trim=True)
+    assert got[END_KEYS["x"][0]] == EndCondition(100.0, 200.0)
+    assert [i for i, _ in s.phases[0].end] == sorted(got)  # by state index
+    # END_KEYS (key -> state index, factor, unit, range in SI) comes from the same metadata
+    assert END_KEYS["omega_degps"][1:] == (deg, "deg/s", (-180 * deg, 180 * deg))
+    assert END_KEYS["thrust_N"][1:3] == (1.0, "N")
+
+
+@pytest.mark.parametrize("start, message", [
+    ({"past": _PAST, "state": {"pitch_deg": 0.0}},
+     "start.state.pitch_deg: given by the last sample of start.past"),
+    ({"past": _PAST, "speed": 80.0}, "start.speed: must equal the last sample of "
+                                     "start.past.speed_mps (85 m/s) (got 80)"),
+    ({"past": _PAST | {"t_s": [-0.1, -0.05, -0.01]}},
+     "start.past.t_s[2]: the last sample must be 0"),
+    ({"past": _PAST | {"t_s": [-0.1, -0.1, 0.0]}}, "start.past.t_s[1]: must be > "
+                                                  "start.past.t_s[0]"),
+    ({"past": _PAST | {"pitch_deg": [0.0, 0.0]}}, "start.past.pitch_deg: must have 3 values"),
+    ({"past": {k: v[-1:] for k, v in _PAST.items()}},
+     "start.past.t_s: must be a list of at least two numbers"),
+    ({"past": {k: v for k, v in _PAST.items() if k != "omega_degps"}},
+     "start.past.omega_degps: must be given"),
+    ({"past": _PAST | {"omega_degps": 0.0}}, "start.past.omega_degps: must be a list of "
+                                             "numbers in [-180, 180] deg/s"),
+    ({"past": "level"}, 'start.past: must be "steady" or a table of samples (t_s, x_m'),
+    ({"state": {"speed": 80.0}}, "start.state.speed: unknown key (allowed: delta_F_deg, "
+                                 "delta_N_deg, omega_degps, path_angle_deg, pitch_deg, "
+                                 "thrust_N) (the start speed is start.speed"),
+    ({"depth": 0.0}, "start.depth: must be in (0, 10000] m (got 0.0)"),
+])
+def test_a_bad_start_is_refused_in_one_line_naming_the_key(start, message):
+    from supercav.manoeuvres.spec import spec_from_dict
+
+    with pytest.raises(ValueError) as err:
+        spec_from_dict({"start": start, **ONE})
+    assert str(err.value).startswith(message), err.value
+    assert "\n" not in str(err.value)
+
+
+def test_the_solver_table_is_the_dive_configuration_named_as_the_file_names_it():
+    from supercav.manoeuvres.spec import spec_from_dict
+
+    for solver, message in (({"nodes": [5, 200]}, "solver.nodes[1]: must be an integer in "
+                                                  "[2, 120] (got 200)"),
+                            ({"bounds": {"tf_max": 500.0}}, "solver.bounds.tf_max: must be in "
+                                                           "(0, 100] s (got 500.0)"),
+                            ({"guess": "glide"}, "solver.guess: not a solver setting here"),
+                            ({"wobble": 1}, "solver.wobble: unknown key (allowed: ")):
+        with pytest.raises(ValueError) as err:
+            spec_from_dict({"solver": solver, **ONE})
+        assert str(err.value).startswith(message), err.value
+    s = spec_from_dict({"solver": {"nodes": [5, 12], "bounds": {"delta_N_max_deg": 2.0}},
+                        "phase": [{"end": {"depth": 1.0}},
+                                  {"end": {"depth": 2.0}, "bounds": {"tf_max": 30.0}}]})
+    deg = math.pi / 180.0
+    assert s.base.nodes == (5, 12) and s.base.formulation == "rate"
+    # a phase's bounds are the solver's with the phase's keys set
+    assert s.phases[0].bounds == s.base.bounds
+    assert s.phases[1].bounds.delta_N_max == pytest.approx(2 * deg)
+    assert s.phases[1].bounds.tf_max == 30.0 and s.base.bounds.tf_max == 20.0
+
+
 if __name__ == "__main__" and "--record" in sys.argv:
     _record()

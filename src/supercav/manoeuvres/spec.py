@@ -8,8 +8,17 @@ Conventions (docs/manoeuvres.md): ``depth`` is metres *below the start point* (p
 (the start's trim value) or ``"end_trim"`` (the trim at the phase's fixed end speed). The
 start is level trim flight, or a given state with its past (:class:`StartState`); thrust is the
 constant trim thrust or a bounded control with a rate limit (:class:`ThrustControl`). Angles
-are given in degrees (``_deg`` keys), rates in deg/s
-(``_degps``), radians inside. Every bad value raises one ValueError naming its field.
+are given in degrees (``_deg`` keys), rates in deg/s (``_degps``), radians inside.
+
+Every table of the file is a settings class of the one mechanism (:mod:`supercav.fields`: unit,
+range or choices and doc per key, one reader, docs/config.md generated from them): the top
+level :class:`SpecFile` (its scalars are the :class:`ManoeuvreSpec` fields' own settings),
+``[start]`` :class:`StartTable`, ``[start.state]`` :class:`StartState`, ``[start.past]``
+:class:`PastSamples`, ``[[phase]]`` :class:`PhaseSpec`, ``[phase.end]`` :class:`EndTable`,
+``[phase.bounds]`` DiveBounds, ``[phase.path]`` :class:`PathLimits`, ``[controls]``
+:class:`Controls`, ``[controls.thrust]`` :class:`ThrustControl`, ``[solver]`` DiveConfig.
+Every bad value raises one ValueError ``key: ...`` naming the key as the file spells it
+(``FILE: key: ...`` from :func:`load_spec`; exit 2 at the CLI).
 """
 
 from __future__ import annotations
@@ -25,7 +34,7 @@ from ..vehicle.states import State
 from .config import DiveBounds, DiveConfig
 
 __all__ = ["EndCondition", "PathLimits", "PhaseSpec", "ManoeuvreSpec", "ThrustControl",
-           "StartState",
+           "StartState", "SpecFile", "StartTable", "PastSamples", "EndTable", "Controls",
            "spec_from_dict", "load_spec", "END_KEYS", "OBJECTIVES", "dive_spec", "THRUST"]
 
 _DEG = math.pi / 180.0

@@ -4,8 +4,9 @@ one helper, is read by one reader and gives one error form, ``key: must be in [a
 
 The property test draws, for every numeric field of every settings object a file can set, a
 value outside the field's declared range and checks that the reader refuses it with one line
-naming the key as the file spells it; the range itself is checked independently (a value
-inside it is accepted)."""
+naming the key as the file spells it (an end condition also as a ``[lo, hi]`` pair with one end
+outside, naming that end; a list column with one sample outside, naming the sample); the range
+itself is checked independently (a value inside it is accepted)."""
 
 from __future__ import annotations
 
@@ -128,6 +129,13 @@ def test_an_out_of_range_number_is_refused_naming_the_key(cls, where, reader, ex
                                                           data):
     value = data.draw(outside(f))
     name = f"{where}.{key}" if where else key
+    if f.metadata["kind"] == "condition" and data.draw(st.booleans()):
+        # an end condition as a [lo, hi] pair with one end outside: that end is named
+        lo, hi, _, _ = _edge_range(f)
+        i = data.draw(st.integers(0, 1))
+        pair = [(lo + hi) / 2.0] * 2
+        pair[i] = value
+        value, name = pair, f"{name}[{i}]"
     with pytest.raises(ValueError) as err:
         reader(_nest(where, {**extra, key: value}))
     msg = str(err.value)

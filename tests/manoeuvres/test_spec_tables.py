@@ -9,10 +9,12 @@ phase bounds over solver bounds, thrust control, the mesh keys, integers for rea
 by running this file with the old sources first on the path::
 
     git archive d0f7e88 src | tar -x -C /tmp/old
-    PYTHONPATH=/tmp/old/src:tests python tests/manoeuvres/test_spec_tables.py --record
+    PYTHONPATH=/tmp/old/src python tests/manoeuvres/test_spec_tables.py --record
 
-The comparison is field by field of ``dataclasses.asdict`` over the recorded fields (a field
-added later to a nested settings object does not break it), floats exactly.
+The comparison is field by field over the recorded fields (a field added later to a nested
+settings object does not break it), floats exactly, types too; a solver default changed later
+by other work is taken as today's where the recorded spec had the recorded default
+(:func:`_rebase`).
 """
 
 from __future__ import annotations
@@ -154,10 +156,37 @@ def _same(recorded, now, where: str) -> list[str]:
     return []
 
 
+def _defaults() -> dict:
+    from supercav.manoeuvres.config import DiveConfig
+
+    return _plain(DiveConfig(formulation="rate"))
+
+
+def _rebase(recorded, old, new):
+    """``recorded`` with every leaf that equals the recorded default ``old`` at its place
+    replaced by today's default ``new`` there: a default changed since d0f7e88 by other work
+    (a solver or vehicle default) changes what a spec that leaves the key out reads to, and
+    is not the spec reader's doing."""
+    if isinstance(recorded, dict) and isinstance(old, dict) and isinstance(new, dict):
+        return {k: _rebase(v, old.get(k), new.get(k)) if k in new else v
+                for k, v in recorded.items()}
+    return new if recorded == old and type(recorded) is type(old) else recorded
+
+
+def _expected(spec: dict, old: dict, new: dict) -> dict:
+    """The recorded spec over today's defaults: its solver settings (``base``) over the
+    DiveConfig defaults, each phase's bounds over the DiveBounds defaults."""
+    out = dict(spec, base=_rebase(spec["base"], old, new))
+    out["phases"] = [dict(p, bounds=_rebase(p["bounds"], old["bounds"], new["bounds"]))
+                     for p in spec["phases"]]
+    return out
+
+
 def _record() -> None:
-    data = {name: _plain(read()) for name, read in _inputs()}
+    data = {"defaults": _defaults(),
+            "specs": {name: _plain(read()) for name, read in _inputs()}}
     RECORD.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n", encoding="utf-8")
-    print(f"recorded {len(data)} specs to {RECORD}")
+    print(f"recorded {len(data['specs'])} specs to {RECORD}")
 
 
 INPUTS = _inputs()
@@ -166,15 +195,25 @@ INPUTS = _inputs()
 @pytest.mark.parametrize("name, read", INPUTS, ids=[n for n, _ in INPUTS])
 def test_every_valid_spec_reads_as_it_did_before_the_move(name, read):
     recorded = json.loads(RECORD.read_text(encoding="utf-8"))
-    assert name in recorded, f"{name} not recorded (see the module docstring)"
-    diff = _same(recorded[name], _plain(read()), name)
+    assert name in recorded["specs"], f"{name} not recorded (see the module docstring)"
+    want = _expected(recorded["specs"][name], recorded["defaults"], _defaults())
+    diff = _same(want, _plain(read()), name)
     assert not diff, "\n".join(diff[:20])
 
 
 def test_the_record_covers_every_input():
-    recorded = json.loads(RECORD.read_text(encoding="utf-8"))
+    recorded = json.loads(RECORD.read_text(encoding="utf-8"))["specs"]
     assert set(recorded) == {n for n, _ in INPUTS}
     assert len([n for n in recorded if n.startswith("example:")]) >= 6
+
+
+def test_rebase_moves_only_the_defaults():
+    old = {"nodes": [5, 20], "bounds": {"tf_max": 20.0, "speed_min": 60.0}, "jit": False}
+    new = {"nodes": [5, 30], "bounds": {"tf_max": 20.0, "speed_min": 55.0}, "jit": False}
+    spec = {"nodes": [5, 20], "bounds": {"tf_max": 30.0, "speed_min": 60.0}, "jit": True,
+            "extra": 1}
+    assert _rebase(spec, old, new) == {"nodes": [5, 30], "bounds": {
+        "tf_max": 30.0, "speed_min": 55.0}, "jit": True, "extra": 1}
 
 
 # ------------------------------------------------------------- the end conditions' one reader

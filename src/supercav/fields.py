@@ -321,7 +321,8 @@ def read(cls, table: Any, where: str = "", base: Any = None,
     ``where``: the table's key prefix in the file (``"bounds."``); ``aliases``: sub-tables whose
     keys set fields (``{"offset": {"depth": "offset_depth_m"}}``); ``drop``: keys refused here
     with the reason given by the caller (not listed as allowed). One ValueError
-    ``where.key: ...`` for an unknown key (listing the allowed ones), a bare radian key (naming
+    ``where.key: ...`` for an unknown key (listing the allowed ones, and the class's
+    ``__file_hints__[key]`` where it has one), a bare radian key (naming
     the ``_deg`` key), a value of the wrong type or out of its range, or a check of the class."""
     if not isinstance(table, dict):
         raise ValueError(f"{where.rstrip('.') or 'the file'}: must be a table of keys "
@@ -525,6 +526,6 @@ def numeric_fields(cls) -> list[tuple[str, Any]]:
     for key, f in file_keys(cls).items():
         m = _meta(f)
         if m.get("kind") in ("real", "int", "condition") and (m.get("lo") is not None
-                                                 or m.get("hi") is not None):
+                                                              or m.get("hi") is not None):
             out.append((key, f))
     return out

@@ -163,6 +163,16 @@ def test_documented_keys_are_the_accepted_keys(heading, reader, probe, tables):
                    for p in ("", "[", "monte_carlo.", "start.", "phase.", "controls.")), t
 
 
+def test_the_spec_solver_keys_named_in_config_md_are_the_accepted_ones():
+    refused = {"depth", "y0", "speed", "formulation", "final_speed", "mesh", "guess"}
+    accepted = allowed(spec_from_dict, {"solver": {PROBE: 1}, "phase": ONE_PHASE})
+    text = CONFIG_MD.partition("The `[solver]` table takes")[2].partition(": the start")[0]
+    named, _, not_named = text.partition("; not ")
+    assert set(re.findall(r"`(\w+)`", named)) == accepted - refused - {"bounds", "acceptance",
+                                                                         "ipopt"}
+    assert set(re.findall(r"`(\w+)`", not_named)) == refused
+
+
 def test_the_controls_table_has_the_one_documented_key():
     assert allowed(spec_from_dict, {"controls": {PROBE: 1}, "phase": ONE_PHASE}) == {"thrust"}
     assert "`thrust` is the one key of `[controls]`" in CONFIG_MD

@@ -34,6 +34,10 @@ def _alias_rows(cls, table: str) -> list[str]:
     return rows
 
 
+def _keys(keys) -> str:
+    return ", ".join(f"`{k}`" for k in keys)
+
+
 def sections() -> list[tuple[str, list[str]]]:
     """(heading, lines) of every generated section, in the order of docs/config.md."""
     from .guidance.config import (
@@ -56,6 +60,8 @@ def sections() -> list[tuple[str, list[str]]]:
     from .sweep.spec import SweepFile, SweepOptions
     from .vehicle.params import VehicleParams
 
+    solver = [k for k in F.file_keys(DiveConfig)
+              if k not in S.NOT_SOLVER_KEYS and k not in ("bounds", "acceptance", "ipopt")]
     return [
         ("### Dive configuration (`--config FILE.toml`, top level)",
          F.markdown_table(DiveConfig, skip=("ipopt",))),
@@ -97,11 +103,10 @@ def sections() -> list[tuple[str, list[str]]]:
         ("### Manoeuvre spec (`supercav plan SPEC.toml`, docs/manoeuvres.md): top level",
          ["The spec format is in docs/manoeuvres.md. Top-level keys below; tables `[start]`, "
           "`[solver]`, `[[phase]]` and `[controls]`. The `[solver]` table takes the dive "
-          "configuration's solver keys above (`nodes`, `samples`, `contact_width`, `cavity`, "
-          "`tf_guess`, `tolerance`, `jit`, `[solver.bounds]`, `[solver.acceptance]`, "
-          "`[solver.ipopt]`; not `depth`, `y0`, `speed`, `formulation`, `final_speed`, `mesh`, "
-          "`guess`: the start, the phases and the top-level `mesh` define those). Every table "
-          "is read by the one reader against these fields (`supercav.manoeuvres.spec`).", "",
+          f"configuration's solver keys above ({_keys(solver)}, `[solver.bounds]`, "
+          f"`[solver.acceptance]`, `[solver.ipopt]`; not {_keys(S.NOT_SOLVER_KEYS)}: the "
+          "start, the phases and the top-level `mesh` define those). Every table is read by "
+          "the one reader against these fields (`supercav.manoeuvres.spec`).", "",
           *F.markdown_table(S.SpecFile)]),
         ("### `[start]` table (depth below the surface, positive down)",
          F.markdown_table(S.StartTable)),

@@ -35,6 +35,7 @@ from .config import DiveBounds, DiveConfig
 
 __all__ = ["EndCondition", "PathLimits", "PhaseSpec", "ManoeuvreSpec", "ThrustControl",
            "StartState", "SpecFile", "StartTable", "PastSamples", "EndTable", "Controls",
+           "NOT_SOLVER_KEYS",
            "spec_from_dict", "load_spec", "END_KEYS", "OBJECTIVES", "dive_spec", "THRUST"]
 
 _DEG = math.pi / 180.0
@@ -479,12 +480,14 @@ class Controls:
                                           "thrust")
 
 
-_NOT_SOLVER = ("depth", "y0", "speed", "formulation", "final_speed", "mesh", "guess")
+#: dive-configuration keys that a spec's [solver] table refuses: the start, the phases and the
+#: top-level mesh define them
+NOT_SOLVER_KEYS = ("depth", "y0", "speed", "formulation", "final_speed", "mesh", "guess")
 
 
 def _solver(value: Any, name: str, current: Any) -> DiveConfig:
     if isinstance(value, dict):
-        for key in _NOT_SOLVER:
+        for key in NOT_SOLVER_KEYS:
             if key in value:
                 raise ValueError(f"{name}.{key}: not a solver setting here (start.depth, "
                                  f"start.speed and the [[phase]] tables define the manoeuvre)")

@@ -4,6 +4,7 @@ the one-call entry point."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import replace
@@ -43,6 +44,8 @@ _DEFAULT_OPTIONS = {
 # paper's N = 20 segment (578 variables) warm re-solve 64 ms AMD / 94 ms METIS / 113 ms auto;
 # 16 x 5 nodes (2378 variables) 78 / 60 / 126 ms per iteration; same iterates.
 _ORDERING_SWITCH = 1500  # NLP variables; ours, from the two measurements above
+# a unique key per Solver for its once-said notices (id() is reused after a solver is collected)
+_SOLVER_IDS = itertools.count()
 
 
 def _costates(tr: Transcription, lam_g: np.ndarray):
@@ -144,6 +147,7 @@ class Solver:
         self.fatrop_options = dict(fatrop_options or {})
         # why the fatrop backend fell back to IPOPT (None: it did not, or it was not asked for)
         self.fallback_reason: str | None = None
+        self._uid = next(_SOLVER_IDS)
         self.rebuilds = 0
         tic = time.perf_counter()
         self.transcription = tr = Transcription(problem, mesh, scaling, bound_points,
@@ -263,7 +267,7 @@ class Solver:
                 # the solver's later solves go to IPOPT directly (fallback_reason)
                 why = (f"FATROP did not converge (return flag {st.get('return_status')} after "
                        f"{st.get('iter_count')} iterations)")
-                _notice(f"fatrop-run:{id(self)}", f"{why}; this solve falls back to IPOPT, "
+                _notice(f"fatrop-run:{self._uid}", f"{why}; this solve falls back to IPOPT, "
                                                   f"and so do this solver's next ones")
                 self._fatrop = None
                 self.fallback_reason = why

@@ -46,6 +46,17 @@ against IPOPT's at a tight tolerance (1e-12, no bound relaxation). SX kernels an
 ``--jit``, compiled kernels (a cached kernel directory; the first run compiles).
 Run: ``python benchmarks/bench_tdgpm.py --rti [--jit] [--cases dive5,horizon12,dive8x5]
 [--json]``.
+
+``--profile``: where the time of the paper-mode dive goes (issue 20 point 3), SX kernels and
+compiled kernels (a cached kernel directory), each in a fresh subprocess: (a) cold, both stages
+(N = 5 then N = 20): the problem, each stage's build (its kernel derivatives apart) and solve
+(IPOPT iterations; the NLP evaluations from CasADi's counters; the search direction, i.e. MUMPS,
+from IPOPT's own timing statistics in a second, identical run); (b) the warm re-solve of the
+N = 20 stage at 10.5 m from the 10 m solution, the same split. Then the cheap levers, each
+against IPOPT's default in the same process: IPOPT options for the warm re-solve and for the
+cold N = 20 stage (iterations, median CPU of 5 runs, t_f against the default and against a
+tol 1e-12 solve), and ``expand`` of the Hessian. Run: ``python benchmarks/bench_tdgpm.py
+--profile [--json]``.
 """
 
 from __future__ import annotations
@@ -408,7 +419,197 @@ def rti_main(argv=None) -> int:
 
 
 
+PROFILE_CASE = r"""
+import json, statistics, sys, time, warnings
+warnings.filterwarnings("ignore")
+import supercav.tdgpm.kernels as K
+derive = [0.0]
+_orig = K._Unit._derive
+def _timed(self):
+    c = time.process_time(); r = _orig(self); derive[0] += time.process_time() - c; return r
+K._Unit._derive = _timed
+from supercav.manoeuvres.dive import DiveConfig, dive_parameters, dive_problem, initial_guess
+from supercav.vehicle import trim
+from supercav.tdgpm import Solver
+jit, timing = {jit!r}, {timing!r}
+T = time.process_time
+EV = ("nlp_hess_l", "nlp_jac_g", "nlp_g", "nlp_f", "nlp_grad_f")
+def evals(st):
+    return {{k: [st.get("t_proc_" + k, 0.0), st.get("n_call_" + k, 0)] for k in EV}}
+TS = {{"ipopt.print_timing_statistics": "yes", "ipopt.print_level": 1}} if timing else None
+out = {{}}
+c = T(); cfg = DiveConfig(depth=10.0, mesh="paper"); tr = trim()
+prob = dive_problem(cfg, tr); g0 = initial_guess(cfg, tr)
+p0, p1 = dive_parameters(cfg, tr, 0), dive_parameters(cfg, tr, 1)
+out["problem"] = T() - c
+sols = []
+for k, (N, p, g) in enumerate(((cfg.nodes[0], p0, g0), (cfg.nodes[1], p1, None))):
+    d0 = derive[0]; c = T()
+    S = Solver(prob, N, guess=g0, parameters=p, jit=jit)
+    build = T() - c
+    c = T(); sol = S.solve(p, guess=g if g is not None else sols[-1][1], options=TS)
+    solve = T() - c
+    sols.append((S, sol))
+    out[f"stage{{k + 1}}"] = {{"build": build, "derive": derive[0] - d0, "solve": solve,
+                             "it": sol.iterations, "n_w": S.transcription.n_w,
+                             "evals": evals(sol.stats), "tf": sol.tf}}
+S1, b = sols[-1]
+q = dict(p1, depth=10.5)
+S1.solve(q, guess=b, options=TS)  # the warm IPOPT instance
+ts = []
+for _ in range(1 if timing else 5):
+    c = T(); w = S1.solve(q, guess=b, options=TS); ts.append(T() - c)
+out["warm"] = {{"solve": statistics.median(ts), "it": w.iterations, "evals": evals(w.stats),
+               "tf": w.tf}}
+if not timing:
+    tight = S1.solve(q, guess=b, options={{"ipopt.tol": 1e-12}})
+    S0 = sols[0][0]; a = sols[0][1]
+    levers = {{}}
+    warm_opts = {{"default": {{}}, "mu_init 1e-9": {{"ipopt.mu_init": 1e-9}},
+                 "mu_init 1e-6": {{"ipopt.mu_init": 1e-6}},
+                 "nlp_scaling_method none": {{"ipopt.nlp_scaling_method": "none"}},
+                 "mumps_scaling 0, permuting 0": {{"ipopt.mumps_scaling": 0,
+                                                   "ipopt.mumps_permuting_scaling": 0}},
+                 "mumps_pivot_order 7 (auto)": {{"ipopt.mumps_pivot_order": 7}}}}
+    for name, o in warm_opts.items():
+        S1.solve(q, guess=b, options=o or None)
+        tt = []
+        for _ in range(5):
+            c = T(); r = S1.solve(q, guess=b, options=o or None); tt.append(T() - c)
+        levers["warm: " + name] = {{"cpu": statistics.median(tt), "it": r.iterations,
+                                   "ok": bool(r.success), "tf": r.tf,
+                                   "rel_default": abs(r.tf / w.tf - 1),
+                                   "rel_tight": abs(r.tf / tight.tf - 1)}}
+    cold_opts = {{"default": {{}}, "mu_init 1e-3": {{"ipopt.mu_init": 1e-3}},
+                 "mu_init 1e-2, bound_push/frac 1e-3": {{"ipopt.mu_init": 1e-2,
+                                                         "ipopt.bound_push": 1e-3,
+                                                         "ipopt.bound_frac": 1e-3}},
+                 "mu_init 1e-4, bound_push/frac 1e-5": {{"ipopt.mu_init": 1e-4,
+                                                         "ipopt.bound_push": 1e-5,
+                                                         "ipopt.bound_frac": 1e-5}},
+                 "mu_strategy adaptive": {{"ipopt.mu_strategy": "adaptive"}}}}
+    tight2 = S1.solve(p1, guess=a, options={{"ipopt.tol": 1e-12}})
+    for name, o in cold_opts.items():
+        S1.solve(p1, guess=a, options=o or None)
+        tt = []
+        for _ in range(3):
+            c = T(); r = S1.solve(p1, guess=a, options=o or None); tt.append(T() - c)
+        c1 = S0.solve(p0, guess=g0, options=o or None)
+        levers["cold N = 20 stage: " + name] = {{
+            "cpu": statistics.median(tt), "it": r.iterations, "ok": bool(r.success), "tf": r.tf,
+            "rel_default": abs(r.tf / b.tf - 1), "rel_tight": abs(r.tf / tight2.tf - 1),
+            "stage1_it": c1.iterations, "stage1_rel": abs(c1.tf / a.tf - 1)}}
+    H = S1._derivs["hess_lag"]
+    wv, lam, pv = b._extra["w"], b._extra["lam_g"], S1.ocp.parameter_values(p1)
+    def per_call(f, n=20):
+        f(wv, pv, 1.0, lam); c = T()
+        for _ in range(n): f(wv, pv, 1.0, lam)
+        return (T() - c) / n
+    c = T(); He = H.expand(); t_exp = T() - c
+    levers["expand"] = {{"hess_ms": 1e3 * per_call(H), "hess_expanded_ms": 1e3 * per_call(He),
+                        "expand_ms": 1e3 * t_exp}}
+    out["levers"] = levers
+print(json.dumps(out))
+"""
+
+_TIMING_KEYS = ("OverallAlgorithm", "ComputeSearchDirection", "UpdateHessian",
+                "Function Evaluations")
+
+
+def _timing_blocks(text: str) -> list[dict]:
+    """IPOPT's timing statistics blocks (CPU seconds) in the order of the solves."""
+    blocks, cur = [], None
+    for line in text.splitlines():
+        s = line.strip()
+        if s.startswith("Timing Statistics"):
+            cur = {}
+            blocks.append(cur)
+            continue
+        if cur is None:
+            continue
+        for key in _TIMING_KEYS:
+            if s.startswith(key + "."):
+                cur[key] = float(s.split(":", 1)[1].split("(")[0])
+    return blocks
+
+
+def profile_run(jit: bool, timing: bool, cache: str | None) -> tuple[dict, list[dict]]:
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), OMP_NUM_THREADS="1",
+               OPENBLAS_NUM_THREADS="1", SUPERCAV_JIT="1" if jit else "0")
+    if cache:
+        env["SUPERCAV_CACHE"] = cache
+    code = PROFILE_CASE.format(jit=jit, timing=timing)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         timeout=3600)
+    if out.returncode != 0:
+        raise RuntimeError(out.stderr[-2000:])
+    return json.loads(out.stdout.strip().splitlines()[-1]), _timing_blocks(out.stdout)
+
+
+def profile_main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description="where the dive's time goes, and the cheap levers")
+    ap.add_argument("--profile", action="store_true")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    load = os.getloadavg()
+    print(f"load average at start: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} "
+          f"({os.cpu_count()} cores)")
+    report = {"load_start": load}
+    for jit in (False, True):
+        label = "compiled" if jit else "SX"
+        r, _ = profile_run(jit, False, None)
+        _, blocks = profile_run(jit, True, None)
+        report[label] = {"run": r, "ipopt_timing": blocks}
+        ms_ = lambda v: f"{1e3 * v:.0f}"  # noqa: E731
+        print(f"\n### {label} kernels\n")
+        print(f"problem (trim, dynamics, guess): {ms_(r['problem'])} ms CPU")
+        print("| part | CPU [ms] | iterations | NLP evaluations [ms] (Hessian: calls x ms) | "
+              "IPOPT search direction (MUMPS) [ms] | rest [ms] |")
+        print("|---|---:|---:|---|---:|---:|")
+        total = r["problem"]
+        for k, name in enumerate(("stage1", "stage2")):
+            st = r[name]
+            total += st["build"] + st["solve"]
+            print(f"| {name} build (N = {5 if k == 0 else 20}, {st['n_w']} variables) | "
+                  f"{ms_(st['build'])} | | kernel derivatives {ms_(st['derive'])} | | |")
+        for k, name in enumerate(("stage1", "stage2", "warm")):
+            st = r[name]
+            ev = st["evals"]
+            tev = sum(v[0] for v in ev.values())
+            h = ev["nlp_hess_l"]
+            sd = blocks[k].get("ComputeSearchDirection", float("nan")) if k < len(blocks) \
+                else float("nan")
+            label2 = {"stage1": "stage1 solve", "stage2": "stage2 solve",
+                      "warm": "warm re-solve 10 -> 10.5 m (N = 20)"}[name]
+            print(f"| {label2} | {ms_(st['solve'])} | {st['it']} | {ms_(tev)} ({h[1]} x "
+                  f"{1e3 * h[0] / max(h[1], 1):.2f}) | {ms_(sd)} | "
+                  f"{ms_(st['solve'] - tev - sd)} |")
+        print(f"| cold total (problem + both stages) | {ms_(total)} | | | | |")
+        if "levers" in r:
+            print("\n| lever | CPU [ms] | iterations | t_f vs default | t_f vs tol 1e-12 |")
+            print("|---|---:|---:|---:|---:|")
+            for name, v in r["levers"].items():
+                if name == "expand":
+                    continue
+                extra = (f" (N = 5 stage: {v['stage1_it']} it., t_f {v['stage1_rel']:.1e})"
+                         if "stage1_it" in v else "")
+                print(f"| {name}{extra} | {ms_(v['cpu'])} | {v['it']} | {v['rel_default']:.1e} |"
+                      f" {v['rel_tight']:.1e} |")
+            e = r["levers"]["expand"]
+            print(f"| expand the N = 20 Hessian | {e['hess_ms']:.2f} -> "
+                  f"{e['hess_expanded_ms']:.2f} ms per call | | expand itself "
+                  f"{e['expand_ms']:.0f} ms | |")
+    load = os.getloadavg()
+    report["load_end"] = load
+    print(f"\nload average at end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+    if args.json:
+        print(json.dumps(report, indent=1))
+    return 0
+
+
 def main(argv=None) -> int:
+    if "--profile" in (sys.argv[1:] if argv is None else argv):
+        return profile_main(argv)
     if "--rti" in (sys.argv[1:] if argv is None else argv):
         return rti_main(argv)
     if "--backends" in (sys.argv[1:] if argv is None else argv):

@@ -18,6 +18,7 @@ from .problem import MultiPhaseProblem, OptimalControlProblem
 from .sensitivity import Sensitivity, parametric_sensitivity
 from .solution import PhasedSolution, Solution
 from .stages import StructureError, stage_layout
+from .watchdog import TimeLimit, run_limited
 from .transcription import Transcription
 
 __all__ = ["Solver", "solve_fixed", "initial_guess", "BACKENDS"]
@@ -27,7 +28,23 @@ BACKENDS = ("ipopt", "fatrop")
 # iterations (the validation problems, the dive's coarse stage: 17); on the dive's 8 x 5 stage it
 # ran 3001 iterations without converging (213 s at 71 ms each, measured 20 Dec 2026) before the
 # stage fell back to IPOPT (37 iterations, 1 s)
-FATROP_MAX_ITER = 100
+FATROP_MAX_ITER = 50
+# wall-clock limit of one FATROP solve (fatrop_options["max_wall_s"] sets another): FATROP has
+# no time limit of its own and can hang in its restoration phase (watchdog.py); where it
+# converges on our NLPs it takes well under a second of CPU, its 50 iterations on the dive's
+# 8 x 5 stage ~4 s (a loaded machine stretches the wall clock: past the limit the solve falls
+# back to IPOPT, as when FATROP does not converge)
+FATROP_WALL_S = 10.0
+
+
+class _Ran:
+    """The statistics of a solve that ran in a child process (what ``solver.stats()`` gives)."""
+
+    def __init__(self, stats: dict):
+        self._stats = stats
+
+    def stats(self) -> dict:
+        return self._stats
 
 _DEFAULT_OPTIONS = {
     "ipopt.print_level": 0,
@@ -227,6 +244,7 @@ class Solver:
                  "max_iter": min(int(self.options.get("ipopt.max_iter", 3000)),
                                  FATROP_MAX_ITER)}
         fopts.update(self.fatrop_options)
+        self._fatrop_wall_s = float(fopts.pop("max_wall_s", FATROP_WALL_S))
         opts = {"structure_detection": "manual", "N": lay.N, "nx": lay.nx, "nu": lay.nu,
                 "ng": lay.ng, "fatrop": fopts, "print_time": False, "calc_lam_p": False,
                 "cache": derivs}
@@ -247,12 +265,21 @@ class Solver:
             lbv, ubv = lay.bounds_v(args["lbx"], args["ubx"])
             lbs, ubs = lay.g_bounds(args["lbg"], args["ubg"])
             try:
-                r = fsol(x0=lay.to_v(np.asarray(args["x0"], dtype=float)), p=args["p"],
-                         lbx=lbv, ubx=ubv, lbg=lbs, ubg=ubs)
+                # in a child process with a wall-clock limit: FATROP can hang in its
+                # restoration phase (watchdog.py)
+                r, st, cpu = run_limited(fsol, {"x0": lay.to_v(np.asarray(args["x0"],
+                                                                          dtype=float)),
+                                                "p": args["p"], "lbx": lbv, "ubx": ubv,
+                                                "lbg": lbs, "ubg": ubs}, self._fatrop_wall_s)
+            except TimeLimit as err:
+                self._fall_back(f"FATROP {err}")
+                self._last_run = {"backend": "ipopt", "fatrop_fallback": self.fallback_reason}
+                solver = self._nlpsol(warm, run_options)
+                return solver(**args), solver
             except RuntimeError as err:
                 self._fall_back(str(err).strip().splitlines()[-1][:200])
             else:
-                st = fsol.stats()
+                st = dict(st, fatrop_cpu_s=cpu)
                 if st.get("success"):
                     vv = np.array(r["x"]).ravel()
                     lam_s = np.array(r["lam_g"]).ravel()
@@ -261,8 +288,8 @@ class Solver:
                     lam_g[lay.perm[orig]] = lam_s[orig]
                     self._last_run = {"backend": "fatrop",
                                       "fatrop_return_status": st.get("return_status")}
-                    return ({"x": vv[lay.home], "f": r["f"], "lam_g": lam_g,
-                             "lam_x": np.array(r["lam_x"]).ravel()[lay.home]}, fsol)
+                    return ({"x": vv[lay.home], "f": float(r["f"][0]), "lam_g": lam_g,
+                             "lam_x": np.array(r["lam_x"]).ravel()[lay.home]}, _Ran(st))
                 # not converged: this solve again with IPOPT, from the same point, said once;
                 # the solver's later solves go to IPOPT directly (fallback_reason)
                 why = (f"FATROP did not converge (return flag {st.get('return_status')} after "
@@ -272,6 +299,7 @@ class Solver:
                 self._fatrop = None
                 self.fallback_reason = why
                 self._last_run = {"backend": "ipopt", "fatrop_fallback": why,
+                                  "fatrop_cpu_s": cpu,
                                   "fatrop_iterations": int(st.get("iter_count", -1)),
                                   "fatrop_time": float(st.get("fatrop", {}).get("time_total",
                                                                                  math.nan))}

@@ -18,8 +18,8 @@ from .problem import MultiPhaseProblem, OptimalControlProblem
 from .sensitivity import Sensitivity, parametric_sensitivity
 from .solution import PhasedSolution, Solution
 from .stages import StructureError, stage_layout
-from .watchdog import TimeLimit, run_limited
 from .transcription import Transcription
+from .watchdog import TimeLimit, run_limited
 
 __all__ = ["Solver", "solve_fixed", "initial_guess", "BACKENDS"]
 

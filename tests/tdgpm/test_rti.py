@@ -153,3 +153,20 @@ def test_the_qp_active_set_solves_an_indefinite_qp_with_a_convex_reduced_hessian
     np.testing.assert_allclose(d, [0.1, 1.05], atol=1e-12)
     np.testing.assert_allclose(la, [2.1], atol=1e-9)
     np.testing.assert_allclose(lx, [0.85, 0.0], atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["delay_a", "delay_c"])
+def test_the_condensed_qp_gives_the_full_qps_step(name):
+    """The lifted delayed values eliminated (sparse condensing, J_RE diagonal) or kept in the
+    QP: the same step and multipliers, from the same moved optimum (issue 20 point 4)."""
+    make, mesh = CASES[name]
+    S = Solver(make(), mesh)
+    ref = S.solve(options=TIGHT)
+    start = S.with_primal(ref, _near(ref))
+    a = RealTimeIteration(S).step(guess=start)
+    b = RealTimeIteration(S, condense=False).step(guess=start)
+    assert a.success and b.success
+    wa, wb = a._extra["w"], b._extra["w"]
+    np.testing.assert_allclose(wa, wb, rtol=0, atol=1e-10 * (1 + np.abs(wb).max()))
+    la, lb = a._extra["lam_g"], b._extra["lam_g"]
+    np.testing.assert_allclose(la, lb, rtol=0, atol=1e-8 * (1 + np.abs(lb).max()))

@@ -240,31 +240,48 @@ def _condensed_qp(elim, H, c, A, lba, uba, lbx, ubx, lam_a, lam_x, **kw):
     Ac = sp.csr_matrix(A)
     AR = Ac[R]
     JRE = AR[:, E].tocsc()
-    try:
-        luE = spl.splu(JRE)
-    except RuntimeError:
-        return qp_active_set(H, c, A, lba, uba, lbx, ubx, lam_a, lam_x, **kw)
-    e0 = luE.solve(np.asarray(lba, dtype=float)[R])
-    M = -luE.solve(AR[:, F].toarray())
+    lba, uba = np.asarray(lba, dtype=float), np.asarray(uba, dtype=float)
+    lbx, ubx = np.asarray(lbx, dtype=float), np.asarray(ubx, dtype=float)
+    diag = JRE.diagonal()
+    if JRE.nnz == E.size and np.all(diag != 0.0):
+        # the rows read z_i with the coefficient 1 (z_i - past(...)): J_RE is diagonal, M =
+        # -J_RE^-1 J_RF keeps the sparsity of J_RF (a node's window), and every product of
+        # the condensing stays sparse (on the 8 x 5 dive, M dense was 720 x 474 and its dense
+        # products ~50 ms of a 60-76 ms QP; benchmarks/README.md, "Issue 20, third session")
+        Dinv = sp.diags(1.0 / diag)
+        e0 = lba[R] / diag
+        M = -(Dinv @ AR[:, F]).tocsr()
+
+        def solve_t(b):  # J_RE^T y = b
+            return b / diag
+    else:
+        try:
+            luE = spl.splu(JRE)
+        except RuntimeError:
+            return qp_active_set(H, c, A, lba, uba, lbx, ubx, lam_a, lam_x, **kw)
+        e0 = luE.solve(lba[R])
+        M = sp.csr_matrix(-luE.solve(AR[:, F].toarray()))
+
+        def solve_t(b):
+            return luE.solve(b, trans="T")
     Hc = sp.csr_matrix(H)
     HE = Hc[E]
-    H_EE = HE[:, E].toarray()
-    H_EF = HE[:, F].toarray()
-    H_FF = Hc[F][:, F].toarray()
-    MtH = M.T @ H_EE
-    Hr = MtH @ M + M.T @ H_EF + H_EF.T @ M + H_FF
+    H_EE = HE[:, E]
+    H_EF = HE[:, F]
+    H_FF = Hc[F][:, F]
+    MtH_EF = M.T @ H_EF
+    Hr = M.T @ (H_EE @ M) + MtH_EF + MtH_EF.T + H_FF
     Hr = 0.5 * (Hr + Hr.T)
     cE = c[E] + H_EE @ e0
     cr = M.T @ cE + c[F] + H_EF.T @ e0
     AO = Ac[O]
     AOE = AO[:, E]
-    Ar = AOE @ M + AO[:, F].toarray()
+    Ar = AOE @ M + AO[:, F]
     shift = AOE @ e0
-    lba, uba = np.asarray(lba, dtype=float), np.asarray(uba, dtype=float)
-    lbx, ubx = np.asarray(lbx, dtype=float), np.asarray(ubx, dtype=float)
     small = F.size + O.size <= DENSE_MAX
     dF, yO, yxF, it, status = qp_active_set(
-        Hr if small else sp.csc_matrix(Hr), cr, np.asarray(Ar) if small else sp.csr_matrix(Ar),
+        Hr.toarray() if small else sp.csc_matrix(Hr), cr,
+        Ar.toarray() if small else sp.csr_matrix(Ar),
         lba[O] - shift, uba[O] - shift, lbx[F],
         ubx[F], np.asarray(lam_a)[O], np.asarray(lam_x)[F], **kw)
     n, m = A.shape[1], A.shape[0]
@@ -275,7 +292,7 @@ def _condensed_qp(elim, H, c, A, lba, uba, lbx, ubx, lam_a, lam_x, **kw):
     ya[O], yx[F] = yO, yxF
     # stationarity in E: H_E. d + c_E + J_RE^T y_R + A_OE^T y_O = 0
     rhs = -(HE @ d + c[E] + AOE.T @ yO)
-    ya[R] = luE.solve(rhs, trans="T")
+    ya[R] = solve_t(rhs)
     return d, ya, yx, it, status
 
 

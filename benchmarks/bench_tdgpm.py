@@ -37,7 +37,8 @@ Run: ``python benchmarks/bench_tdgpm.py --backends [--fatrop-iter 30] [--segment
 ``--rti``: the real-time iteration (docs/tdgpm.md, "Real-time iteration"): per-call CPU of one
 RTI step (``Solver.rti``) against IPOPT's warm re-solve of the same NLP in the same process, on
 the dive's N = 5 stage, its final N = 20 stage (``dive20``: the warm re-solve of the targets),
-its fine stage on 8 x 5 nodes and a horizon-sized NLP (the dive problem
+its fine stage on 8 x 5 nodes (``dive8x5bs``: with the deflections bounded on their
+Bernstein coefficients, ``bound_states=(6, 7)``) and a horizon-sized NLP (the dive problem
 on one 12-node segment: 8 states, 2 controls, delayed reads). (a) a drifting parameter (depth
 10 m + 0.05 m per call, 20 calls; RTI one step per call from its previous step, IPOPT a warm
 re-solve from its previous solution): median and max CPU per call; (b) a jump 10 -> 10.5 m:
@@ -318,7 +319,8 @@ else:
     mesh = {{"horizon12": 12, "dive20": cfg.nodes[1]}}.get(
         case, Mesh(breaks=tuple(np.linspace(0, 1, 9)), nodes=5))
     p1 = dive_parameters(cfg, tr, 1)
-    S = Solver(prob, mesh, guess=coarse, parameters=p1, jit=jit)
+    S = Solver(prob, mesh, guess=coarse, parameters=p1, jit=jit,
+               bound_states=(6, 7) if case.endswith("bs") else ())
 ref = S.solve(p1, guess=coarse)
 out = {{"case": case, "jit": jit, "n_w": S.transcription.n_w, "n_g": S.transcription.n_g,
         "ref_ok": bool(ref.success)}}
@@ -436,7 +438,7 @@ T = time.process_time
 EV = ("nlp_hess_l", "nlp_jac_g", "nlp_g", "nlp_f", "nlp_grad_f")
 def evals(st):
     return {{k: [st.get("t_proc_" + k, 0.0), st.get("n_call_" + k, 0)] for k in EV}}
-TS = {{"ipopt.print_timing_statistics": "yes", "ipopt.print_level": 1}} if timing else None
+TS = {{"ipopt.print_timing_statistics": "yes", "ipopt.print_level": 3}} if timing else None
 out = {{}}
 c = T(); cfg = DiveConfig(depth=10.0, mesh="paper"); tr = trim()
 prob = dive_problem(cfg, tr); g0 = initial_guess(cfg, tr)
@@ -577,8 +579,9 @@ def profile_main(argv=None) -> int:
             ev = st["evals"]
             tev = sum(v[0] for v in ev.values())
             h = ev["nlp_hess_l"]
-            sd = blocks[k].get("ComputeSearchDirection", float("nan")) if k < len(blocks) \
-                else float("nan")
+            # the blocks: stage 1, stage 2, the warm instance's first solve, the warm solve
+            blk = blocks[-1 if name == "warm" else k] if len(blocks) >= 3 else {}
+            sd = blk.get("ComputeSearchDirection", float("nan"))
             label2 = {"stage1": "stage1 solve", "stage2": "stage2 solve",
                       "warm": "warm re-solve 10 -> 10.5 m (N = 20)"}[name]
             print(f"| {label2} | {ms_(st['solve'])} | {st['it']} | {ms_(tev)} ({h[1]} x "

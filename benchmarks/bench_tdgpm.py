@@ -195,6 +195,15 @@ from supercav.manoeuvres.dive import DiveConfig, dive_parameters, dive_problem, 
 from supercav.vehicle import trim
 from supercav.tdgpm import Mesh, Solver
 be, case, segs, fmax = {be!r}, {case!r}, {segs!r}, {fmax!r}
+_pt = time.process_time
+
+
+def _cpu():  # this process and its children: a FATROP solve runs in a forked child
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return _pt() + ru.ru_utime + ru.ru_stime
+
+
+time.process_time = _cpu
 cfg = DiveConfig(depth=10.0)
 tr = trim()
 kw = dict(backend=be, fatrop_options={{"max_iter": fmax}})
@@ -204,6 +213,7 @@ def info(sol):
     st = sol.stats
     return {{"it": sol.iterations, "backend": st.get("backend"), "ok": bool(sol.success),
             "fatrop_it": st.get("fatrop_iterations"), "fatrop_s": st.get("fatrop_time"),
+            "fatrop_cpu": st.get("fatrop_cpu_s"),
             "fallback": st.get("fatrop_fallback")}}
 out = {{}}
 c0, w0 = time.process_time(), time.perf_counter()
@@ -255,7 +265,8 @@ def _backends_row(name, res, key="cpu"):
     ratio = f[key] / i[key] if i[key] > 0 else float("nan")
     its = lambda r: "+".join(str(s["it"]) for s in r["stages"])  # noqa: E731
     used = "/".join(s["backend"] or "?" for s in f["stages"])
-    fat = "; ".join(f"FATROP {s['fatrop_it']} it. in {s['fatrop_s']:.2f} s, not converged"
+    fat = "; ".join(f"{s['fallback']}" + (f", its CPU {s['fatrop_cpu']:.2f} s"
+                                           if s.get("fatrop_cpu") is not None else "")
                     for s in f["stages"] if s.get("fallback"))
     return (f"| {name} | {1000 * i[key]:.0f} ms ({its(i)} it.) | {1000 * f[key]:.0f} ms "
             f"({its(f)} it., {used}) | {ratio:.2f} | {i['tf']:.10f} / {f['tf']:.10f} | "
@@ -286,11 +297,12 @@ def backends_main(argv=None) -> int:
             for be in ("ipopt", "fatrop"):
                 r = res[be]
                 st = r["stages"][0]
-                per = (st["fatrop_s"] / st["fatrop_it"] if be == "fatrop" and st.get("fallback")
+                fell = be == "fatrop" and st.get("fallback") and st.get("fatrop_it")
+                per = (st["fatrop_cpu"] / st["fatrop_it"] if fell
                        else r["solve"] / max(st["it"], 1))
                 print(f"|   {be}: n_w {r['n_w']}, build {1000 * r['build']:.0f} ms, solve "
                       f"{1000 * r['solve']:.0f} ms, {1000 * per:.1f} ms per "
-                      f"{'FATROP ' if be == 'fatrop' and st.get('fallback') else ''}iteration, "
+                      f"{'FATROP ' if fell else ''}iteration, "
                       f"RSS {r['rss_mb']:.0f} MB | | | | | |", flush=True)
     if args.json:
         print(json.dumps(report, indent=1))

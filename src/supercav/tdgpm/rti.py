@@ -264,11 +264,16 @@ def _condensed_qp(elim, H, c, A, lba, uba, lbx, ubx, lam_a, lam_x, **kw):
 
         def solve_t(b):
             return luE.solve(b, trans="T")
+    small = F.size + O.size <= DENSE_MAX
+    # a small QP is condensed on dense blocks (SciPy's per-operation overhead of sparse
+    # products dominates there: the 12-node horizon's QP 3.1 ms sparse), a large one sparse
+    dense = (lambda X: X.toarray()) if small else (lambda X: X)  # noqa: E731
     Hc = sp.csr_matrix(H)
     HE = Hc[E]
-    H_EE = HE[:, E]
-    H_EF = HE[:, F]
-    H_FF = Hc[F][:, F]
+    H_EE = dense(HE[:, E])
+    H_EF = dense(HE[:, F])
+    H_FF = dense(Hc[F][:, F])
+    M = dense(M)
     MtH_EF = M.T @ H_EF
     Hr = M.T @ (H_EE @ M) + MtH_EF + MtH_EF.T + H_FF
     Hr = 0.5 * (Hr + Hr.T)
@@ -276,12 +281,11 @@ def _condensed_qp(elim, H, c, A, lba, uba, lbx, ubx, lam_a, lam_x, **kw):
     cr = M.T @ cE + c[F] + H_EF.T @ e0
     AO = Ac[O]
     AOE = AO[:, E]
-    Ar = AOE @ M + AO[:, F]
+    Ar = AOE @ M + dense(AO[:, F])
     shift = AOE @ e0
-    small = F.size + O.size <= DENSE_MAX
     dF, yO, yxF, it, status = qp_active_set(
-        Hr.toarray() if small else sp.csc_matrix(Hr), cr,
-        Ar.toarray() if small else sp.csr_matrix(Ar),
+        np.asarray(Hr) if small else sp.csc_matrix(Hr), cr,
+        np.asarray(Ar) if small else sp.csr_matrix(Ar),
         lba[O] - shift, uba[O] - shift, lbx[F],
         ubx[F], np.asarray(lam_a)[O], np.asarray(lam_x)[F], **kw)
     n, m = A.shape[1], A.shape[0]

@@ -341,6 +341,11 @@ class RealTimeIteration:
         Hu = nlp.hess_lag(w, p, 1.0, lam)  # upper triangle
         Hs = Hu + Hu.T - ca.diag(ca.diag(Hu))  # both triangles, a fixed pattern
         self._eval = ca.Function("tdgpm_rti_eval", [w, p, lam], [f, grad, g, J, Hs])
+        # the fixed sparsity patterns of J and H as SciPy CSC index arrays: each step fills in
+        # the values only (DM.sparse() rebuilt them: a quarter of a 12-node step)
+        self._patterns = tuple(
+            (np.asarray(sp_.colind(), dtype=np.int32), np.asarray(sp_.row(), dtype=np.int32),
+             sp_.shape) for sp_ in (self._eval.sparsity_out(3), self._eval.sparsity_out(4)))
         self._built_for = tr.nlp
 
     def _elimination(self, lbw, ubw, lbg, ubg):
@@ -402,8 +407,9 @@ class RealTimeIteration:
         f, grad, g, J, Hu = self._eval(w, pvec, lg)
         c = np.array(grad).ravel()
         gv = np.array(g).ravel()
-        A = J.sparse()
-        H = Hu.sparse()
+        A, H = (sp.csc_matrix((np.asarray(M.nonzeros(), dtype=float), row, colind),
+                              shape=shape)
+                for M, (colind, row, shape) in zip((J, Hu), self._patterns, strict=True))
         cpu_eval = time.process_time() - c0
         # stationarity; a fixed variable's bound multiplier is free (any sign, any size): its
         # row does not count

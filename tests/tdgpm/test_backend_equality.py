@@ -70,3 +70,34 @@ def test_fatrop_gives_ipopts_optimum_or_says_why_not(name, capfd):
         again = solver.solve()
         assert again.stats["backend"] == "ipopt" and again.stats["fatrop_fallback"] == reason
         assert again.objective == pytest.approx(ref.objective, rel=1e-8, abs=1e-12)
+
+
+def test_the_adaptive_loop_tries_fatrop_until_it_falls_back():
+    """mesh = "auto" with backend fatrop: on Bryson-Denham (11 meshes) FATROP is tried on the
+    first mesh only, the later ones go to IPOPT and say why; on the brachistochrone FATROP
+    solves every mesh. Both end at IPOPT's adaptive optimum (1e-8)."""
+    import supercav.tdgpm.solver as SV
+    from supercav.tdgpm import solve
+
+    setups = []
+    orig = SV.Solver._setup_fatrop
+
+    def counted(self):
+        setups.append(self)
+        orig(self)
+
+    for make, fatrop_everywhere in ((P.bryson_denham, False), (P.brachistochrone, True)):
+        setups.clear()
+        ref = solve(make(), mesh="auto", tolerance=1e-6)
+        SV.Solver._setup_fatrop = counted
+        try:
+            sol = solve(make(), mesh="auto", tolerance=1e-6, backend="fatrop")
+        finally:
+            SV.Solver._setup_fatrop = orig
+        assert len(sol.mesh_history) > 1 and sol.success
+        assert sol.objective == pytest.approx(ref.objective, rel=1e-8)
+        if fatrop_everywhere:
+            assert len(setups) == len(sol.mesh_history) and sol.stats["backend"] == "fatrop"
+        else:
+            assert len(setups) == 1 and sol.stats["backend"] == "ipopt"
+            assert sol.stats["fatrop_fallback"].startswith("an earlier mesh: FATROP")

@@ -716,11 +716,22 @@ def adaptive_solve(ocp: OptimalControlProblem, tolerance: float = 1e-6, initial_
                                                 min_nodes + 1)
     grid_points = _check_positive_int(grid_points, "grid_points", 2)
     if solve_fn is None:
+        # the backend of the next mesh: once a FATROP solve fell back to IPOPT, the later meshes
+        # (the same problem, refined) go to IPOPT directly and say why (each would otherwise
+        # pay FATROP's iteration cap or wall limit again)
+        use = {"backend": backend, "why": None}
+
         def solve_fn(ocp, mesh, guess=None, options=None):
-            return solve_fixed(ocp, mesh, guess=guess, options=options, parameters=parameters,
-                               scaling=scaling, bound_points=bound_points,
-                               bound_controls=bound_controls, bound_path=bound_path, jit=jit,
-                               backend=backend, bound_states=bound_states)
+            sol = solve_fixed(ocp, mesh, guess=guess, options=options, parameters=parameters,
+                              scaling=scaling, bound_points=bound_points,
+                              bound_controls=bound_controls, bound_path=bound_path, jit=jit,
+                              backend=use["backend"], bound_states=bound_states)
+            why = sol.stats.get("fatrop_fallback") if isinstance(sol.stats, dict) else None
+            if use["why"] is not None:
+                sol.stats.setdefault("fatrop_fallback", f"an earlier mesh: {use['why']}")
+            elif why and use["backend"] == "fatrop":
+                use["backend"], use["why"] = "ipopt", why
+            return sol
     ev = ProblemEvaluator(ocp, parameters)
     dl = []
     for d in (ev.constant_delays if delays is None else delays):

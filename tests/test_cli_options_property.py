@@ -35,7 +35,7 @@ _TOML_VALUES = st.one_of(st.floats(allow_nan=True).map(
     lambda v: "nan" if v != v else ("inf" if v == float("inf") else "-inf"
                                     if v == float("-inf") else repr(v))),
     st.integers(-1000, 1000).map(str), st.sampled_from(["true", '"text"', "[1, 2]", "{}"]))
-_CONFIG_KEYS = ["depth", "y0", "speed", "samples", "nodes", "tolerance", "mesh", "bogus",
+_CONFIG_KEYS = ["depth", "y0", "speed", "samples", "nodes", "tolerance", "mesh", "bogus", "backend",
                 "[bounds]\ndelta_N_max_deg", "[bounds]\ntf_max", "[ipopt]\nmax_iter",
                 "[ipopt]\noutput_file", "[ipopt]\nprint_level", "[acceptance]\ndepth_m"]
 _GUIDE_KEYS = ["period", "seed", "noise_depth_m", "bogus", "[mismatch]\nmass",
@@ -68,8 +68,10 @@ _OPTIONS = {
              ("--tolerance", st.floats(1e-4, 0.1).map(repr)), ("--jit", None),
              ("--config", st.just("CONFIG")), ("--vehicle", st.just("VEHICLE")),
              ("--json", None), ("--no-verify", None), ("--force", None),
-             ("--overwrite-failed", None)],
-    "plan": [("--json", None), ("--force", None)],
+             ("--overwrite-failed", None),
+             ("--backend", st.sampled_from(["ipopt", "fatrop", "hpipm"]))],
+    "plan": [("--json", None), ("--force", None),
+             ("--backend", st.sampled_from(["ipopt", "fatrop", "hpipm"]))],
     "sweep": [("--workers", st.integers(0, 100).map(str)), ("--resume", None),
               ("--json", None), ("--max-cases", st.integers(0, 5000).map(str)),
               ("--force", None)],

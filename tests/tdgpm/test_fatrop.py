@@ -83,12 +83,14 @@ def test_a_terminal_cost_coupling_the_first_and_last_stage_falls_back_to_ipopt(c
 
 
 @pytest.mark.parametrize("make, mesh", [
-    (problems.delay_problem_a, Mesh(breaks=(0, .5, 1), nodes=6)),
-    (problems.delay_problem_b, Mesh.delay_aligned(1.0, 0.0, 2.0, 8))])
+    (problems.brachistochrone, 20),
+    (problems.bryson_denham, 30)])
 def test_a_solve_fatrop_does_not_converge_is_solved_by_ipopt(capfd, make, mesh):
-    """Delay problem A on two relative segments, B on two aligned ones: FATROP reaches the
-    optimal primal point in one step but its dual infeasibility stays (2.9 for A; measured,
-    while IPOPT solves the same staged NLP), so the solve falls back."""
+    """The brachistochrone and Bryson-Denham on one segment: FATROP does not converge (return
+    flag 1 after 1 and after its iteration cap; measured), so the solve falls back. (Delay
+    problems A on two relative and B on two aligned segments, this test's cases before, were
+    FATROP's missing-inequality failure: with the inactive wide bounds they converge,
+    test_backend_equality.py.)"""
     s = Solver(make(), mesh, backend="fatrop", fatrop_options={"max_iter": 20})
     sol = s.solve()
     assert sol.success and sol.stats["backend"] == "ipopt"

@@ -35,6 +35,19 @@ FATROP_MAX_ITER = 50
 # 8 x 5 stage ~4 s (a loaded machine stretches the wall clock: past the limit the solve falls
 # back to IPOPT, as when FATROP does not converge)
 FATROP_WALL_S = 10.0
+# FATROP 1.1.8 does not converge on an NLP without any inequality (only equalities and fixed
+# variables): the primal point is optimal after a step, the dual infeasibility stays (measured:
+# a 6-variable two-stage problem converges in 6 iterations with one inactive bound and runs
+# into its iteration cap without it; the LQ problems and delay problem B on every mesh tried).
+# Such an NLP gets this bound, inactive, on every free variable of the (scaled, O(1)) staged
+# layout; a solution with a variable beyond half of it is refused (the fallback says so)
+FATROP_WIDE_BOUND = 1.0e4
+
+
+def _has_inequality(lbv, ubv, lbs, ubs) -> bool:
+    """Some variable bound or constraint row is an inequality with a finite side."""
+    return bool(np.any((lbv < ubv) & (np.isfinite(lbv) | np.isfinite(ubv))) or
+                np.any((lbs < ubs) & (np.isfinite(lbs) | np.isfinite(ubs))))
 
 
 class _Ran:
@@ -264,6 +277,11 @@ class Solver:
             lay, fsol = self._fatrop
             lbv, ubv = lay.bounds_v(args["lbx"], args["ubx"])
             lbs, ubs = lay.g_bounds(args["lbg"], args["ubg"])
+            wide = None
+            if not _has_inequality(lbv, ubv, lbs, ubs):
+                wide = np.isinf(lbv) & np.isinf(ubv)
+                lbv = np.where(wide, -FATROP_WIDE_BOUND, lbv)
+                ubv = np.where(wide, FATROP_WIDE_BOUND, ubv)
             try:
                 # in a child process with a wall-clock limit: FATROP can hang in its
                 # restoration phase (watchdog.py)
@@ -280,6 +298,11 @@ class Solver:
                 self._fall_back(str(err).strip().splitlines()[-1][:200])
             else:
                 st = dict(st, fatrop_cpu_s=cpu)
+                if st.get("success") and wide is not None and np.any(
+                        np.abs(np.asarray(r["x"])[wide]) > 0.5 * FATROP_WIDE_BOUND):
+                    st["success"] = False
+                    st["refused"] = (f"FATROP's solution puts a variable beyond half of the "
+                                     f"inactive bound {FATROP_WIDE_BOUND:g} it was given")
                 if st.get("success"):
                     vv = np.array(r["x"]).ravel()
                     lam_s = np.array(r["lam_g"]).ravel()
@@ -292,8 +315,9 @@ class Solver:
                              "lam_x": np.array(r["lam_x"]).ravel()[lay.home]}, _Ran(st))
                 # not converged: this solve again with IPOPT, from the same point, said once;
                 # the solver's later solves go to IPOPT directly (fallback_reason)
-                why = (f"FATROP did not converge (return flag {st.get('return_status')} after "
-                       f"{st.get('iter_count')} iterations)")
+                why = st.get("refused") or (
+                    f"FATROP did not converge (return flag {st.get('return_status')} after "
+                    f"{st.get('iter_count')} iterations)")
                 _notice(f"fatrop-run:{self._uid}", f"{why}; this solve falls back to IPOPT, "
                                                   f"and so do this solver's next ones")
                 self._fatrop = None

@@ -34,6 +34,10 @@ def _alias_rows(cls, table: str) -> list[str]:
     return rows
 
 
+def _keys(keys) -> str:
+    return ", ".join(f"`{k}`" for k in keys)
+
+
 def sections() -> list[tuple[str, list[str]]]:
     """(heading, lines) of every generated section, in the order of docs/config.md."""
     from .guidance.config import (
@@ -46,16 +50,18 @@ def sections() -> list[tuple[str, list[str]]]:
         OffsetSpread,
         PulseDraw,
     )
+    from .manoeuvres import spec as S
     from .manoeuvres.config import (
         WALL_TIME_DEFAULT_S,
         DiveBounds,
         DiveConfig,
         ReplayThresholds,
     )
-    from .manoeuvres.spec import PathLimits, ThrustControl
     from .sweep.spec import SweepFile, SweepOptions
     from .vehicle.params import VehicleParams
 
+    solver = [k for k in F.file_keys(DiveConfig)
+              if k not in S.NOT_SOLVER_KEYS and k not in ("bounds", "acceptance", "ipopt")]
     return [
         ("### Dive configuration (`--config FILE.toml`, top level)",
          F.markdown_table(DiveConfig, skip=("ipopt",))),
@@ -94,15 +100,30 @@ def sections() -> list[tuple[str, list[str]]]:
         ("### `[monte_carlo.noise]` table (standard deviations of every run's measurements)",
          F.markdown_table(NoiseStd)),
         ("### `[monte_carlo.pulse]` table", F.markdown_table(PulseDraw)),
-        ("### Manoeuvre spec (`supercav plan SPEC.toml`, docs/manoeuvres.md): "
-         "`[controls.thrust]` table",
-         ["The spec format is in docs/manoeuvres.md; its `[solver]` table takes the dive "
-          "configuration's solver keys above (`nodes`, `samples`, `contact_width`, `cavity`, "
-          "`tolerance`, `jit`, `[solver.bounds]`, `[solver.acceptance]`, `[solver.ipopt]`), each "
-          "`[[phase]]` its `bounds` as `[bounds]` above. Thrust as a bounded control with a "
-          "rate limit:", "", *F.markdown_table(ThrustControl)]),
+        ("### Manoeuvre spec (`supercav plan SPEC.toml`, docs/manoeuvres.md): top level",
+         ["The spec format is in docs/manoeuvres.md. Top-level keys below; tables `[start]`, "
+          "`[solver]`, `[[phase]]` and `[controls]`. The `[solver]` table takes the dive "
+          f"configuration's solver keys above ({_keys(solver)}, `[solver.bounds]`, "
+          f"`[solver.acceptance]`, `[solver.ipopt]`; not {_keys(S.NOT_SOLVER_KEYS)}: the "
+          "start, the phases and the top-level `mesh` define those). Every table is read by "
+          "the one reader against these fields (`supercav.manoeuvres.spec`).", "",
+          *F.markdown_table(S.SpecFile)]),
+        ("### `[start]` table (depth below the surface, positive down)",
+         F.markdown_table(S.StartTable)),
+        ("### `[start.state]` table (a given start state; each key optional)",
+         F.markdown_table(S.StartState)),
+        ("### `[start.past]` table (the past as samples: one list per column, equal lengths, "
+         "at least two)", F.markdown_table(S.PastSamples)),
+        ("### `[[phase]]` tables (one per phase, in order; tables `[phase.end]`, "
+         "`[phase.bounds]` as `[bounds]` above, default the solver's, and `[phase.path]`)",
+         F.markdown_table(S.PhaseSpec)),
+        ("### `[phase.end]` table (end conditions: a number is fixed, `[lo, hi]` a range, "
+         "absent free; depth and x relative to the start point)",
+         F.markdown_table(S.EndTable)),
         ("### `[phase.path]` table (path constraints of one phase)",
-         F.markdown_table(PathLimits)),
+         F.markdown_table(S.PathLimits)),
+        ("### `[controls.thrust]` table (thrust as a bounded control with a rate limit; "
+         "`thrust` is the one key of `[controls]`)", F.markdown_table(S.ThrustControl)),
         ("### Sweep file (`supercav sweep FILE.toml`, docs/sweep.md): `[sweep]` table",
          F.markdown_table(SweepOptions)),
         ("### Sweep file: the other tables", F.markdown_table(SweepFile, skip=("sweep",))),

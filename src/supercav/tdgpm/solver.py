@@ -4,6 +4,7 @@ the one-call entry point."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import replace
@@ -18,10 +19,45 @@ from .sensitivity import Sensitivity, parametric_sensitivity
 from .solution import PhasedSolution, Solution
 from .stages import StructureError, stage_layout
 from .transcription import Transcription
+from .watchdog import TimeLimit, run_limited
 
 __all__ = ["Solver", "solve_fixed", "initial_guess", "BACKENDS"]
 
 BACKENDS = ("ipopt", "fatrop")
+# FATROP's iteration cap when fatrop_options sets none: where it converges it needs 5-20
+# iterations (the validation problems, the dive's coarse stage: 17); on the dive's 8 x 5 stage it
+# ran 3001 iterations without converging (213 s at 71 ms each, measured 20 Dec 2026) before the
+# stage fell back to IPOPT (37 iterations, 1 s)
+FATROP_MAX_ITER = 50
+# wall-clock limit of one FATROP solve (fatrop_options["max_wall_s"] sets another): FATROP has
+# no time limit of its own and can hang in its restoration phase (watchdog.py); where it
+# converges on our NLPs it takes well under a second of CPU, its 50 iterations on the dive's
+# 8 x 5 stage ~4 s (a loaded machine stretches the wall clock: past the limit the solve falls
+# back to IPOPT, as when FATROP does not converge)
+FATROP_WALL_S = 10.0
+# FATROP 1.1.8 does not converge on an NLP without any inequality (only equalities and fixed
+# variables): the primal point is optimal after a step, the dual infeasibility stays (measured:
+# a 6-variable two-stage problem converges in 6 iterations with one inactive bound and runs
+# into its iteration cap without it; the LQ problems and delay problem B on every mesh tried).
+# Such an NLP gets this bound, inactive, on every free variable of the (scaled, O(1)) staged
+# layout; a solution with a variable beyond half of it is refused (the fallback says so)
+FATROP_WIDE_BOUND = 1.0e4
+
+
+def _has_inequality(lbv, ubv, lbs, ubs) -> bool:
+    """Some variable bound or constraint row is an inequality with a finite side."""
+    return bool(np.any((lbv < ubv) & (np.isfinite(lbv) | np.isfinite(ubv))) or
+                np.any((lbs < ubs) & (np.isfinite(lbs) | np.isfinite(ubs))))
+
+
+class _Ran:
+    """The statistics of a solve that ran in a child process (what ``solver.stats()`` gives)."""
+
+    def __init__(self, stats: dict):
+        self._stats = stats
+
+    def stats(self) -> dict:
+        return self._stats
 
 _DEFAULT_OPTIONS = {
     "ipopt.print_level": 0,
@@ -38,6 +74,8 @@ _DEFAULT_OPTIONS = {
 # paper's N = 20 segment (578 variables) warm re-solve 64 ms AMD / 94 ms METIS / 113 ms auto;
 # 16 x 5 nodes (2378 variables) 78 / 60 / 126 ms per iteration; same iterates.
 _ORDERING_SWITCH = 1500  # NLP variables; ours, from the two measurements above
+# a unique key per Solver for its once-said notices (id() is reused after a solver is collected)
+_SOLVER_IDS = itertools.count()
 
 
 def _costates(tr: Transcription, lam_g: np.ndarray):
@@ -139,6 +177,7 @@ class Solver:
         self.fatrop_options = dict(fatrop_options or {})
         # why the fatrop backend fell back to IPOPT (None: it did not, or it was not asked for)
         self.fallback_reason: str | None = None
+        self._uid = next(_SOLVER_IDS)
         self.rebuilds = 0
         tic = time.perf_counter()
         self.transcription = tr = Transcription(problem, mesh, scaling, bound_points,
@@ -215,8 +254,10 @@ class Solver:
                                     ["x", "p", "lam_f", "lam_g"],
                                     ["f", "g", "grad_gamma_x", "grad_gamma_p"])}
         fopts = {"print_level": 0, "tol": float(self.options.get("ipopt.tol", 1e-8)),
-                 "max_iter": int(self.options.get("ipopt.max_iter", 3000))}
+                 "max_iter": min(int(self.options.get("ipopt.max_iter", 3000)),
+                                 FATROP_MAX_ITER)}
         fopts.update(self.fatrop_options)
+        self._fatrop_wall_s = float(fopts.pop("max_wall_s", FATROP_WALL_S))
         opts = {"structure_detection": "manual", "N": lay.N, "nx": lay.nx, "nu": lay.nu,
                 "ng": lay.ng, "fatrop": fopts, "print_time": False, "calc_lam_p": False,
                 "cache": derivs}
@@ -236,13 +277,32 @@ class Solver:
             lay, fsol = self._fatrop
             lbv, ubv = lay.bounds_v(args["lbx"], args["ubx"])
             lbs, ubs = lay.g_bounds(args["lbg"], args["ubg"])
+            wide = None
+            if not _has_inequality(lbv, ubv, lbs, ubs):
+                wide = np.isinf(lbv) & np.isinf(ubv)
+                lbv = np.where(wide, -FATROP_WIDE_BOUND, lbv)
+                ubv = np.where(wide, FATROP_WIDE_BOUND, ubv)
             try:
-                r = fsol(x0=lay.to_v(np.asarray(args["x0"], dtype=float)), p=args["p"],
-                         lbx=lbv, ubx=ubv, lbg=lbs, ubg=ubs)
+                # in a child process with a wall-clock limit: FATROP can hang in its
+                # restoration phase (watchdog.py)
+                r, st, cpu = run_limited(fsol, {"x0": lay.to_v(np.asarray(args["x0"],
+                                                                          dtype=float)),
+                                                "p": args["p"], "lbx": lbv, "ubx": ubv,
+                                                "lbg": lbs, "ubg": ubs}, self._fatrop_wall_s)
+            except TimeLimit as err:
+                self._fall_back(f"FATROP {err}")
+                self._last_run = {"backend": "ipopt", "fatrop_fallback": self.fallback_reason}
+                solver = self._nlpsol(warm, run_options)
+                return solver(**args), solver
             except RuntimeError as err:
                 self._fall_back(str(err).strip().splitlines()[-1][:200])
             else:
-                st = fsol.stats()
+                st = dict(st, fatrop_cpu_s=cpu)
+                if st.get("success") and wide is not None and np.any(
+                        np.abs(np.asarray(r["x"])[wide]) > 0.5 * FATROP_WIDE_BOUND):
+                    st["success"] = False
+                    st["refused"] = (f"FATROP's solution puts a variable beyond half of the "
+                                     f"inactive bound {FATROP_WIDE_BOUND:g} it was given")
                 if st.get("success"):
                     vv = np.array(r["x"]).ravel()
                     lam_s = np.array(r["lam_g"]).ravel()
@@ -251,13 +311,19 @@ class Solver:
                     lam_g[lay.perm[orig]] = lam_s[orig]
                     self._last_run = {"backend": "fatrop",
                                       "fatrop_return_status": st.get("return_status")}
-                    return ({"x": vv[lay.home], "f": r["f"], "lam_g": lam_g,
-                             "lam_x": np.array(r["lam_x"]).ravel()[lay.home]}, fsol)
-                # not converged: this solve again with IPOPT, from the same point, said once
-                why = (f"FATROP did not converge (return flag {st.get('return_status')} after "
-                       f"{st.get('iter_count')} iterations)")
-                _notice(f"fatrop-run:{id(self)}", f"{why}; this solve falls back to IPOPT")
+                    return ({"x": vv[lay.home], "f": float(r["f"][0]), "lam_g": lam_g,
+                             "lam_x": np.array(r["lam_x"]).ravel()[lay.home]}, _Ran(st))
+                # not converged: this solve again with IPOPT, from the same point, said once;
+                # the solver's later solves go to IPOPT directly (fallback_reason)
+                why = st.get("refused") or (
+                    f"FATROP did not converge (return flag {st.get('return_status')} after "
+                    f"{st.get('iter_count')} iterations)")
+                _notice(f"fatrop-run:{self._uid}", f"{why}; this solve falls back to IPOPT, "
+                                                  f"and so do this solver's next ones")
+                self._fatrop = None
+                self.fallback_reason = why
                 self._last_run = {"backend": "ipopt", "fatrop_fallback": why,
+                                  "fatrop_cpu_s": cpu,
                                   "fatrop_iterations": int(st.get("iter_count", -1)),
                                   "fatrop_time": float(st.get("fatrop", {}).get("time_total",
                                                                                  math.nan))}

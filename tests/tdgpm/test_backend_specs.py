@@ -12,7 +12,7 @@ import pytest
 
 from supercav.manoeuvres.config import DiveConfig
 from supercav.manoeuvres.library import plan
-from supercav.manoeuvres.spec import dive_spec, load_spec
+from supercav.manoeuvres.spec import dive_spec
 
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(not ca.has_nlpsol("fatrop"), reason="no fatrop plugin")]
@@ -24,8 +24,9 @@ def _with_backend(spec, backend):
     return dataclasses.replace(spec, base=dataclasses.replace(spec.base, backend=backend))
 
 
-def _check(spec):
-    a = plan(_with_backend(spec, "ipopt"))
+def _check(spec, ipopt=None):
+    """``ipopt``: the spec's plan on IPOPT if already solved (the default backend)."""
+    a = plan(_with_backend(spec, "ipopt")) if ipopt is None else ipopt
     b = plan(_with_backend(spec, "fatrop"))
     sa, sb = a.summary()["stages"], b.summary()["stages"]
     assert len(sa) == len(sb) and all(s["success"] for s in sa + sb)
@@ -47,5 +48,8 @@ def test_the_dive_on_fatrop():
 
 
 @pytest.mark.parametrize("name", SPECS)
-def test_a_builtin_spec_on_fatrop(name):
-    _check(load_spec(EXAMPLES / f"{name}.toml"))
+def test_a_builtin_spec_on_fatrop(name, builtin_plan):
+    # the IPOPT side: the built-in's plan of this run (tests/conftest.py), on the default backend
+    spec, res = builtin_plan(name)
+    assert spec.base.backend == "ipopt"
+    _check(spec, res)

@@ -58,3 +58,23 @@ def builtin_plan():
     plan the same five specs (22 plans of 5 specs before). Read-only: a test that changes a
     spec builds its own with dataclasses.replace."""
     return _Builtins()
+
+
+@pytest.fixture(scope="session")
+def reduced_dive():
+    """The reduced 10 m dive (``solve_dive(DiveConfig(depth=10.0, nodes=(4, 6)))``), solved in
+    this run once per pytest process and shared by the figure, animation, report, report page
+    and CLI tests that read it (six solves of it before). Read-only."""
+    from supercav.manoeuvres.dive import DiveConfig, solve_dive
+
+    result = solve_dive(DiveConfig(depth=10.0, nodes=(4, 6)))
+    assert result.success, result.status
+    return result
+
+
+@pytest.fixture(scope="session")
+def reduced_replay(reduced_dive):
+    """``verify_dive`` of :func:`reduced_dive` (its forward replay), computed once."""
+    from supercav.manoeuvres.verify import verify_dive
+
+    return verify_dive(reduced_dive)

@@ -26,8 +26,8 @@ def _frames(path):
     return out, durations
 
 
-def test_animation_of_a_dive_is_a_gif_whose_frames_move(tmp_path):
-    res = solve_dive(DiveConfig(nodes=(4, 6)))
+def test_animation_of_a_dive_is_a_gif_whose_frames_move(tmp_path, reduced_dive):
+    res = reduced_dive  # solve_dive(DiveConfig(nodes=(4, 6))) of this run (tests/conftest.py)
     path = animation.animate(res, tmp_path / animation.ANIMATION, frames=6, fps=5)
     assert path.read_bytes()[:6] == b"GIF89a"
     frames, durations = _frames(path)
@@ -61,8 +61,8 @@ def test_the_transom_contact_is_marked_when_it_happens(tmp_path):
     assert counts[touching].min() > 1.5 * counts[~touching].max()
 
 
-def test_bad_arguments_are_refused(tmp_path):
-    res = solve_dive(DiveConfig(nodes=(4, 6)))
+def test_bad_arguments_are_refused(tmp_path, reduced_dive):
+    res = reduced_dive
     with pytest.raises(ValueError, match="frames"):
         animation.animate(res, tmp_path / "a.gif", frames=1)
     with pytest.raises(ValueError, match="fps"):

@@ -41,9 +41,9 @@ def success(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def reference():
-    """The same dive through the library directly."""
-    return solve_dive(DiveConfig(depth=10.0, nodes=(4, 6)))
+def reference(reduced_dive):
+    """The same dive through the library directly (solved in this run, tests/conftest.py)."""
+    return reduced_dive
 
 
 def _one_error_line(err, *words):

@@ -21,11 +21,9 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"  # PNG specification, section 5.2
 
 
 @pytest.fixture(scope="module")
-def dive():
-    """A reduced 10 m dive (nodes 4, 6: about 1 s)."""
-    result = solve_dive(DiveConfig(nodes=(4, 6)))
-    assert result.success, result.status
-    return result
+def dive(reduced_dive):
+    """A reduced 10 m dive (nodes 4, 6: about 1 s; solved in this run, tests/conftest.py)."""
+    return reduced_dive
 
 
 def _eq2_radius(age, V, p=DEFAULT):

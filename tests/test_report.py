@@ -25,10 +25,9 @@ def _run(argv):
 
 
 @pytest.fixture(scope="module")
-def reduced():
-    """A real reduced dive (10 m, nodes 4,6) and its real replay."""
-    result = solve_dive(DiveConfig(depth=10.0, nodes=(4, 6)))
-    return result, verify_dive(result)
+def reduced(reduced_dive, reduced_replay):
+    """A real reduced dive (10 m, nodes 4,6) and its real replay (this run's, tests/conftest.py)."""
+    return reduced_dive, reduced_replay
 
 
 def test_thresholds_defaults_and_checks():
@@ -158,7 +157,6 @@ def test_open_loop_growth_is_named_as_such():
     plan's replay misses by growth (measured 0.125 m, 0.088/s), the local check is within."""
     from supercav.manoeuvres.dive import DiveConfig, solve_dive
     from supercav.manoeuvres.report import assess as assess_
-    from supercav.manoeuvres.verify import verify_dive
 
     result = solve_dive(DiveConfig(depth=20.0, speed=70.0))
     a = assess_(result, verify_dive(result))

@@ -159,13 +159,10 @@ def test_the_network_check_sees_a_page_that_fetches(tmp_path):
 
 # ---------------------------------------------------------------------------- real results
 @pytest.fixture(scope="module")
-def dive_page():
-    from supercav.manoeuvres.dive import DiveConfig, solve_dive
+def dive_page(reduced_dive, reduced_replay):
     from supercav.manoeuvres.report import assess, dive_record
-    from supercav.manoeuvres.verify import verify_dive
 
-    result = solve_dive(DiveConfig(nodes=(4, 6)))
-    v = verify_dive(result)
+    result, v = reduced_dive, reduced_replay  # this run's (tests/conftest.py)
     a = assess(result, v)
     record = dive_record(result, v, a)
     pngs = plots.result_pngs(result)

@@ -106,10 +106,10 @@ def test_inside_margin_moves_the_start_inside_the_planners_bounds():
     bounds of the same mapping are moved just inside them, others are kept."""
     from supercav.guidance.loop import _inside_margin
 
-    p = {"delta_N_max": 0.02, "delta_F_max": 0.03, "x0_6": -0.025, "x0_7": 0.01}
+    p = {"delta_N_max": 0.02, "delta_F_max": 0.03, "x0_delta_N": -0.025, "x0_delta_F": 0.01}
     q = _inside_margin(dict(p))
-    assert q["x0_6"] == pytest.approx(-0.02 * (1 - 1e-6), rel=1e-12)
-    assert q["x0_7"] == 0.01
+    assert q["x0_delta_N"] == pytest.approx(-0.02 * (1 - 1e-6), rel=1e-12)
+    assert q["x0_delta_F"] == 0.01
 
 
 def test_one_period_step_by_step(nominal20):
@@ -150,7 +150,7 @@ def test_one_period_step_by_step(nominal20):
     assert np.allclose(m.past[:, 1], run.x0[1], atol=1e-12)  # level flight at the start depth
     assert not correct(fl, m, corr)
     p, state8, pred8 = plan_parameters(run, m, corr)
-    assert pred8 is None and p["x0_1"] == pytest.approx(run.x0[1], abs=1e-12)
+    assert pred8 is None and p["x0_y"] == pytest.approx(run.x0[1], abs=1e-12)
     assert p["delta_N_max"] == pytest.approx(dive.bounds.delta_N_max * (1 - g.deflection_margin))
     att = plan(run, fl, m, p, state8, pred8, warm_guess(run, fl, p))
     assert att.ok and att.iterations > 0, att.status

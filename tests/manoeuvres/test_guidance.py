@@ -128,9 +128,9 @@ def test_horizon_continuation_reaches_the_direct_optimum(nominal20):
     h = RecedingHorizon(dive, nom.trim, nom, g.nodes, g.history_degree, None, 1e-8, g.breaks)
     h.set_limits(None, 1000)
     p = dict(h.defaults)
-    p["x0_1"] -= 0.3
-    p["x0_2"] += 0.2
-    p["x0_4"] += 0.05 * _DEG
+    p["x0_y"] -= 0.3
+    p["x0_V"] += 0.2
+    p["x0_theta"] += 0.05 * _DEG
     past = np.array([[p[f"c{i}_{j}"] for j in range(h.degree + 1)] for i in range(6)])
     past[1, 0] -= 0.3  # the constant Chebyshev term: the level past moved with the state
     past[2, 0] += 0.2
@@ -141,7 +141,7 @@ def test_horizon_continuation_reaches_the_direct_optimum(nominal20):
     assert direct.success and sol.success
     assert status.count("Solve_Succeeded") == 3 and its > 0
     assert sol.tf == pytest.approx(direct.tf, abs=1e-6)
-    assert np.asarray(sol.initial_state)[1] == pytest.approx(p["x0_1"], abs=1e-9)
+    assert np.asarray(sol.initial_state)[1] == pytest.approx(p["x0_y"], abs=1e-9)
     assert np.allclose(sol.final_state, direct.final_state, atol=1e-8)
 
 

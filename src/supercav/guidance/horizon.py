@@ -11,9 +11,18 @@ import casadi as ca
 import numpy as np
 from numpy.polynomial import chebyshev as _cheb
 
-from ..manoeuvres.dive import DiveConfig, DiveResult, _dive_functions
-from ..tdgpm import Mesh, OptimalControlProblem, Solver
+from ..manoeuvres.builder import ParametricStart, build_problem, start_parameter
+from ..manoeuvres.dive import DiveConfig, DiveResult
+from ..manoeuvres.elastic import elastic_end
+from ..manoeuvres.phases import is_dive, n_states
+from ..manoeuvres.spec import dive_spec
+from ..tdgpm import Mesh, Solver
 from ..vehicle import level_flight_history
+from ..vehicle.states import VEHICLE_STATES, State
+
+#: the horizon's model-correction parameters (biases, slopes in the fins' incidence)
+CORRECTION_KEYS = ("bias_V", "bias_Theta", "bias_omega", "slope_V", "slope_Theta",
+                   "slope_omega")
 
 #: s, decay time of the relaxation of the angle-of-attack bound near "now" (our choice: two
 #: control periods)
@@ -56,111 +65,117 @@ def _prelaunch_retry(horizon, p: dict, guess, sol, st: str, its: int):
     return sol, False, st, its
 
 
-class RecedingHorizon:
-    """The remaining dive from "now" (local t = 0) as one Solver, re-solved every period.
+def horizon_spec(spec, cavity: str | None = None, rate_weight: float = 0.0):
+    """The spec of the remaining manoeuvre from "now": ``spec`` (a ManoeuvreSpec, or a
+    DiveConfig: its ``dive_spec``) with the final time free down to 1 ms (the remaining time
+    shrinks to nothing; the spec's tf_min and duration_min are of the whole manoeuvre), the
+    planner's ``cavity`` and J += ``rate_weight`` x the normalised rate effort (the spec's
+    regularization plus it)."""
+    if isinstance(spec, DiveConfig):
+        spec = dive_spec(spec)
+    if len(spec.phases) != 1:
+        raise ValueError(f"guide: single-phase specs only ({spec.name} has {len(spec.phases)} "
+                         f"phases)")
+    if spec.thrust is not None or n_states(spec) != N_VEHICLE:
+        what = "thrust control" if spec.thrust is not None else "a contact integral state"
+        raise ValueError(f"guide: specs with the {N_VEHICLE} states of the fins' rate "
+                         f"formulation only ({spec.name} has {what})")
+    ph = spec.phases[0]
+    base = replace(spec.base, cavity=cavity) if cavity else spec.base
+    ph = replace(ph, bounds=replace(ph.bounds, tf_min=TF_MIN_S), duration_min=0.0)
+    return replace(spec, base=base, phases=(ph,),
+                   regularization=spec.regularization + float(rate_weight))
 
-    Parameters: ``x0_0..x0_7`` (the state now, x relative: x0_0 = 0), ``c{i}_{j}`` (Chebyshev
-    coefficient j of state i of the past over [-H, 0]), and the dive's ``thrust``,
-    ``delta_N_trim``, ``delta_F_trim``, ``contact_width``, deflection and rate bounds and
-    ``y_target``. ``solve(state, past, guess)`` re-solves with no symbolic work.
+
+#: s, the least remaining time of a horizon (the end of the manoeuvre comes closer every step)
+TF_MIN_S = 1e-3
+#: states of the horizon's vehicle: [x, y, V, Theta, theta, omega, delta_N, delta_F]
+N_VEHICLE = State.DELTA_F + 1
+#: the horizon's start parameters (the state now), by state index
+X0 = tuple(start_parameter(i) for i in range(N_VEHICLE))
+
+
+class RecedingHorizon:
+    """The remaining manoeuvre from "now" (local t = 0) as one Solver, re-solved every period;
+    its problem is the one builder's (``build_problem(spec, trim, start=ParametricStart(...))``,
+    docs/architecture.md) for any single-phase spec of the rate formulation without thrust
+    control or contact integral (the dive: ``dive_spec(config)``, a DiveConfig is taken as it).
+
+    Parameters: :data:`X0` (``x0_x`` .. ``x0_delta_F``: the state now; x relative, 0, for the
+    dive, absolute for a spec, whose floor / end may depend on x), ``c{i}_{j}`` (Chebyshev
+    coefficient j of state i of the past over [-H, 0]), ``alpha_excess`` (the alpha bound's
+    relaxation near now), the model correction ``bias_*`` / ``slope_*`` and the builder's
+    runtime parameters (trim, contact width, deflection and rate bounds, the dive's depth).
+    ``solve(params, guess)`` re-solves with no symbolic work.
     """
 
-    def __init__(self, config: DiveConfig, trim_result, nominal: DiveResult, nodes=12,
+    def __init__(self, spec, trim_result, nominal: DiveResult, nodes=12,
                  history_degree: int = 6, cavity: str | None = None, tol: float = 1e-6,
                  breaks=(0.0, 1.0), bound_points: int = 0, max_cpu_s: float | None = None,
                  bias_time: float | None = None, max_iter: int = 60,
                  rate_weight: float = 0.0, jit: bool | None = None,
                  bound_controls: bool = False, elastic: dict | None = None,
                  bound_states: tuple = ()):
-        if config.formulation != "rate":
+        if getattr(spec, "formulation", "rate") != "rate" or \
+                getattr(getattr(spec, "base", None), "formulation", "rate") != "rate":
             raise ValueError("formulation: guidance needs the rate formulation (continuous "
                              "deflections)")
-        cfg = replace(config, cavity=cavity) if cavity else config
+        self.spec = horizon_spec(spec, cavity, rate_weight)
+        cfg = self.spec.base
         self.config = cfg
+        self.bounds = b = self.spec.phases[0].bounds
         self.trim = trim_result
-        b = cfg.bounds
+        # the dive's x is relative (nothing depends on it); a spec's floor / end x are absolute
+        self.x_relative = is_dive(self.spec)
         self.H = 2.0 * cfg.params.L / b.speed_min
-        self.degree = int(history_degree)
-        deg = self.degree
-        dive_dynamics, _ = _dive_functions(cfg)
-
-        def dynamics(t, x, u, past, p):
-            # the dive's dynamics plus the estimated model correction (offset-free receding
-            # horizon, docs/guidance.md): z' += b_z + a_z alpha for z = V, Theta, omega,
-            # alpha = theta - Theta; the coefficients are estimated by the loop from its own
-            # prediction errors (_ModelCorrection)
-            f = list(dive_dynamics(t, x, u, past, p))
-            w = 1.0 if bias_time is None else ca.exp(-t / bias_time)
-            alpha = x[4] - x[3] + x[7]  # the fins' geometric incidence alpha + delta_F
-            f[2] = f[2] + w * (p["bias_V"] + p["slope_V"] * alpha)
-            f[3] = f[3] + w * (p["bias_Theta"] + p["slope_Theta"] * alpha)
-            f[5] = f[5] + w * (p["bias_omega"] + p["slope_omega"] * alpha)
-            return f
+        self.degree = deg = int(history_degree)
         H = self.H
-        y0, depth = cfg.y0, cfg.depth
-        n = 8
         sol = nominal.solution
-        x_start = np.asarray(sol.state(0.0), dtype=float).reshape(-1)
-        x_start[0] = 0.0
-        defaults = self._defaults(x_start, trim_result)
+        x_start = np.asarray(sol.state(0.0), dtype=float).reshape(-1)[:N_VEHICLE]
+        if self.x_relative:
+            x_start[State.X] = 0.0
+        coefs = self._level_past(x_start)
+        extra = {f"c{i}_{j}": float(coefs[i, j]) for i in range(VEHICLE_STATES)
+                 for j in range(deg + 1)}
+        extra.update({"alpha_excess": 0.0, **{k: 0.0 for k in CORRECTION_KEYS}})
+
         def history(s, p):
             tau = ca.fmax(ca.fmin(2.0 * s / H + 1.0, 1.0), -1.0)
-            out = [_clenshaw(tau, [p[f"c{i}_{j}"] for j in range(deg + 1)]) for i in range(6)]
-            return out + [p["x0_6"] + 0.0 * s, p["x0_7"] + 0.0 * s]
+            out = [_clenshaw(tau, [p[f"c{i}_{j}"] for j in range(deg + 1)])
+                   for i in range(VEHICLE_STATES)]
+            return out + [p[X0[State.DELTA_N]] + 0.0 * s, p[X0[State.DELTA_F]] + 0.0 * s]
 
-        def state_bounds(p):
-            lo = [None, y0 - 1.5 * depth, b.speed_min, -b.pitch_max, -b.pitch_max, -b.omega_max,
-                  -p["delta_N_max"], -p["delta_F_max"]]
-            hi = [None, y0 + 0.5 * depth, b.speed_max, b.pitch_max, b.pitch_max, b.omega_max,
-                  p["delta_N_max"], p["delta_F_max"]]
-            return lo, hi
+        def correction(t, x, u, p):
+            # the estimated model correction (offset-free receding horizon, docs/guidance.md):
+            # z' += b_z + a_z alpha for z = V, Theta, omega, alpha the fins' geometric incidence
+            # alpha + delta_F; the coefficients are estimated by the loop from its own
+            # prediction errors (_ModelCorrection)
+            w = 1.0 if bias_time is None else ca.exp(-t / bias_time)
+            alpha = x[State.PITCH] - x[State.GAMMA] + x[State.DELTA_F]
+            out = [0.0] * (State.OMEGA + 1)
+            for i, z in ((State.V, "V"), (State.GAMMA, "Theta"), (State.OMEGA, "omega")):
+                out[i] = w * (p[f"bias_{z}"] + p[f"slope_{z}"] * alpha)
+            return out
 
-        scale = [max(cfg.speed * 3.0, 1.0), max(depth, 1.0), cfg.speed, 0.05, 0.05, 0.5,
-                 b.delta_N_max, b.delta_F_max]
-
-        def final_state(p):
-            return [None, p["y_target"], cfg.final_speed, 0.0, 0.0, 0.0, p["delta_N_trim"],
-                    p["delta_F_trim"]]
-
-        def path(t, x, u, p):
+        def alpha_relax(t, p):
             # |alpha| <= alpha_max, relaxed near "now" by the measured excess (decaying with
             # ALPHA_RELAX_S): a plant flying just outside the bound must not make the problem
             # infeasible at its first node
-            return [(x[4] - x[3]) * b.alpha_max
-                    / (b.alpha_max + p["alpha_excess"] * ca.exp(-t / ALPHA_RELAX_S))]
+            return p["alpha_excess"] * ca.exp(-t / ALPHA_RELAX_S)
 
-        path_lo, path_hi = [-b.alpha_max], [b.alpha_max]
-        def terminal(t0, xa, tf, xb, p):
-            return tf
-
-        self._base_final = final_state
+        self.start = ParametricStart(history=history, parameters=extra, correction=correction,
+                                     state=x_start, alpha_relax=alpha_relax,
+                                     runtime_bounds=True)
+        hard = build_problem(self.spec, trim_result, start=self.start)
+        self._hard = hard
+        self.n_base = int(hard.n_states)
         self.elastic = None
-        funcs = (dynamics, history, final_state, state_bounds, path, terminal)
+        self.problem = hard
         if elastic:
             self.elastic = {int(i): float(elastic[i]) for i in sorted(elastic)}
-            funcs, path_lo, path_hi, scale = _elastic_end(funcs, self.elastic, n, path_lo,
-                                                          path_hi, scale)
-        dynamics, history, final_state, state_bounds, path, terminal = funcs
-        n_all = len(scale)
-        self.n_states = n_all
-        self.problem = OptimalControlProblem(
-            n_states=n_all, n_controls=2, dynamics=dynamics, history=history,
-            terminal_cost=terminal,
-            # optional regularisation: rate_weight x the integral of the squared normalised
-            # deflection rates (0: pure minimum time)
-            running_cost=(lambda t, x, u, p: rate_weight * ((u[0] / b.rate_N_max) ** 2
-                                                            + (u[1] / b.rate_F_max) ** 2))
-            if rate_weight else None,
-            t0=0.0, tf=(1e-3, b.tf_max),
-            initial_state=lambda p: [p[f"x0_{i}"] for i in range(n)] + [None] * (n_all - n),
-            final_state=final_state,
-            state_bounds=state_bounds,
-            control_bounds=lambda p: ([-p["rate_N_max"], -p["rate_F_max"]],
-                                      [p["rate_N_max"], p["rate_F_max"]]),
-            path_constraints=path, path_bounds=(path_lo, path_hi),
-            state_scale=scale, control_scale=[b.rate_N_max, b.rate_F_max],
-            parameters=defaults)
-        self.defaults = defaults
+            self.problem = elastic_end(hard, self.elastic)
+        self.n_states = int(self.problem.n_states)
+        self.defaults = dict(zip(hard.param_names, hard.param_defaults, strict=True))
         options = dict(cfg.ipopt_options)
         options.setdefault("ipopt.tol", float(tol))
         options.setdefault("ipopt.max_iter", int(max_iter))
@@ -182,24 +197,23 @@ class RecedingHorizon:
         self.nodes = int(sum(self.mesh.nodes))
         self.max_degree = int(max(np.atleast_1d(self.mesh.nodes)))
 
-    def _defaults(self, x_start, trim_result) -> dict:
-        """The parameters' defaults: the nominal start (x relative), its level past, the dive's
-        trim, contact width, bounds and target, no model correction."""
-        cfg, b, deg = self.config, self.config.bounds, self.degree
-        coefs = self._level_past(x_start)
-        defaults: dict[str, float] = {f"x0_{i}": float(x_start[i]) for i in range(8)}
-        defaults.update({f"c{i}_{j}": float(coefs[i, j]) for i in range(6)
-                         for j in range(deg + 1)})
-        defaults.update({"y_target": cfg.y0 - cfg.depth, "thrust": float(trim_result.thrust),
-                         "delta_N_trim": float(trim_result.delta_N),
-                         "delta_F_trim": float(trim_result.delta_F),
-                         "contact_width": float(cfg.stage_width(len(cfg.nodes) - 1)),
-                         "delta_N_max": b.delta_N_max, "delta_F_max": b.delta_F_max,
-                         "rate_N_max": b.rate_N_max, "rate_F_max": b.rate_F_max,
-                         "speed": cfg.speed, "alpha_excess": 0.0,
-                         "bias_V": 0.0, "bias_Theta": 0.0, "bias_omega": 0.0,
-                         "slope_V": 0.0, "slope_Theta": 0.0, "slope_omega": 0.0})
-        return defaults
+    def _base_final(self, params: dict) -> list:
+        """The end conditions of the hard problem at ``params`` (a number, a (lo, hi) pair or
+        None per state)."""
+        fs = self._hard.final_state
+        return list(fs(params) if callable(fs) else fs)
+
+    def target(self) -> dict:
+        """The end the loop flies to, from the spec's end conditions (at the defaults): per
+        state index an SI interval (lo, hi) (a fixed value: lo = hi; the dive's depth and the
+        trim deflections included), free states absent."""
+        out = {}
+        for i, v in enumerate(self._base_final(self.defaults)):
+            if v is None:
+                continue
+            lo, hi = (v, v) if not isinstance(v, (tuple, list)) else v
+            out[i] = (float(lo), float(hi))
+        return out
 
     def augment(self, guess, params: dict | None = None):
         """``guess`` (a Solution or a guess dict of the 8 vehicle states) with the elastic
@@ -217,12 +231,13 @@ class RecedingHorizon:
             tt = np.linspace(0.0, tf, 8 * int(np.sum(self.mesh.nodes)) + 1)
             xs = np.asarray(guess.state(tt), dtype=float).reshape(tt.size, -1)
             us = np.asarray(guess.control(tt), dtype=float).reshape(tt.size, -1)
-        xs = xs[:, :8]
+        xs = xs[:, :self.n_base]
         fs = self._base_final(self.defaults if params is None else params)
         xend = xs[-1]
         es, as_ = [], []
         for i in self.elastic:
-            c = float(xend[i]) - float(fs[i])
+            lo, hi = (fs[i], fs[i]) if not isinstance(fs[i], (tuple, list)) else fs[i]
+            c = float(xend[i]) - min(max(float(xend[i]), float(lo)), float(hi))
             es.append(xs[:, i] - c)
             as_.append(np.full(tt.size, abs(c)))
         return {"t": tt, "x": np.column_stack([xs, *es, *as_]), "u": us, "tf": tf}
@@ -233,8 +248,8 @@ class RecedingHorizon:
         if not self.elastic:
             return {}
         xf = np.asarray(sol.final_state, dtype=float).reshape(-1)
-        k = len(self.elastic)
-        return {i: {"violation": float(xf[i] - xf[8 + j]), "slack": float(xf[8 + k + j])}
+        k, n = len(self.elastic), self.n_base
+        return {i: {"violation": float(xf[i] - xf[n + j]), "slack": float(xf[n + k + j])}
                 for j, i in enumerate(self.elastic)}
 
     def _solve_until(self, pk: dict, guess, cpu_end: float | None):
@@ -327,13 +342,13 @@ class RecedingHorizon:
         p = dict(getattr(self, "defaults", {}))
         p["bias_V"], p["bias_Theta"], p["bias_omega"] = (float(v) for v in bias)
         p["slope_V"], p["slope_Theta"], p["slope_omega"] = (float(v) for v in slope)
-        for i in range(8):
-            p[f"x0_{i}"] = float(state8[i])
-        for i in range(6):
+        for i in range(N_VEHICLE):
+            p[X0[i]] = float(state8[i])
+        for i in range(VEHICLE_STATES):
             for j in range(self.degree + 1):
                 p[f"c{i}_{j}"] = float(coefs[i, j])
-        alpha = abs(float(state8[4]) - float(state8[3]))
-        amax = self.config.bounds.alpha_max
+        alpha = abs(float(state8[State.PITCH]) - float(state8[State.GAMMA]))
+        amax = self.bounds.alpha_max
         p["alpha_excess"] = max(0.0, alpha - amax) * 1.2 + (0.02 * amax if alpha > amax else 0)
         return p
 
@@ -349,7 +364,8 @@ class RecedingHorizon:
         tt = np.linspace(0.0, tf_new, 8 * self.nodes + 1)
         try:
             xs = np.asarray(prev.state(tt + dt), dtype=float)
-            xs[:, 0] -= xs[0, 0]
+            if self.x_relative:
+                xs[:, State.X] -= xs[0, State.X]
             guess = {"t": tt, "x": xs, "u": np.asarray(prev.control(tt + dt), dtype=float),
                      "tf": tf_new}
             if as_dict:
@@ -362,10 +378,12 @@ class RecedingHorizon:
 
     def clip_state(self, state8) -> np.ndarray:
         """The measured state moved inside the planner's state bounds (a measured pitch rate or
-        a commanded deflection just outside them would make the problem ill-posed); x = 0."""
-        b = self.config.bounds
+        a commanded deflection just outside them would make the problem ill-posed); x = 0 for
+        the dive (relative x)."""
+        b = self.bounds
         x = np.array(state8, dtype=float)
-        x[0] = 0.0
+        if self.x_relative:
+            x[State.X] = 0.0
         lim = [(2, b.speed_min, b.speed_max), (3, -b.pitch_max, b.pitch_max),
                (4, -b.pitch_max, b.pitch_max), (5, -b.omega_max, b.omega_max),
                (6, -b.delta_N_max, b.delta_N_max), (7, -b.delta_F_max, b.delta_F_max)]
@@ -391,54 +409,6 @@ class RecedingHorizon:
         lim.update(acceptable or {})
         self._limits = lim
 
-
-
-def _elastic_end(funcs, weights: dict, n: int, path_lo, path_hi, scale):
-    """The problem's callables (dynamics, history, final_state, state_bounds, path, terminal)
-    with exact l1 elastic end conditions (docs/guidance.md "Always feasible"): for each end
-    condition i (weight w_i per unit of its scale) two more states, e_i with e_i' = x_i' and
-    e_i(tf) = target_i (so x_i - e_i = c_i, the end violation, is constant), and the slack
-    a_i >= 0 with a_i' = 0; the path rows a_i -+ (x_i - e_i) >= 0 make a_i >= |c_i|, and
-    J += sum w_i a_i / scale_i. Exact (a solution of the hard problem is one of the elastic
-    problem) when w_i exceeds |nu_i| scale_i, nu_i the hard problem's end-condition multiplier.
-    Returns (callables, path_lo, path_hi, scale) of the augmented problem."""
-    base_dyn, base_hist, base_final, base_bounds, base_path, base_terminal = funcs
-    idx = tuple(weights)
-    wts = [weights[i] for i in idx]
-    k = len(idx)
-
-    def dynamics(t, x, u, past, p):
-        f = list(base_dyn(t, x, u, past, p))
-        return f + [f[i] for i in idx] + [0.0] * k
-
-    def history(s, p):
-        return list(base_hist(s, p)) + [0.0 * s] * (2 * k)
-
-    def final_state(p):
-        fs = list(base_final(p))
-        tg = [fs[i] for i in idx]
-        for i in idx:
-            fs[i] = None
-        return fs + tg + [None] * k
-
-    def state_bounds(p):
-        lo, hi = base_bounds(p)
-        return list(lo) + [None] * k + [0.0] * k, list(hi) + [None] * (2 * k)
-
-    def path(t, x, u, p):
-        rows = list(base_path(t, x, u, p))
-        for j, i in enumerate(idx):
-            c = x[i] - x[n + j]
-            rows += [x[n + k + j] - c, x[n + k + j] + c]
-        return rows
-
-    def terminal(t0, xa, tf, xb, p):
-        return base_terminal(t0, xa, tf, xb, p) + sum(
-            w * xb[n + k + j] / scale[i] for j, (i, w) in enumerate(zip(idx, wts, strict=True)))
-
-    return ((dynamics, history, final_state, state_bounds, path, terminal),
-            list(path_lo) + [0.0] * (2 * k), list(path_hi) + [None] * (2 * k),
-            list(scale) + [scale[i] for i in idx] + [scale[i] for i in idx])
 
 
 def _state_key(k: str) -> bool:

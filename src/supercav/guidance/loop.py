@@ -61,6 +61,7 @@ from ..vehicle import level_flight_history
 from .config import _DEG, GuidanceConfig, plant_params
 from .estimation import _ModelCorrection, _StateFilter
 from .horizon import (
+    X0,
     RecedingHorizon,
     _correction_key,
     _predicted_parameters,
@@ -357,7 +358,8 @@ def estimate(run: _Run, fl: _Flight, x_meas, u_fins, filt=None) -> Measurement:
     else:  # before the first period the past is the initial function (level flight)
         past = np.column_stack([np.broadcast_to(np.asarray(v, dtype=float), s_fit.shape)
                                 for v in run.history0.fn(s_fit)])
-    past[:, 0] -= fl.x_now[0]
+    if hz.x_relative:  # the dive's x is relative to now; a spec's absolute
+        past[:, 0] -= fl.x_now[0]
     past += (x_est - fl.x_now)[None, :]
     state8 = hz.clip_state(np.concatenate([x_est, u_cmd]))
     return Measurement(x_meas=x_meas, x_est=np.asarray(x_est, dtype=float), u_cmd=u_cmd,
@@ -762,7 +764,7 @@ def _margin(p: dict, state8, bounds, margin: float) -> None:
         p[key] = lim
         v = min(max(float(state8[i]), -lim * (1 - 1e-6)), lim * (1 - 1e-6))
         state8[i] = v
-        p[f"x0_{i}"] = v
+        p[X0[i]] = v
 
 
 def _inside_margin(p: dict) -> dict:
@@ -771,7 +773,7 @@ def _inside_margin(p: dict) -> dict:
     outside the margined bounds is a bad problem (the engine raises), not an infeasible one."""
     for i, key in ((6, "delta_N_max"), (7, "delta_F_max")):
         lim = float(p[key]) * (1 - 1e-6)
-        p[f"x0_{i}"] = min(max(float(p[f"x0_{i}"]), -lim), lim)
+        p[X0[i]] = min(max(float(p[X0[i]]), -lim), lim)
     return p
 
 

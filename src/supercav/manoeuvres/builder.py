@@ -104,7 +104,14 @@ class ParametricStart:
     - ``parameters``: the extra runtime parameters (name -> default) ``history`` and
       ``correction`` read (e.g. Chebyshev coefficients of the past, model-correction terms);
     - ``correction(t, x, u, p)`` -> a list added to the first len(list) state derivatives (an
-      additive dynamics correction, e.g. the horizon's estimated bias / slope), or None.
+      additive dynamics correction, e.g. the horizon's estimated bias / slope), or None;
+    - ``alpha_relax(t, p)`` -> the extra |alpha| allowed at local time t (the horizon's
+      relaxation near "now" of a plant flying just outside alpha_max: the row
+      alpha * alpha_max / (alpha_max + alpha_relax) is held in +-alpha_max), or None;
+    - ``runtime_bounds``: phase 0's deflection and rate bounds are the runtime parameters
+      ``delta_N_max``, ``delta_F_max``, ``rate_N_max``, ``rate_F_max`` (defaults: phase 0's
+      bounds) for every spec, as they are for the dive preset (the guidance holds them a margin
+      inside the vehicle's); single-phase specs only.
 
     With ``ParametricStart()`` the NLP is the fixed start's with its numbers moved into
     parameters: the same optimum (tests/manoeuvres/test_builder.py, 1e-9).
@@ -114,6 +121,8 @@ class ParametricStart:
     parameters: Mapping[str, float] = field(default_factory=dict)
     correction: Callable | None = None
     state: Sequence[float] | None = None
+    alpha_relax: Callable | None = None
+    runtime_bounds: bool = False
 
     def defaults(self, fixed: Sequence[float]) -> dict[str, float]:
         """The start parameters' defaults: ``state`` or the fixed start ``fixed``."""
@@ -131,6 +140,10 @@ def problem_parameters(spec: ManoeuvreSpec, tr, stage: int = -1,
     p = dive_parameters(spec.base, tr, stage)
     if start is not None:
         p |= start.defaults(start_values(spec, start_trim(spec, tr)))
+        if start.runtime_bounds:
+            b = spec.phases[0].bounds
+            p |= {"delta_N_max": b.delta_N_max, "delta_F_max": b.delta_F_max,
+                  "rate_N_max": b.rate_N_max, "rate_F_max": b.rate_F_max}
     return p
 
 
@@ -243,18 +256,20 @@ def _plain_functions(spec: ManoeuvreSpec, k: int, start: ParametricStart | None)
     return dynamics, history, n_states(spec)
 
 
-def _path_rows(cfg, ph, b, y0: float):
-    """(path callable, path bounds) of a phase: the angle of attack, the floor / ceiling
-    (kinks smoothed over _KINK_WIDTH) and the pointwise immersion limits (past-reading rows of
-    the delayed cavity at the transom)."""
+def _path_rows(cfg, ph, b, y0: float, alpha_relax=None):
+    """(path callable, path bounds) of a phase: the angle of attack (relaxed by
+    ``alpha_relax(t, p)``, :class:`ParametricStart`), the floor / ceiling (kinks smoothed over
+    _KINK_WIDTH) and the pointwise immersion limits (past-reading rows of the delayed cavity at
+    the transom)."""
     floor = _pwl(ph.path.floor, _KINK_WIDTH) if ph.path.floor else None
     ceiling = _pwl(ph.path.ceiling, _KINK_WIDTH) if ph.path.ceiling else None
     lim = ph.path
     pw_max = lim.h0_max is not None and lim.contact_limit == "pointwise"
     pw_min = lim.h0_min is not None
 
-    def rows(t, x):
-        g = [alpha_row(x)]
+    def rows(t, x, p=None):
+        g = [alpha_row(x) if alpha_relax is None else
+             alpha_row(x) * b.alpha_max / (b.alpha_max + alpha_relax(t, p))]
         if floor is not None:
             g.append(floor(x[State.X]) - (y0 - x[State.Y]))
         if ceiling is not None:
@@ -273,7 +288,7 @@ def _path_rows(cfg, ph, b, y0: float):
 
         def path(t, x, u, past, p):
             h = immersion(t, x, past)
-            g = rows(t, x)
+            g = rows(t, x, p)
             if pw_max:
                 g += h
             if pw_min:
@@ -281,7 +296,7 @@ def _path_rows(cfg, ph, b, y0: float):
             return g
     else:
         def path(t, x, u, p):
-            return rows(t, x)
+            return rows(t, x, p)
 
     n_g = 1 + (floor is not None) + (ceiling is not None)
     g_lo = [-b.alpha_max] + [0.0] * (n_g - 1)
@@ -350,7 +365,8 @@ def _spec_rows(spec: ManoeuvreSpec, k: int, tr, depths, trims_end: dict | None,
     cfg, ph, th = spec.base, spec.phases[k], spec.thrust
     b, y0 = ph.bounds, cfg.y0
     n = n_states(spec)
-    lo, hi = vehicle_bounds(b, *_y_range(spec, k, depths), (b.delta_N_max, b.delta_F_max))
+    y_lo, y_hi = _y_range(spec, k, depths)
+    lo, hi = vehicle_bounds(b, y_lo, y_hi, (b.delta_N_max, b.delta_F_max))
     final: list[Any] = [None] * n
     for idx, c in ph.end:
         if c.trim or c.end_trim:
@@ -383,9 +399,31 @@ def _spec_rows(spec: ManoeuvreSpec, k: int, tr, depths, trims_end: dict | None,
             return [p[start_parameter(i)] for i in range(len(fixed))] + tail
         initial = initial_p
     dmax = max(max(abs(d) for d in depths), 1.0)
-    return {"n": n, "initial": initial, "final": final, "bounds": (lo, hi),
-            "controls": (u_lo, u_hi), "scale": state_scale(cfg.speed, dmax, b) + extra_scale,
+    bounds, controls = (lo, hi), (u_lo, u_hi)
+    if start is not None and start.runtime_bounds:
+        bounds, controls = _runtime_bounds(spec, b, y_lo, y_hi, lo, hi, u_lo, u_hi)
+    return {"n": n, "initial": initial, "final": final, "bounds": bounds,
+            "controls": controls, "scale": state_scale(cfg.speed, dmax, b) + extra_scale,
             "u_scale": u_scale}
+
+
+def _runtime_bounds(spec: ManoeuvreSpec, b, y_lo, y_hi, lo, hi, u_lo, u_hi):
+    """(state bounds, control bounds) of a single-phase spec as callables of ``p``: the
+    deflection and rate bounds the runtime parameters (``ParametricStart.runtime_bounds``), the
+    other rows (``lo``, ``hi``, ``u_lo``, ``u_hi``: thrust, contact integral) as they are."""
+    if len(spec.phases) != 1:
+        raise ValueError("start.runtime_bounds: single-phase specs only")
+    nv = len(vehicle_bounds(b, y_lo, y_hi, (0.0, 0.0))[0])
+
+    def state_bounds(p):
+        vlo, vhi = vehicle_bounds(b, y_lo, y_hi, (p["delta_N_max"], p["delta_F_max"]))
+        return vlo + list(lo[nv:]), vhi + list(hi[nv:])
+
+    def control_bounds(p):
+        return ([-p["rate_N_max"], -p["rate_F_max"]] + list(u_lo[2:]),
+                [p["rate_N_max"], p["rate_F_max"]] + list(u_hi[2:]))
+
+    return state_bounds, control_bounds
 
 
 def _costs(spec: ManoeuvreSpec, k: int):
@@ -424,7 +462,8 @@ def _phase_problem(spec: ManoeuvreSpec, k: int, tr, depths, stage: int,
     tmax = [q.bounds.tf_max for q in spec.phases]
     t0 = 0.0 if k == 0 else (sum(tmin[:k]), sum(tmax[:k]))
     tf = (sum(tmin[:k + 1]), sum(tmax[:k + 1]))
-    path, path_bounds = _path_rows(cfg, ph, ph.bounds, cfg.y0)
+    path, path_bounds = _path_rows(cfg, ph, ph.bounds, cfg.y0,
+                                   None if start is None or k else start.alpha_relax)
     running, terminal = _costs(spec, k)
     return OptimalControlProblem(
         n_states=n, n_controls=len(rows["u_scale"]), dynamics=dynamics, history=history,
@@ -438,11 +477,14 @@ def _phase_problem(spec: ManoeuvreSpec, k: int, tr, depths, stage: int,
 
 
 def build_problem(spec: ManoeuvreSpec, trim_result=None, stage: int = -1, *,
-                  start: ParametricStart | None = None):
+                  start: ParametricStart | None = None,
+                  elastic: Mapping[int, float] | None = None):
     """The spec as a TDGPM problem: an OptimalControlProblem (one phase) or a MultiPhaseProblem;
     runtime parameters :data:`PARAMETERS` (the contact width of ``stage``) and, with a
     :class:`ParametricStart`, the start state ``x0_*`` and the start's own parameters.
-    ``trim_result``: the level trim at the start speed (computed when None)."""
+    ``trim_result``: the level trim at the start speed (computed when None). ``elastic``
+    ({state index: weight}, single-phase only): those end conditions as exact l1 elastic terms
+    (:func:`supercav.manoeuvres.elastic.elastic_end`)."""
     if start is not None and not rate_formulation(spec):
         raise ValueError("start: a parametric start needs the rate formulation")
     tr = trim(spec.base.params, speed=spec.base.speed) if trim_result is None else trim_result
@@ -451,4 +493,10 @@ def build_problem(spec: ManoeuvreSpec, trim_result=None, stage: int = -1, *,
     te = end_trims(spec)
     probs = [_phase_problem(spec, k, tr, depths, stage, te, start)
              for k in range(len(spec.phases))]
+    if elastic:
+        if len(probs) != 1:
+            raise ValueError("elastic: single-phase specs only")
+        from .elastic import elastic_end
+
+        return elastic_end(probs[0], elastic)
     return probs[0] if len(probs) == 1 else MultiPhaseProblem(tuple(probs))

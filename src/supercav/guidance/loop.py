@@ -57,6 +57,8 @@ import numpy as np
 from ..dde import InitialHistory
 from ..manoeuvres.dive import DiveConfig, DivePlanner, DiveResult
 from ..manoeuvres.flight import simulate
+from ..manoeuvres.phases import is_dive
+from ..manoeuvres.spec import ManoeuvreSpec
 from ..vehicle import level_flight_history
 from .config import _DEG, GuidanceConfig, plant_params
 from .estimation import _ModelCorrection, _StateFilter
@@ -70,6 +72,7 @@ from .horizon import (
 )
 from .plant import ActuatorModel, Actuators, _Command, _ForceProfile, _initial_state
 from .policy import Linearisation, PlanFeedback
+from .target import end_errors, flight_target, path_violation, spec_plant_minimum_time
 
 
 @dataclass(frozen=True)
@@ -115,6 +118,7 @@ class GuidanceResult:
     actuators: dict = field(default_factory=dict)  # largest command / flown vs bounds
     open_loop_actuators: dict = field(default_factory=dict)
     plant_time: float = float("nan")  # s, the plant's own minimum time (the oracle)
+    spec: Any = None  # the ManoeuvreSpec flown (None: the dive of ``dive``)
 
     @property
     def solve_times(self) -> np.ndarray:
@@ -130,10 +134,16 @@ class GuidanceResult:
         tf_nom = float(self.nominal.solution.tf)
         failed = [s for s in self.steps if not s.success]
         q = (lambda f: float(f(st))) if st.size else (lambda f: float("nan"))
+        extra = {}
+        if self.spec is not None:
+            extra = {"spec": self.spec.name, "x_error_m": self.errors.get("x_m"),
+                     "path_violation_m": self.errors.get("path_m")}
         return {
             "status": self.status,
             "message": self.message,
-            "depth_m": float(self.dive.depth),
+            **extra,
+            "depth_m": float(self.dive.depth) if self.spec is None
+            else float(self.dive.y0 - self.target["y"]),
             "final_time_s": float(self.final_time),
             "nominal_time_s": tf_nom,
             "time_ratio": float(self.final_time / tf_nom),
@@ -192,13 +202,7 @@ def _quantiles(a, p99: bool = False) -> dict:
     return {k: out[k] for k in keys}
 
 
-def _end_errors(x_end, u_end, target, rate_max: float = float("nan")) -> dict:
-    return {"depth_m": float(x_end[1] - target["y"]),
-            "path_angle_deg": float(x_end[3]) / _DEG,
-            "pitch_deg": float(x_end[4]) / _DEG,
-            "pitch_rate_degps": float(x_end[5]) / _DEG,
-            "deflection_deg": float(np.max(np.abs(np.asarray(u_end) - target["u"]))) / _DEG,
-            "max_rate_degps": rate_max}
+_end_errors = end_errors  # the old name (guidance.target.end_errors)
 
 
 
@@ -219,6 +223,7 @@ class _Run:
     degree: int  # polynomial degree handed to the plant's command pieces
     acceptable: dict | None  # IPOPT's "acceptable" options of the in-flight attempts
     build_time: float
+    spec: Any = None  # the ManoeuvreSpec flown (None: the dive)
 
     @property
     def tf_nom(self) -> float:
@@ -277,14 +282,18 @@ class PlanAttempt:
     cpu_s: float
 
 
-def _setup(dive, g, planner, nominal, horizon) -> _Run:
+def _setup(dive, g, planner, nominal, horizon, spec=None) -> _Run:
     tic = time.perf_counter()
     if nominal is None:
-        planner = DivePlanner(dive) if planner is None else planner
+        if planner is None:
+            from ..manoeuvres.planner import Planner
+
+            planner = DivePlanner(dive) if spec is None else Planner(spec)
         nominal = planner.solve()
     tr = nominal.trim
     if horizon is None:
-        horizon = RecedingHorizon(dive, tr, nominal, g.nodes, g.history_degree, g.cavity,
+        horizon = RecedingHorizon(dive if spec is None else spec, tr, nominal, g.nodes,
+                                  g.history_degree, g.cavity,
                                   g.ipopt_tol, g.breaks, g.bound_points, g.max_solve_cpu_s,
                                   g.bias_time_s, g.max_iter, g.rate_weight, jit=g.jit,
                                   bound_controls=g.bound_controls,
@@ -303,10 +312,12 @@ def _setup(dive, g, planner, nominal, horizon) -> _Run:
         "ipopt.acceptable_tol": g.acceptable_tol, "ipopt.acceptable_iter": g.acceptable_iter,
         "ipopt.acceptable_constr_viol_tol": g.ipopt_tol, "ipopt.acceptable_dual_inf_tol": 1e10,
         "ipopt.acceptable_compl_inf_tol": g.ipopt_tol, "ipopt.acceptable_obj_change_tol": 1e20}
+    target = {"y": dive.y0 - dive.depth, "u": u_trim} if spec is None else \
+        flight_target(horizon, u_trim)
     return _Run(dive=dive, g=g, nominal=nominal, horizon=horizon, x0=x0, history0=history0,
-                sim_kw=sim_kw, target={"y": dive.y0 - dive.depth, "u": u_trim}, u_trim=u_trim,
+                sim_kw=sim_kw, target=target, u_trim=u_trim,
                 noise=noise, degree=horizon.max_degree + 1, acceptable=acceptable,
-                build_time=build_time)
+                build_time=build_time, spec=spec)
 
 
 def _open_loop(run: _Run):
@@ -641,6 +652,11 @@ def judge(g: GuidanceConfig, err: dict, extremes: dict, t_end: float, tf_nom: fl
     checks = [("depth", abs(err["depth_m"]), g.depth_tol_m, "m"),
               ("pitch", abs(err["pitch_deg"]), g.pitch_tol_deg, "deg"),
               ("deflection", err["deflection_deg"], g.deflection_tol_deg, "deg")]
+    # a spec's other positions: an end x, the floor / ceiling along the flown path
+    if err.get("x_m") is not None:
+        checks.append(("end x", abs(err["x_m"]), g.depth_tol_m, "m"))
+    if err.get("path_m") is not None:
+        checks.append(("floor / ceiling", err["path_m"], g.depth_tol_m, "m"))
     for k, name in ((0, "delta_N"), (1, "delta_F")):
         checks.append((f"{name} command", extremes["max_command_deg"][k]
                        / extremes["deflection_bound_deg"][k] - 1.0, g.command_tol,
@@ -660,7 +676,8 @@ def judge(g: GuidanceConfig, err: dict, extremes: dict, t_end: float, tf_nom: fl
     return "reached", "end conditions reached within tolerance"
 
 
-def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None = None, *,
+def run_guidance(dive: DiveConfig | ManoeuvreSpec | None = None,
+                 config: GuidanceConfig | None = None, *,
                  planner: DivePlanner | None = None, nominal: DiveResult | None = None,
                  horizon: RecedingHorizon | None = None, record: list | None = None,
                  plant_time: float | None = None, progress=None) -> GuidanceResult:
@@ -673,10 +690,16 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
 
     One control period is the sequence :func:`measure`, :func:`estimate`, :func:`correct`,
     :func:`plan_parameters`, :func:`warm_guess`, :func:`plan`, :func:`choose_command`,
-    :func:`record_step`, :func:`next_time`, :func:`fly`; :func:`judge` gives the status."""
+    :func:`record_step`, :func:`next_time`, :func:`fly`; :func:`judge` gives the status.
+
+    ``dive`` may be a single-phase :class:`~supercav.manoeuvres.spec.ManoeuvreSpec` (rate
+    formulation, no thrust control or contact integral, level trim start): the loop flies it
+    to its end conditions (:mod:`supercav.guidance.target`) on the horizon the one builder
+    makes of it; ``planner`` then is its Planner. A dive preset spec is its DiveConfig."""
     dive = DiveConfig(depth=20.0, mesh="paper") if dive is None else dive
+    spec, dive = flight_spec(dive)
     g = GuidanceConfig() if config is None else config
-    run = _setup(dive, g, planner, nominal, horizon)
+    run = _setup(dive, g, planner, nominal, horizon, spec)
     ol, ol_err, ol_actuators = _open_loop(run)
     rng = np.random.default_rng(g.seed)
     cmd = _Command(run.u_trim)
@@ -726,10 +749,12 @@ def _result(run: _Run, fl: _Flight, act: Actuators, ol, ol_err, ol_actuators, pl
         err = _end_errors(X[-1], U[-1], run.target, rmax)
     else:
         err = _end_errors(np.full(6, np.nan), np.full(2, np.nan), run.target, rmax)
+    if run.spec is not None:
+        err["path_m"] = path_violation(X, run.target)
     g = run.g
     if fl.status == "reached" and any(s.success for s in fl.steps) and plant_time is None \
             and g.time_reference == "plant":
-        plant_time = plant_minimum_time(run.dive, g)
+        plant_time = plant_minimum_time(run.dive if run.spec is None else run.spec, g)
     status, message = judge(g, err, act.extremes(), fl.t, run.tf_nom, plant_time, fl.status,
                             fl.message, any(s.success for s in fl.steps))
     return GuidanceResult(dive=run.dive, config=g, nominal=run.nominal, t=T, x=X, u=U, h0=H0,
@@ -737,15 +762,37 @@ def _result(run: _Run, fl: _Flight, act: Actuators, ol, ol_err, ol_actuators, pl
                           errors=err, open_loop_errors=ol_err, status=status, message=message,
                           build_time=run.build_time, target=run.target,
                           actuators=act.extremes(), open_loop_actuators=ol_actuators,
-                          plant_time=float("nan") if plant_time is None else float(plant_time))
+                          plant_time=float("nan") if plant_time is None else float(plant_time),
+                          spec=run.spec)
 
 
-def plant_minimum_time(dive: DiveConfig, g: GuidanceConfig) -> float:
+def flight_spec(target) -> tuple[ManoeuvreSpec | None, DiveConfig]:
+    """(the spec flown or None for the dive, the loop's DiveConfig) of ``run_guidance``'s
+    first argument: a DiveConfig is the dive; a dive preset spec its base; another spec its
+    base with phase 0's bounds (the actuators', the margin's and the judge's)."""
+    from dataclasses import replace
+
+    if not isinstance(target, ManoeuvreSpec):
+        return None, target
+    if is_dive(target):
+        return None, target.base
+    if target.start is not None:
+        raise ValueError(f"guide: a spec that starts from level trim only ({target.name} gives "
+                         f"[start] state / past: the plant does not fly a given start yet)")
+    return target, replace(target.base, bounds=target.phases[0].bounds)
+
+
+def plant_minimum_time(dive: DiveConfig | ManoeuvreSpec, g: GuidanceConfig) -> float:
     """The oracle of "reached": the plant's own minimum time, the same dive solved with the
     plant's TRUE parameters (its own trim) from its true start (the depth and speed offsets; a
     pitch offset is not represented: the dive starts level), by the dive planner. NaN when that
-    solve does not converge."""
+    solve does not converge. A (non-dive) ManoeuvreSpec: the Planner of the same spec
+    (:func:`~supercav.guidance.target.spec_plant_minimum_time`)."""
     from dataclasses import replace
+
+    spec, dive = flight_spec(dive)
+    if spec is not None:
+        return spec_plant_minimum_time(spec, g)
 
     try:
         own = DivePlanner(replace(dive, params=plant_params(dive, g))).solve(

@@ -74,7 +74,7 @@ def _extremes(cmd=(1.0, 1.0), rate=(5.0, 5.0)):
 
 def test_judge_names_every_tolerance_it_misses():
     """judge: "reached" inside every tolerance; each exceeded tolerance is named in the
-    message; the time against the plant's optimum (NaN oracle: not reached) or the nominal;
+    message; the time against the plant's optimum (NaN oracle: not judged) or the nominal;
     no converged plan is "failed"; a status the loop set ("missed", "failed") is kept."""
     from supercav.guidance.loop import judge
 
@@ -91,7 +91,15 @@ def test_judge_names_every_tolerance_it_misses():
     assert st == "missed" and "delta_F rate command error 0.02" in msg
     st, msg = judge(g, err, _extremes(), 3.3 * 1.06, 3.3, 3.3, "reached", "", True)
     assert st == "missed" and "time vs the plant's own optimum error 0.06" in msg
-    assert judge(g, err, _extremes(), 3.4, 3.3, float("nan"), "reached", "", True)[0] == "missed"
+    # no earned oracle (lead, 20 Dec 2026): the time is not judged, and the message says so
+    st, msg = judge(g, err, _extremes(), 9.9, 3.3, float("nan"), "reached", "", True, "why")
+    assert st == "reached" and msg.endswith("; time not judged: no plant oracle (why)")
+    st, msg = judge(g, {**err, "depth_m": 0.2}, _extremes(), 3.4, 3.3, None, "reached", "", True)
+    assert st == "missed" and msg.endswith("time not judged: no plant oracle")
+    # a spec's end x and floor / ceiling: positions within depth_tol_m
+    st, msg = judge(g, {**err, "x_m": 0.05, "path_m": 0.15}, _extremes(), 3.4, 3.3, 3.3,
+                    "reached", "", True)
+    assert st == "missed" and msg == "floor / ceiling error 0.15 m > 0.1"
     nominal = GuidanceConfig(time_reference="nominal")
     assert judge(nominal, err, _extremes(), 3.3 * 1.02, 3.3, None, "reached", "", True)[0] \
         == "reached"

@@ -176,10 +176,12 @@ def test_failed_solves_hold_the_plan(nominal20, cap):
 
 def _plant_minimum_time(dive, g):
     """The plant's own minimum time: the dive over the remaining depth planned with the
-    plant's TRUE parameters (its own trim) -- what a perfectly informed guidance could do."""
+    plant's TRUE parameters (its own trim) -- what a perfectly informed guidance could do --
+    on the dive's default mesh ("segments": its bounds held between the nodes; the lead's
+    decision of 20 Dec 2026: the plant's earned-optimal plan, not the paper mesh's)."""
     from dataclasses import replace
 
-    own = DivePlanner(replace(dive, params=plant_params(dive, g))).solve(
+    own = DivePlanner(replace(dive, params=plant_params(dive, g), mesh="segments")).solve(
         depth=dive.depth - g.offset_depth_m)
     assert own.success
     return float(own.solution.tf)
@@ -192,8 +194,10 @@ def test_mismatch_case_reaches_the_end_state_near_the_plants_own_optimum(nominal
     open-loop plan misses by metres; the closed loop ends within 0.1 m, 0.2 deg and 0.05 deg with
     every command within 1 % of its bound; no guidance can meet 3 % of the NOMINAL time with
     this plant (its own minimum time, solved with its true parameters, is more than 3 % over);
-    the loop's time is within 6 % of that plant optimum (measured 1.055: "missed" on time by
-    0.55 %, docs/guidance.md). The only full 20 m closed loop of the guidance tests."""
+    the loop's time is within 6 % of that plant optimum (measured 1.045 against the plant's
+    plan on the default mesh, 1.055 against the paper mesh's; docs/guidance.md section 5). The
+    oracle is that plan only when it earns "optimal" (the lead's decision, 20 Dec 2026).
+    The only full 20 m closed loop of the guidance tests."""
     dive, nom = nominal20
     g = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3)
     s = run_guidance(dive, g, nominal=nom).summary()
@@ -206,12 +210,18 @@ def test_mismatch_case_reaches_the_end_state_near_the_plants_own_optimum(nominal
         assert a["max_command_deg"][k] <= 1.01 * a["deflection_bound_deg"][k]
         assert a["max_command_rate_degps"][k] <= 1.01 * a["rate_bound_degps"][k]
     t_plant = _plant_minimum_time(dive, g)
-    assert t_plant == pytest.approx(s["plant_time_s"], rel=1e-9)  # the loop's own oracle
     t_nom = float(nom.solution.tf)
     assert t_plant / t_nom > 1.03  # no guidance can meet 3 % of the nominal with this plant
     assert 0.99 * t_plant < s["final_time_s"] < 1.06 * t_plant
-    # "reached" exactly when the time is within 5 % of the plant's optimum
-    assert (s["status"] == "reached") == (s["final_time_s"] <= 1.05 * t_plant)
+    oracle = s["plant_oracle"]  # the loop's own oracle: the plant's plan through the pipeline
+    assert oracle["mesh"] == "segments"
+    if oracle["status"] == "optimal":
+        assert t_plant == pytest.approx(s["plant_time_s"], rel=1e-9)
+        # "reached" exactly when the time is within 5 % of the plant's optimum
+        assert (s["status"] == "reached") == (s["final_time_s"] <= 1.05 * t_plant)
+    else:  # measured: "unverified" (its replay misses the depth by 0.147 m): no oracle
+        assert math.isnan(s["plant_time_s"])
+        assert "time not judged: no plant oracle" in s["message"]
 
 
 @pytest.mark.slow

@@ -72,7 +72,7 @@ from .horizon import (
 )
 from .plant import ActuatorModel, Actuators, _Command, _ForceProfile, _initial_state
 from .policy import Linearisation, PlanFeedback
-from .target import end_errors, flight_target, path_violation, spec_plant_minimum_time
+from .target import end_errors, flight_target, path_violation, plant_oracle
 
 
 @dataclass(frozen=True)
@@ -119,6 +119,7 @@ class GuidanceResult:
     open_loop_actuators: dict = field(default_factory=dict)
     plant_time: float = float("nan")  # s, the plant's own minimum time (the oracle)
     spec: Any = None  # the ManoeuvreSpec flown (None: the dive of ``dive``)
+    oracle: dict = field(default_factory=dict)  # the plant oracle's mesh, status and reason
 
     @property
     def solve_times(self) -> np.ndarray:
@@ -148,6 +149,7 @@ class GuidanceResult:
             "nominal_time_s": tf_nom,
             "time_ratio": float(self.final_time / tf_nom),
             "plant_time_s": float(self.plant_time),
+            "plant_oracle": dict(self.oracle),
             "plant_time_ratio": float(self.final_time / self.plant_time),
             "depth_error_m": self.errors["depth_m"],
             "pitch_error_deg": self.errors["pitch_deg"],
@@ -640,11 +642,14 @@ def fly(run: _Run, fl: _Flight, cmd: _Command, act: Actuators, t_next: float, ac
 
 
 def judge(g: GuidanceConfig, err: dict, extremes: dict, t_end: float, tf_nom: float,
-          plant_time: float | None, status: str, message: str, any_plan: bool):
+          plant_time: float | None, status: str, message: str, any_plan: bool,
+          oracle_note: str = ""):
     """The run's status and message: "failed" without any converged re-solve or when the plant
     failed; "missed" when the loop did not end or a tolerance of "reached" is exceeded (end
-    depth, pitch, deflections; every command within ``command_tol`` of its bound; time against
-    the plant's own optimum, or the nominal one); else "reached"."""
+    depth, pitch, deflections, a spec's end x and floor / ceiling; every command within
+    ``command_tol`` of its bound; time against the plant's own optimum, or the nominal one);
+    else "reached". Without an oracle (``plant_time`` None or NaN: the plant's own plan did not
+    earn "optimal", ``oracle_note`` says why) the time is not judged and the message says so."""
     if not any_plan:
         return "failed", "no re-solve converged: " + (message or "no plan")
     if status != "reached":
@@ -664,16 +669,21 @@ def judge(g: GuidanceConfig, err: dict, extremes: dict, t_end: float, tf_nom: fl
         checks.append((f"{name} rate command", extremes["max_command_rate_degps"][k]
                        / extremes["rate_bound_degps"][k] - 1.0, g.command_tol,
                        "(relative, over bound)"))
+    unjudged = ""
     if g.time_reference == "plant":
-        checks.append(("time vs the plant's own optimum", t_end / plant_time - 1.0
-                       if plant_time is not None and math.isfinite(plant_time)
-                       else float("inf"), g.plant_time_tol, "(relative)"))
+        if plant_time is not None and math.isfinite(plant_time):
+            checks.append(("time vs the plant's own optimum", t_end / plant_time - 1.0,
+                           g.plant_time_tol, "(relative)"))
+        else:
+            unjudged = "; time not judged: no plant oracle" + \
+                (f" ({oracle_note})" if oracle_note else "")
     else:
         checks.append(("time", abs(t_end / tf_nom - 1.0), g.time_tol, "(relative)"))
     bad = [c for c in checks if not c[1] <= c[2]]
     if bad:
-        return "missed", "; ".join(f"{n} error {v:.4g} {u} > {tol:.4g}" for n, v, tol, u in bad)
-    return "reached", "end conditions reached within tolerance"
+        return "missed", "; ".join(f"{n} error {v:.4g} {u} > {tol:.4g}"
+                                   for n, v, tol, u in bad) + unjudged
+    return "reached", "end conditions reached within tolerance" + unjudged
 
 
 def run_guidance(dive: DiveConfig | ManoeuvreSpec | None = None,
@@ -752,18 +762,24 @@ def _result(run: _Run, fl: _Flight, act: Actuators, ol, ol_err, ol_actuators, pl
     if run.spec is not None:
         err["path_m"] = path_violation(X, run.target)
     g = run.g
+    oracle: dict = {}
     if fl.status == "reached" and any(s.success for s in fl.steps) and plant_time is None \
             and g.time_reference == "plant":
-        plant_time = plant_minimum_time(run.dive if run.spec is None else run.spec, g)
+        oracle = plant_oracle(run.dive if run.spec is None else run.spec, g)
+        plant_time = oracle["time_s"]
+        note = "" if oracle["status"] == "optimal" else \
+            f"its plan on mesh {oracle['mesh']!r} is {oracle['status']}: {oracle['reason']}"
+    else:
+        note = "the plant's own plan did not earn 'optimal'" if plant_time is not None else ""
     status, message = judge(g, err, act.extremes(), fl.t, run.tf_nom, plant_time, fl.status,
-                            fl.message, any(s.success for s in fl.steps))
+                            fl.message, any(s.success for s in fl.steps), note[:300])
     return GuidanceResult(dive=run.dive, config=g, nominal=run.nominal, t=T, x=X, u=U, h0=H0,
                           open_loop=ol, steps=tuple(fl.steps), final_time=float(fl.t),
                           errors=err, open_loop_errors=ol_err, status=status, message=message,
                           build_time=run.build_time, target=run.target,
                           actuators=act.extremes(), open_loop_actuators=ol_actuators,
                           plant_time=float("nan") if plant_time is None else float(plant_time),
-                          spec=run.spec)
+                          spec=run.spec, oracle=oracle)
 
 
 def flight_spec(target) -> tuple[ManoeuvreSpec | None, DiveConfig]:
@@ -783,23 +799,13 @@ def flight_spec(target) -> tuple[ManoeuvreSpec | None, DiveConfig]:
 
 
 def plant_minimum_time(dive: DiveConfig | ManoeuvreSpec, g: GuidanceConfig) -> float:
-    """The oracle of "reached": the plant's own minimum time, the same dive solved with the
-    plant's TRUE parameters (its own trim) from its true start (the depth and speed offsets; a
-    pitch offset is not represented: the dive starts level), by the dive planner. NaN when that
-    solve does not converge. A (non-dive) ManoeuvreSpec: the Planner of the same spec
-    (:func:`~supercav.guidance.target.spec_plant_minimum_time`)."""
-    from dataclasses import replace
-
+    """The oracle of "reached": the plant's own minimum time, the plant's EARNED-optimal plan
+    of the same manoeuvre (:func:`~supercav.guidance.target.plant_oracle`: the dive with the
+    plant's TRUE parameters over the remaining depth from its true speed on the dive's default
+    mesh, or the same spec from the plant's true start on its own mesh; solve, replay and
+    every bound between the nodes). NaN when that plan is not "optimal"."""
     spec, dive = flight_spec(dive)
-    if spec is not None:
-        return spec_plant_minimum_time(spec, g)
-
-    try:
-        own = DivePlanner(replace(dive, params=plant_params(dive, g))).solve(
-            depth=dive.depth - g.offset_depth_m, speed=dive.speed + g.offset_speed_mps)
-    except Exception:  # noqa: BLE001 - no oracle: the run cannot be judged on time
-        return float("nan")
-    return float(own.solution.tf) if own.success else float("nan")
+    return plant_oracle(dive if spec is None else spec, g)["time_s"]
 
 
 def _margin(p: dict, state8, bounds, margin: float) -> None:

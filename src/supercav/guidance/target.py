@@ -20,7 +20,8 @@ import numpy as np
 from ..vehicle.states import State
 from .config import _DEG, GuidanceConfig, plant_params
 
-__all__ = ["flight_target", "end_errors", "path_violation", "spec_plant_minimum_time"]
+__all__ = ["flight_target", "end_errors", "path_violation", "plant_oracle", "oracle_target",
+           "spec_plant_minimum_time"]
 
 
 def flight_target(horizon, u_trim) -> dict:
@@ -88,16 +89,29 @@ def path_violation(X, target: dict) -> float | None:
     return worst
 
 
-def spec_plant_minimum_time(spec, g: GuidanceConfig) -> float:
-    """The oracle of "reached" for a spec: the same manoeuvre planned (``library.plan``) with
-    the plant's TRUE parameters (its own trim) from its true start: deeper by
-    ``offset_depth_m`` (the start point moved, every end depth and floor / ceiling point
-    relative to it moved by the same amount: the same absolute end and obstacle) and faster by
-    ``offset_speed_mps`` (a pitch offset is not represented: the plan starts level, as the
-    dive's oracle). NaN when that plan does not converge."""
-    from ..manoeuvres.library import plan
+def _oracle_default_mesh() -> str:
+    """The dive's default mesh (DiveConfig's field default: "segments", bounds held between
+    the nodes): the mesh of the dive's oracle."""
+    from ..manoeuvres.config import DiveConfig
 
-    off = float(g.offset_depth_m)
+    return DiveConfig.__dataclass_fields__["mesh"].default
+
+
+def oracle_target(target, g: GuidanceConfig):
+    """What the oracle plans: for a DiveConfig the dive with the plant's TRUE parameters (its
+    own trim) over the remaining depth (``depth - offset_depth_m``) from ``speed +
+    offset_speed_mps`` on the dive's default mesh (not the loop's paper mesh: its optimum
+    holds the bounds at the nodes only); for a spec the same spec from the plant's true start:
+    deeper by ``offset_depth_m`` (the start point moved, every end depth and floor / ceiling
+    point relative to it moved by the same amount: the same absolute end and obstacle) and
+    faster by ``offset_speed_mps``, on the spec's own mesh. A pitch offset is not represented
+    (the plan starts level)."""
+    from ..manoeuvres.spec import ManoeuvreSpec
+
+    off, dv = float(g.offset_depth_m), float(g.offset_speed_mps)
+    if not isinstance(target, ManoeuvreSpec):
+        return replace(target, params=plant_params(target, g), mesh=_oracle_default_mesh(),
+                       depth=target.depth - off, speed=target.speed + dv)
 
     def moved(ph):
         end = tuple((i, replace(c, lo=c.lo - off, hi=c.hi - off) if i == State.Y else c)
@@ -106,10 +120,32 @@ def spec_plant_minimum_time(spec, g: GuidanceConfig) -> float:
                        ceiling=tuple((x, d - off) for x, d in ph.path.ceiling))
         return replace(ph, end=end, path=path)
 
-    base = replace(spec.base, params=plant_params(spec.base, g), y0=spec.base.y0 - off,
-                   speed=spec.base.speed + g.offset_speed_mps)
+    base = replace(target.base, params=plant_params(target.base, g), y0=target.base.y0 - off,
+                   speed=target.base.speed + dv)
+    return replace(target, base=base, phases=tuple(moved(ph) for ph in target.phases))
+
+
+def plant_oracle(target, g: GuidanceConfig) -> dict:
+    """The oracle of "reached" (lead's decision, 20 Dec 2026): the plant's own minimum time is
+    the plant's EARNED-optimal plan, :func:`oracle_target` through the one pipeline (solve,
+    replay, every bound held between the nodes: ``report.assess``). Returns ``time_s`` (NaN
+    unless the status is "optimal": the run then has no oracle and its time is not judged),
+    ``mesh``, ``status`` and ``reason``."""
+    from .. import pipeline
+
+    tgt = oracle_target(target, g)
+    mesh = getattr(tgt, "mesh", None)
     try:
-        res = plan(replace(spec, base=base, phases=tuple(moved(ph) for ph in spec.phases)))
-    except Exception:  # noqa: BLE001 - no oracle: the run cannot be judged on time
-        return float("nan")
-    return float(res.solution.tf) if res.success else float("nan")
+        out = pipeline.run(tgt)
+    except Exception as exc:  # noqa: BLE001 - no oracle: the run cannot be judged on time
+        return {"time_s": float("nan"), "mesh": mesh, "status": "failed",
+                "reason": " ".join(str(exc).split())}
+    st = out.assessment.status
+    ok = st == "optimal"
+    return {"time_s": float(out.result.solution.tf) if ok else float("nan"), "mesh": mesh,
+            "status": st, "reason": "" if ok else out.assessment.reason}
+
+
+def spec_plant_minimum_time(spec, g: GuidanceConfig) -> float:
+    """The plant's own minimum time of a spec (:func:`plant_oracle`'s ``time_s``)."""
+    return plant_oracle(spec, g)["time_s"]

@@ -4,8 +4,9 @@ one helper, is read by one reader and gives one error form, ``key: must be in [a
 
 The property test draws, for every numeric field of every settings object a file can set, a
 value outside the field's declared range and checks that the reader refuses it with one line
-naming the key as the file spells it; the range itself is checked independently (a value
-inside it is accepted)."""
+naming the key as the file spells it (an end condition also as a ``[lo, hi]`` pair with one end
+outside, naming that end; a list column with one sample outside, naming the sample); the range
+itself is checked independently (a value inside it is accepted)."""
 
 from __future__ import annotations
 
@@ -35,7 +36,17 @@ from supercav.manoeuvres.config import (
     config_from_dict,
     load_config,
 )
-from supercav.manoeuvres.spec import PathLimits, ThrustControl, spec_from_dict
+from supercav.manoeuvres.spec import (
+    EndTable,
+    PastSamples,
+    PathLimits,
+    PhaseSpec,
+    SpecFile,
+    StartState,
+    StartTable,
+    ThrustControl,
+    spec_from_dict,
+)
 from supercav.vehicle.params import VehicleParams, load_params, params_from_dict
 
 ONE_PHASE = [{"end": {"depth": 1.0}}]
@@ -47,6 +58,11 @@ def _with_thrust(table: dict):
 
 def _with_path(table: dict):
     return spec_from_dict({"phase": [{"end": {"depth": 1.0}, **table["phase[0]"]}]})
+
+
+def _with_end(table: dict):
+    phase = table["phase[0]"]
+    return spec_from_dict({"phase": [{**phase, "end": {"depth": 1.0, **phase.get("end", {})}}]})
 
 
 def _nest(path: str, table: dict) -> dict:
@@ -70,6 +86,11 @@ OBJECTS = [
     (PulseDraw, "monte_carlo.pulse", campaign_spec_from_dict, {}),
     (ThrustControl, "controls.thrust", _with_thrust, {"max_N": 5000.0, "rate_max_N_s": 1e4}),
     (PathLimits, "phase[0].path", _with_path, {}),
+    (SpecFile, "", _with_thrust, {}),
+    (StartTable, "start", _with_thrust, {}),
+    (StartState, "start.state", _with_thrust, {}),
+    (PhaseSpec, "phase[0]", _with_end, {}),
+    (EndTable, "phase[0].end", _with_end, {}),
 ]
 CASES = [(cls, where, reader, extra, key, f) for cls, where, reader, extra in OBJECTS
          for key, f in F.numeric_fields(cls)]
@@ -108,6 +129,13 @@ def test_an_out_of_range_number_is_refused_naming_the_key(cls, where, reader, ex
                                                           data):
     value = data.draw(outside(f))
     name = f"{where}.{key}" if where else key
+    if f.metadata["kind"] == "condition" and data.draw(st.booleans()):
+        # an end condition as a [lo, hi] pair with one end outside: that end is named
+        lo, hi, _, _ = _edge_range(f)
+        i = data.draw(st.integers(0, 1))
+        pair = [(lo + hi) / 2.0] * 2
+        pair[i] = value
+        value, name = pair, f"{name}[{i}]"
     with pytest.raises(ValueError) as err:
         reader(_nest(where, {**extra, key: value}))
     msg = str(err.value)
@@ -144,8 +172,38 @@ def test_a_number_inside_the_range_is_accepted(cls, where, reader, extra, key, f
                                            f"{F.range_text(f)}"), exc
 
 
+# the list fields: every sample of a column is a number in the field's range
+LIST_OBJECTS = [(PastSamples, "start.past", _with_thrust, {
+    "t_s": [-0.1, -0.05, 0.0], "x_m": [-8.5, -4.25, 0.0], "depth_m": [0.0, 0.0, 0.0],
+    "speed_mps": [85.0, 85.0, 85.0], "path_angle_deg": [0.0, 0.0, 0.0],
+    "pitch_deg": [0.0, 0.0, 0.0], "omega_degps": [0.0, 0.0, 0.0]})]
+LIST_CASES = [(cls, where, reader, good, key, f) for cls, where, reader, good in LIST_OBJECTS
+              for key, f in F.file_keys(cls).items() if f.metadata["kind"] == "reals"]
+
+
+@pytest.mark.parametrize("cls, where, reader, good, key, f", LIST_CASES,
+                         ids=[f"{c[0].__name__}.{c[4]}" for c in LIST_CASES])
+@settings(max_examples=8, deadline=None)
+@given(data=st.data())
+def test_a_list_with_one_number_out_of_range_is_refused_naming_it(cls, where, reader, good,
+                                                                  key, f, data):
+    """One sample outside the column's range: one line naming that sample (``key[i]``); the
+    list with every sample inside the range is accepted."""
+    bad = data.draw(outside(f))
+    i = data.draw(st.integers(0, len(good[key]) - 1))
+    column = list(good[key])
+    column[i] = bad
+    with pytest.raises(ValueError) as err:
+        reader(_nest(where, {**good, key: column}))
+    msg = str(err.value)
+    assert "\n" not in msg and msg.startswith(f"{where}.{key}[{i}]: must be in "), msg
+    lo, hi, _, _ = _edge_range(f)
+    assert f"{lo:g}" in msg and f"{hi:g}" in msg, msg
+    assert reader(_nest(where, good)).start.past is not None
+
+
 def test_every_settings_object_declares_its_fields_with_the_helper():
-    for cls, *_ in OBJECTS:
+    for cls, *_ in OBJECTS + LIST_OBJECTS:
         for key, f in F.file_keys(cls).items():
             assert f.metadata.get("setting"), (cls.__name__, key)
             assert f.metadata["doc"], (cls.__name__, key)
@@ -236,6 +294,18 @@ def test_a_file_error_names_the_file_then_the_key(tmp_path, loader, text, key):
      "monte_carlo.pulse.probability: must be in [0, 1] (got 2.0)"),
     (["sweep"], "[sweep]\nverify = 1\n[axes]\ndepth = [5.0]\n",
      "sweep.verify: must be true or false (got 1: int)"),
+    (["plan"], "[[phase]]\n[phase.end]\ndepth = 2000.0\n",
+     "phase[0].end.depth: must be in [-1000, 1000] m (got 2000.0)"),
+    (["plan"], "[start.state]\nomega_degps = 200\n[[phase]]\nend = {depth = 5.0}\n",
+     "start.state.omega_degps: must be in [-180, 180] deg/s (got 200)"),
+    (["plan"], "[start.past]\nt_s = [-0.1, 0.5]\n[[phase]]\nend = {depth = 5.0}\n",
+     "start.past.t_s[1]: must be in [-10, 0] s (got 0.5)"),
+    (["plan"], "fine_segments = 30\n[[phase]]\nend = {depth = 5.0}\n",
+     "fine_segments: must be an integer in [1, 24] (got 30)"),
+    (["plan"], "[[phase]]\nend = {depth = 5.0, pitch = 0.1}\n",
+     "phase[0].end.pitch: an angle: give it in degrees as phase[0].end.pitch_deg"),
+    (["plan"], "[[phase]]\nend = {depth = 5.0}\nduration = 1.0\n",
+     "phase[0].duration: unknown key (allowed: bounds, duration_min_s, end, path)"),
 ])
 def test_the_cli_exits_2_with_one_line_naming_the_file_and_the_key(tmp_path, capsys, argv,
                                                                      text, key):

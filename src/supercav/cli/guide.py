@@ -1,6 +1,9 @@
-"""``supercav guide``: closed-loop receding-horizon guidance of the dive in a perturbed plant
-(supercav.manoeuvres.guidance); exit 0 reached, 1 missed or failed, 2 bad input. The flight runs
-under the supervisor (interruptible, bounded in time) and its outputs are one atomic set."""
+"""``supercav guide``: closed-loop receding-horizon guidance of the dive, or of a single-phase
+manoeuvre spec (``supercav guide examples/manoeuvres/climb.toml``), in a perturbed plant
+(supercav.guidance); exit 0 reached, 1 missed or failed, 2 bad input. The flight runs under the
+supervisor (interruptible, bounded in time) and its outputs are one atomic set. The positional
+SPEC.toml is told apart by its tables: ``[[phase]]`` a manoeuvre spec (one flight of it),
+``[dive]`` / ``[guidance]`` / ``[monte_carlo]`` a campaign spec (a Monte Carlo campaign)."""
 
 from __future__ import annotations
 
@@ -14,7 +17,7 @@ from . import output
 from .common import PROG, CliError, integer, json_safe, number, print_table, read_toml, warn
 from .supervisor import RUN, set_phase, supervised
 
-HELP = "closed-loop receding-horizon guidance of the dive in a perturbed plant"
+HELP = "closed-loop receding-horizon guidance of the dive or a spec in a perturbed plant"
 GUIDE_MAX_WALL_S = 3600.0  # s of wall clock a flight may take (a noisy 20 m flight: 20-300 s)
 MAX_PULSES = 100
 MAX_PULSE_FORCE_N = 1.0e4  # N; 45 times the paper vehicle's weight (223 N)
@@ -32,8 +35,11 @@ def setup(p: argparse.ArgumentParser) -> None:
     from supercav.manoeuvres.config import MAX_DEPTH_M, MIN_DEPTH_M
 
     p.add_argument("spec", nargs="?", metavar="SPEC.toml", default=None,
-                   help="a campaign spec ([dive], [guidance], [monte_carlo] distributions; "
-                        "examples/guidance/dive20_campaign.toml): runs a Monte Carlo campaign")
+                   help="told apart by its tables: a manoeuvre spec ([[phase]], one phase; "
+                        "examples/manoeuvres/climb.toml, obstacle.toml) flies that manoeuvre "
+                        "once; a campaign spec ([dive], [guidance], [monte_carlo] "
+                        "distributions; examples/guidance/dive20_campaign.toml) runs a Monte "
+                        "Carlo campaign")
     p.add_argument("--monte-carlo", metavar="N", default=None, type=integer(1, 100_000),
                    help="run a Monte Carlo campaign of N flights (of SPEC.toml, or of the "
                         "--depth dive with the issue's distributions), one Parquet row each")
@@ -45,9 +51,9 @@ def setup(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", action="store_true",
                    help="campaign: keep the runs already in --out, fly only the missing ones")
 
-    p.add_argument("--depth", metavar="M", default=20.0,
+    p.add_argument("--depth", metavar="M", default=None,
                    type=number(MIN_DEPTH_M, MAX_DEPTH_M, "m"),
-                   help="depth change [m] (default 20)")
+                   help="depth change [m] of the dive (default 20; not with a manoeuvre spec)")
     p.add_argument("--mismatch", metavar="K=V,...", default=None,
                    help="plant parameter errors, relative (+5%% or 0.05): mass, inertia, sigma, "
                         "cavitator_drag, fin_lift (default none)")
@@ -150,20 +156,36 @@ def run(args: argparse.Namespace) -> int:
     from supercav.manoeuvres.checks import check_dive_physics
     from supercav.manoeuvres.dive import DiveConfig
 
-    if args.spec is not None or args.monte_carlo is not None:
+    spec = None
+    inputs: dict[str, bytes] = {}
+    if args.spec is not None:
+        table, data = read_toml(args.spec, "SPEC.toml")
+        if not is_manoeuvre_spec(table, args.spec):
+            return run_campaign(args)
+        spec = manoeuvre_spec(args, data)
+        inputs["spec"] = data
+    elif args.monte_carlo is not None:
         return run_campaign(args)
+    if args.monte_carlo is not None:
+        raise CliError(f"--monte-carlo: campaigns fly the dive (a campaign spec, or --depth); "
+                       f"{args.spec} is a manoeuvre spec: drop --monte-carlo to fly it once")
     for name in ("workers", "scheduler"):
         if getattr(args, name) is not None:
             raise CliError(f"--{name} belongs to a campaign (--monte-carlo N)")
     if args.resume:
         raise CliError("--resume belongs to a campaign (--monte-carlo N)")
-    inputs: dict[str, bytes] = {}
     g = guidance_config(args, inputs)
-    dive = DiveConfig(depth=args.depth, mesh="paper")  # the horizon is built on the paper dive
-    try:
-        check_dive_physics(dive)
-    except ValueError as exc:
-        raise CliError(str(exc)) from None
+    if spec is None:
+        # the horizon is built on the paper dive
+        dive = DiveConfig(depth=20.0 if args.depth is None else args.depth, mesh="paper")
+        try:
+            check_dive_physics(dive)
+        except ValueError as exc:
+            raise CliError(str(exc)) from None
+        target, what = dive, f"a {dive.depth:g} m dive"
+    else:
+        target, what = spec, f"the spec {spec.name!r}"
+        dive = spec.base
     late = [p for p in g.disturbances if p.start_s > dive.bounds.tf_max]
     if late:
         warn(f"{len(late)} disturbance pulse(s) start after bounds.tf_max = "
@@ -171,14 +193,53 @@ def run(args: argparse.Namespace) -> int:
     out, lock = output.claim(args.out, args.force)
     with lock:
         if args.check:
-            print(f"{PROG}: inputs OK (guidance of a {dive.depth:g} m dive, --out {out})")
+            print(f"{PROG}: inputs OK (guidance of {what}, --out {out})")
             return 0
-        return supervised(lambda: _work(args, dive, g, out, inputs),
+        return supervised(lambda: _work(args, target, g, out, inputs),
                           limits={"flying": (GUIDE_MAX_WALL_S,
                                              "supercav.cli.guide.GUIDE_MAX_WALL_S")})
 
 
-def _work(args, dive, g, out, inputs) -> int:
+def is_manoeuvre_spec(table: dict, path: str) -> bool:
+    """Whether the TOML ``table`` of SPEC.toml is a manoeuvre spec (``[[phase]]``) rather than
+    a campaign spec (``[dive]``, ``[guidance]``, ``[monte_carlo]``); neither: exit 2."""
+    if "phase" in table:
+        return True
+    if any(k in table for k in ("dive", "guidance", "monte_carlo")):
+        return False
+    raise CliError(f"SPEC.toml {path}: neither a manoeuvre spec ([[phase]] tables) nor a "
+                   f"campaign spec ([dive], [guidance], [monte_carlo] tables)")
+
+
+def manoeuvre_spec(args: argparse.Namespace, data: bytes):
+    """The manoeuvre spec SPEC.toml (read once: ``data``), checked for what the loop flies:
+    one phase, the fins' rate formulation without thrust control or a contact integral, a
+    level trim start; each refusal one line (exit 2)."""
+    from pathlib import Path
+
+    from supercav.guidance.horizon import horizon_spec
+    from supercav.guidance.loop import flight_spec
+    from supercav.manoeuvres.spec import load_spec
+
+    if args.depth is not None:
+        raise CliError(f"--depth belongs to the dive; {args.spec} sets the manoeuvre")
+    try:
+        spec = load_spec(args.spec, data)
+    except ValueError as exc:
+        raise CliError(f"SPEC.toml {args.spec}: {exc}") from None
+    name = Path(args.spec).name
+    n = len(spec.phases)
+    if n != 1:
+        raise CliError(f"guide: single-phase specs only ({name} has {n} phases)")
+    try:
+        horizon_spec(spec)
+        flight_spec(spec)
+    except ValueError as exc:
+        raise CliError(str(exc).replace(f"({spec.name} ", f"({name} ")) from None
+    return spec
+
+
+def _work(args, target, g, out, inputs) -> int:
     set_phase("flying")
     from supercav import plots, progress
     from supercav.io import write_csv_atomic
@@ -187,16 +248,20 @@ def _work(args, dive, g, out, inputs) -> int:
 
     with progress.activity("flying the closed loop", quiet=output.progress_quiet(args)) as line:
         result = gd.run_guidance(
-            dive, g, progress=lambda text: line.set_postfix_str(text, refresh=True))
+            target, g, progress=lambda text: line.set_postfix_str(text, refresh=True))
     record = json_safe(result.summary())
     record["guidance_config"] = json_safe(_config_record(g))
-    record["dive_config"] = json_safe(config_record(dive))
+    record["dive_config"] = json_safe(config_record(result.dive))
+    if result.spec is not None:
+        record["spec_file"] = str(args.spec)
     record = output.with_provenance(record, RUN.get("argv", []), inputs)
     if not args.json:
-        print_table(f"guide: {record['status']}", {
-            k: record[k] for k in ("final_time_s", "nominal_time_s", "depth_error_m",
-                                   "pitch_error_deg", "deflection_error_deg",
-                                   "max_immersion_m", "steps", "failed_steps")})
+        keys = ("final_time_s", "nominal_time_s", "plant_time_s", "depth_error_m",
+                "pitch_error_deg", "deflection_error_deg", "x_error_m", "path_violation_m",
+                "max_immersion_m", "steps", "failed_steps")
+        print_table(f"guide: {record['status']}" + (f" ({record['spec']})" if "spec" in record
+                                                     else ""),
+                    {k: record[k] for k in keys if record.get(k) is not None})
         print_table("open loop (nominal plan in the same plant)", record["open_loop"])
         print_table("per-step solve time [s]", record["step_solve_s"])
         print(record["message"])
@@ -212,6 +277,9 @@ def _work(args, dive, g, out, inputs) -> int:
     files = {"trajectory.csv": lambda path: write_csv_atomic(path, *result.trajectory_table())}
     files.update({n: (lambda path, b=b: path.write_bytes(b)) for n, b in pngs.items()})
     config_text = inputs["config"].decode("utf-8") if "config" in inputs else None
+    if "spec" in inputs:
+        config_text = inputs["spec"].decode("utf-8") + ("\n" + config_text if config_text
+                                                         else "")
     files["report.html"] = lambda path: path.write_text(report_html.guidance_report(
         record, pngs, config=config_text or record["guidance_config"]), encoding="utf-8")
     record["out"] = str(out)
@@ -259,7 +327,8 @@ def run_campaign(args: argparse.Namespace) -> int:
             table, inputs["spec"] = read_toml(args.spec, "SPEC.toml")
             spec = cp.campaign_spec_from_dict(table)
         else:
-            spec = cp.dive_campaign(depth=args.depth, runs=args.monte_carlo or 300,
+            spec = cp.dive_campaign(depth=20.0 if args.depth is None else args.depth,
+                                    runs=args.monte_carlo or 300,
                                     seed=1 if args.seed is None else args.seed)
     except ValueError as exc:
         raise CliError(f"{args.spec or '--depth'}: {exc}") from None

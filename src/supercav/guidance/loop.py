@@ -57,7 +57,6 @@ import numpy as np
 from ..dde import InitialHistory
 from ..manoeuvres.dive import DiveConfig, DivePlanner, DiveResult
 from ..manoeuvres.flight import simulate
-from ..manoeuvres.phases import is_dive
 from ..manoeuvres.spec import ManoeuvreSpec
 from ..vehicle import level_flight_history
 from .config import _DEG, GuidanceConfig, plant_params
@@ -72,7 +71,15 @@ from .horizon import (
 )
 from .plant import ActuatorModel, Actuators, _Command, _ForceProfile, _initial_state
 from .policy import Linearisation, PlanFeedback
-from .target import end_errors, flight_target, path_violation, plant_oracle
+from .target import (  # noqa: F401 - judge, flight_spec, plant_minimum_time: their old home
+    end_errors,
+    flight_spec,
+    flight_target,
+    judge,
+    path_violation,
+    plant_minimum_time,
+    plant_oracle,
+)
 
 
 @dataclass(frozen=True)
@@ -641,51 +648,6 @@ def fly(run: _Run, fl: _Flight, cmd: _Command, act: Actuators, t_next: float, ac
     return True
 
 
-def judge(g: GuidanceConfig, err: dict, extremes: dict, t_end: float, tf_nom: float,
-          plant_time: float | None, status: str, message: str, any_plan: bool,
-          oracle_note: str = ""):
-    """The run's status and message: "failed" without any converged re-solve or when the plant
-    failed; "missed" when the loop did not end or a tolerance of "reached" is exceeded (end
-    depth, pitch, deflections, a spec's end x and floor / ceiling; every command within
-    ``command_tol`` of its bound; time against the plant's own optimum, or the nominal one);
-    else "reached". Without an oracle (``plant_time`` None or NaN: the plant's own plan did not
-    earn "optimal", ``oracle_note`` says why) the time is not judged and the message says so."""
-    if not any_plan:
-        return "failed", "no re-solve converged: " + (message or "no plan")
-    if status != "reached":
-        return status, message
-    checks = [("depth", abs(err["depth_m"]), g.depth_tol_m, "m"),
-              ("pitch", abs(err["pitch_deg"]), g.pitch_tol_deg, "deg"),
-              ("deflection", err["deflection_deg"], g.deflection_tol_deg, "deg")]
-    # a spec's other positions: an end x, the floor / ceiling along the flown path
-    if err.get("x_m") is not None:
-        checks.append(("end x", abs(err["x_m"]), g.depth_tol_m, "m"))
-    if err.get("path_m") is not None:
-        checks.append(("floor / ceiling", err["path_m"], g.depth_tol_m, "m"))
-    for k, name in ((0, "delta_N"), (1, "delta_F")):
-        checks.append((f"{name} command", extremes["max_command_deg"][k]
-                       / extremes["deflection_bound_deg"][k] - 1.0, g.command_tol,
-                       "(relative, over bound)"))
-        checks.append((f"{name} rate command", extremes["max_command_rate_degps"][k]
-                       / extremes["rate_bound_degps"][k] - 1.0, g.command_tol,
-                       "(relative, over bound)"))
-    unjudged = ""
-    if g.time_reference == "plant":
-        if plant_time is not None and math.isfinite(plant_time):
-            checks.append(("time vs the plant's own optimum", t_end / plant_time - 1.0,
-                           g.plant_time_tol, "(relative)"))
-        else:
-            unjudged = "; time not judged: no plant oracle" + \
-                (f" ({oracle_note})" if oracle_note else "")
-    else:
-        checks.append(("time", abs(t_end / tf_nom - 1.0), g.time_tol, "(relative)"))
-    bad = [c for c in checks if not c[1] <= c[2]]
-    if bad:
-        return "missed", "; ".join(f"{n} error {v:.4g} {u} > {tol:.4g}"
-                                   for n, v, tol, u in bad) + unjudged
-    return "reached", "end conditions reached within tolerance" + unjudged
-
-
 def run_guidance(dive: DiveConfig | ManoeuvreSpec | None = None,
                  config: GuidanceConfig | None = None, *,
                  planner: DivePlanner | None = None, nominal: DiveResult | None = None,
@@ -780,32 +742,6 @@ def _result(run: _Run, fl: _Flight, act: Actuators, ol, ol_err, ol_actuators, pl
                           actuators=act.extremes(), open_loop_actuators=ol_actuators,
                           plant_time=float("nan") if plant_time is None else float(plant_time),
                           spec=run.spec, oracle=oracle)
-
-
-def flight_spec(target) -> tuple[ManoeuvreSpec | None, DiveConfig]:
-    """(the spec flown or None for the dive, the loop's DiveConfig) of ``run_guidance``'s
-    first argument: a DiveConfig is the dive; a dive preset spec its base; another spec its
-    base with phase 0's bounds (the actuators', the margin's and the judge's)."""
-    from dataclasses import replace
-
-    if not isinstance(target, ManoeuvreSpec):
-        return None, target
-    if is_dive(target):
-        return None, target.base
-    if target.start is not None:
-        raise ValueError(f"guide: a spec that starts from level trim only ({target.name} gives "
-                         f"[start] state / past: the plant does not fly a given start yet)")
-    return target, replace(target.base, bounds=target.phases[0].bounds)
-
-
-def plant_minimum_time(dive: DiveConfig | ManoeuvreSpec, g: GuidanceConfig) -> float:
-    """The oracle of "reached": the plant's own minimum time, the plant's EARNED-optimal plan
-    of the same manoeuvre (:func:`~supercav.guidance.target.plant_oracle`: the dive with the
-    plant's TRUE parameters over the remaining depth from its true speed on the dive's default
-    mesh, or the same spec from the plant's true start on its own mesh; solve, replay and
-    every bound between the nodes). NaN when that plan is not "optimal"."""
-    spec, dive = flight_spec(dive)
-    return plant_oracle(dive if spec is None else spec, g)["time_s"]
 
 
 def _margin(p: dict, state8, bounds, margin: float) -> None:

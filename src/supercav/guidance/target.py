@@ -1,7 +1,8 @@
 """What the loop flies to and how a flight is judged, from the spec (issue 21 points 5 and 7):
 the end the loop targets (the spec's end conditions), the end errors against it, the path
-constraints held in flight (a floor / ceiling) and the plant's own minimum time (the oracle of
-"reached": the Planner of the same spec with the plant's true parameters and start).
+constraints held in flight (a floor / ceiling), the plant's own minimum time (the oracle of
+"reached": the same spec planned with the plant's true parameters and start, through the one
+pipeline, earned "optimal") and the judge (:func:`judge`, the status of a run).
 
 The dive (``dive_spec``) gives exactly the target and errors the loop had before (depth
 y0 - depth, level, the trim deflections); a spec gives its own: every position within
@@ -13,15 +14,19 @@ end is not judged).
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
 
+from ..manoeuvres.config import DiveConfig
+from ..manoeuvres.phases import is_dive
+from ..manoeuvres.spec import ManoeuvreSpec
 from ..vehicle.states import State
 from .config import _DEG, GuidanceConfig, plant_params
 
 __all__ = ["flight_target", "end_errors", "path_violation", "plant_oracle", "oracle_target",
-           "spec_plant_minimum_time"]
+           "spec_plant_minimum_time", "plant_minimum_time", "flight_spec", "judge"]
 
 
 def flight_target(horizon, u_trim) -> dict:
@@ -92,8 +97,6 @@ def path_violation(X, target: dict) -> float | None:
 def _oracle_default_mesh() -> str:
     """The dive's default mesh (DiveConfig's field default: "segments", bounds held between
     the nodes): the mesh of the dive's oracle."""
-    from ..manoeuvres.config import DiveConfig
-
     return DiveConfig.__dataclass_fields__["mesh"].default
 
 
@@ -106,8 +109,6 @@ def oracle_target(target, g: GuidanceConfig):
     point relative to it moved by the same amount: the same absolute end and obstacle) and
     faster by ``offset_speed_mps``, on the spec's own mesh. A pitch offset is not represented
     (the plan starts level)."""
-    from ..manoeuvres.spec import ManoeuvreSpec
-
     off, dv = float(g.offset_depth_m), float(g.offset_speed_mps)
     if not isinstance(target, ManoeuvreSpec):
         return replace(target, params=plant_params(target, g), mesh=_oracle_default_mesh(),
@@ -149,3 +150,72 @@ def plant_oracle(target, g: GuidanceConfig) -> dict:
 def spec_plant_minimum_time(spec, g: GuidanceConfig) -> float:
     """The plant's own minimum time of a spec (:func:`plant_oracle`'s ``time_s``)."""
     return plant_oracle(spec, g)["time_s"]
+
+
+def flight_spec(target) -> tuple[ManoeuvreSpec | None, DiveConfig]:
+    """(the spec flown or None for the dive, the loop's DiveConfig) of ``run_guidance``'s
+    first argument: a DiveConfig is the dive; a dive preset spec its base; another spec its
+    base with phase 0's bounds (the actuators', the margin's and the judge's)."""
+    if not isinstance(target, ManoeuvreSpec):
+        return None, target
+    if is_dive(target):
+        return None, target.base
+    if target.start is not None:
+        raise ValueError(f"guide: a spec that starts from level trim only ({target.name} gives "
+                         f"[start] state / past: the plant does not fly a given start yet)")
+    return target, replace(target.base, bounds=target.phases[0].bounds)
+
+
+def plant_minimum_time(dive: DiveConfig | ManoeuvreSpec, g: GuidanceConfig) -> float:
+    """The oracle of "reached": the plant's own minimum time, the plant's EARNED-optimal plan
+    of the same manoeuvre (:func:`~supercav.guidance.target.plant_oracle`: the dive with the
+    plant's TRUE parameters over the remaining depth from its true speed on the dive's default
+    mesh, or the same spec from the plant's true start on its own mesh; solve, replay and
+    every bound between the nodes). NaN when that plan is not "optimal"."""
+    spec, dive = flight_spec(dive)
+    return plant_oracle(dive if spec is None else spec, g)["time_s"]
+
+
+def judge(g: GuidanceConfig, err: dict, extremes: dict, t_end: float, tf_nom: float,
+          plant_time: float | None, status: str, message: str, any_plan: bool,
+          oracle_note: str = ""):
+    """The run's status and message: "failed" without any converged re-solve or when the plant
+    failed; "missed" when the loop did not end or a tolerance of "reached" is exceeded (end
+    depth, pitch, deflections, a spec's end x and floor / ceiling; every command within
+    ``command_tol`` of its bound; time against the plant's own optimum, or the nominal one);
+    else "reached". Without an oracle (``plant_time`` None or NaN: the plant's own plan did not
+    earn "optimal", ``oracle_note`` says why) the time is not judged and the message says so."""
+    if not any_plan:
+        return "failed", "no re-solve converged: " + (message or "no plan")
+    if status != "reached":
+        return status, message
+    checks = [("depth", abs(err["depth_m"]), g.depth_tol_m, "m"),
+              ("pitch", abs(err["pitch_deg"]), g.pitch_tol_deg, "deg"),
+              ("deflection", err["deflection_deg"], g.deflection_tol_deg, "deg")]
+    # a spec's other positions: an end x, the floor / ceiling along the flown path
+    if err.get("x_m") is not None:
+        checks.append(("end x", abs(err["x_m"]), g.depth_tol_m, "m"))
+    if err.get("path_m") is not None:
+        checks.append(("floor / ceiling", err["path_m"], g.depth_tol_m, "m"))
+    for k, name in ((0, "delta_N"), (1, "delta_F")):
+        checks.append((f"{name} command", extremes["max_command_deg"][k]
+                       / extremes["deflection_bound_deg"][k] - 1.0, g.command_tol,
+                       "(relative, over bound)"))
+        checks.append((f"{name} rate command", extremes["max_command_rate_degps"][k]
+                       / extremes["rate_bound_degps"][k] - 1.0, g.command_tol,
+                       "(relative, over bound)"))
+    unjudged = ""
+    if g.time_reference == "plant":
+        if plant_time is not None and math.isfinite(plant_time):
+            checks.append(("time vs the plant's own optimum", t_end / plant_time - 1.0,
+                           g.plant_time_tol, "(relative)"))
+        else:
+            unjudged = "; time not judged: no plant oracle" + \
+                (f" ({oracle_note})" if oracle_note else "")
+    else:
+        checks.append(("time", abs(t_end / tf_nom - 1.0), g.time_tol, "(relative)"))
+    bad = [c for c in checks if not c[1] <= c[2]]
+    if bad:
+        return "missed", "; ".join(f"{n} error {v:.4g} {u} > {tol:.4g}"
+                                   for n, v, tol, u in bad) + unjudged
+    return "reached", "end conditions reached within tolerance" + unjudged

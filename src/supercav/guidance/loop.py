@@ -1,4 +1,5 @@
-"""Closed-loop receding-horizon guidance of the dive (delay-aware, docs/guidance.md).
+"""Closed-loop receding-horizon guidance of the dive or a single-phase manoeuvre spec
+(delay-aware, docs/guidance.md; a spec's target, judge and oracle: guidance/target.py).
 
 At every control period the loop measures the plant's state (with seeded noise if configured),
 takes the plant's actual past from the simulator's history buffer, re-solves the REMAINING
@@ -14,9 +15,10 @@ manoeuvre from there and applies the new plan's deflections until the next perio
   states and the 2 commanded deflections) and the past over the cavity window [-H, 0],
   H = 2L/V_min, are runtime parameters. The past is a Chebyshev series of degree
   ``history_degree`` per state in tau = 2 s / H + 1 (s clamped to [-H, 0]) whose coefficients
-  are parameters, fitted to the plant's history buffer at Chebyshev points. x is taken relative to
-  the current x (the dynamics are invariant to it). The dynamics are the dive's
-  (``dive._dive_functions``, smoothed contact of the last stage's width).
+  are parameters, fitted to the plant's history buffer at Chebyshev points. For the dive x is
+  taken relative to the current x (the dynamics are invariant to it; a spec's x is absolute: its
+  floor and end x depend on it). The problem is the one builder's (``build_problem`` with a
+  ``ParametricStart``; smoothed contact of the last stage's width).
 - **Warm start: shift.** Each re-solve starts from the previous step's primal-dual point with
   the primal replaced by the previous plan shifted by one period (its trajectory from "now" to its
   end, re-sampled on the new horizon's nodes).

@@ -44,8 +44,9 @@ def test_cli_tells_the_spec_kinds_apart(tmp_path, capsys):
     climb = str(EXAMPLES / "climb.toml")
     assert main(["guide", climb, "--depth", "5", "--check"]) == 2
     assert "--depth belongs to the dive" in capsys.readouterr().err
-    assert main(["guide", climb, "--monte-carlo", "3", "--check"]) == 2
-    assert "is a manoeuvre spec: drop --monte-carlo" in capsys.readouterr().err
+    assert main(["guide", climb, "--monte-carlo", "3", "--check", "--out",
+                 str(tmp_path / "mc")]) == 0
+    assert "inputs OK (campaign of 3 flights" in capsys.readouterr().out
     other = tmp_path / "x.toml"
     other.write_text('name = "x"\n')
     assert main(["guide", str(other), "--check"]) == 2
@@ -133,3 +134,31 @@ def test_cli_guide_flies_climb(tmp_path):
         assert "time not judged" in rec["message"]
     assert rec["final_time_s"] == pytest.approx(t[-1], abs=1e-9)
     assert (rec["status"] == "reached") == (end_ok and bounds_ok and time_ok)
+
+
+@pytest.mark.slow
+def test_campaign_of_a_spec_flies_the_spec(tmp_path):
+    """``supercav guide climb.toml --monte-carlo N``'s campaign (guidance.campaign.spec_campaign:
+    the issue's distributions on the spec): each run starts at the spec's start depth plus its
+    drawn offset and flies it (stopped after one period here), campaign.json holds the spec's
+    text, and a rerun with the same seed gives the same rows."""
+    from supercav.guidance.campaign import (
+        TIMING_COLUMNS,
+        read_campaign,
+        run_campaign,
+        spec_campaign,
+    )
+
+    text = (EXAMPLES / "climb.toml").read_text()
+    spec = spec_campaign(text, runs=2, seed=3, guidance={"stop_at_s": 0.05})
+    rows = []
+    for name in ("a", "b"):
+        run_campaign(spec, out=tmp_path / name, workers=0, figures=False)
+        rows.append([{k: v for k, v in r.items() if k not in TIMING_COLUMNS}
+                     for r in read_campaign(tmp_path / name).to_pylist()])
+    assert repr(rows[0]) == repr(rows[1]) and len(rows[0]) == 2
+    for r in rows[0]:
+        assert r["status"] == "missed" and "stop_at_s" in r["message"], r["message"]
+        assert r["traj_y_m"][0] == pytest.approx(-20.0 - r["offset_depth_m"], abs=1e-9)
+    meta = json.loads((tmp_path / "a" / "campaign.json").read_text())
+    assert meta["spec"]["manoeuvre"] == text

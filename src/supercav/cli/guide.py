@@ -41,8 +41,9 @@ def setup(p: argparse.ArgumentParser) -> None:
                         "distributions; examples/guidance/dive20_campaign.toml) runs a Monte "
                         "Carlo campaign")
     p.add_argument("--monte-carlo", metavar="N", default=None, type=integer(1, 100_000),
-                   help="run a Monte Carlo campaign of N flights (of SPEC.toml, or of the "
-                        "--depth dive with the issue's distributions), one Parquet row each")
+                   help="run a Monte Carlo campaign of N flights (of a campaign SPEC.toml; of "
+                        "a manoeuvre SPEC.toml or the --depth dive with the issue's "
+                        "distributions), one Parquet row each")
     p.add_argument("--workers", metavar="K", default=None, type=integer(0, 64),
                    help="campaign: worker processes of a local Dask cluster (default 2; 0: "
                         "in this process)")
@@ -164,11 +165,10 @@ def run(args: argparse.Namespace) -> int:
             return run_campaign(args)
         spec = manoeuvre_spec(args, data)
         inputs["spec"] = data
+        if args.monte_carlo is not None:
+            return run_campaign(args, manoeuvre=data)
     elif args.monte_carlo is not None:
         return run_campaign(args)
-    if args.monte_carlo is not None:
-        raise CliError(f"--monte-carlo: campaigns fly the dive (a campaign spec, or --depth); "
-                       f"{args.spec} is a manoeuvre spec: drop --monte-carlo to fly it once")
     for name in ("workers", "scheduler"):
         if getattr(args, name) is not None:
             raise CliError(f"--{name} belongs to a campaign (--monte-carlo N)")
@@ -307,10 +307,12 @@ def _config_record(g) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------- the campaign
-def run_campaign(args: argparse.Namespace) -> int:
+def run_campaign(args: argparse.Namespace, manoeuvre: bytes | None = None) -> int:
     """``supercav guide [SPEC.toml] --monte-carlo N``: a Monte Carlo campaign on the sweep
     engine (supercav.guidance.campaign: Dask, one atomic Parquet part per run, resume without
-    loss or duplicates, summary.json with the Clopper-Pearson bound, figures, report.html)."""
+    loss or duplicates, summary.json with the Clopper-Pearson bound, figures, report.html).
+    ``manoeuvre``: the bytes of a manoeuvre SPEC.toml (already checked): its flights with the
+    issue's distributions, as ``--depth D --monte-carlo N`` for the dive."""
     from supercav.guidance import campaign as cp
 
     from .sweep import probe_scheduler
@@ -323,7 +325,11 @@ def run_campaign(args: argparse.Namespace) -> int:
                            "[monte_carlo] tables set the flights")
     inputs: dict[str, bytes] = {}
     try:
-        if args.spec is not None:
+        if manoeuvre is not None:
+            inputs["spec"] = manoeuvre
+            spec = cp.spec_campaign(manoeuvre.decode("utf-8"), runs=args.monte_carlo,
+                                    seed=1 if args.seed is None else args.seed)
+        elif args.spec is not None:
             table, inputs["spec"] = read_toml(args.spec, "SPEC.toml")
             spec = cp.campaign_spec_from_dict(table)
         else:

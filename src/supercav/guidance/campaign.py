@@ -55,6 +55,7 @@ from .config import (
 )
 
 __all__ = ["CampaignSpec", "campaign_spec_from_dict", "load_campaign", "dive_campaign",
+           "spec_campaign",
            "draw", "run_one", "run_campaign", "read_campaign", "summarise",
            "clopper_pearson", "campaign_figures", "ISSUE_DISTRIBUTIONS"]
 
@@ -91,6 +92,9 @@ class CampaignSpec:
     offset: tuple = ()
     noise: tuple = ()
     pulse: tuple = ()
+    # the TOML text of a single-phase manoeuvre spec flown instead of the dive ("": the dive of
+    # ``depth`` / ``speed``; ``supercav guide SPEC.toml --monte-carlo N`` with a manoeuvre spec)
+    manoeuvre: str = ""
 
     def as_dict(self) -> dict:
         """A plain, JSON-able description (the campaign file and the workers' input)."""
@@ -100,7 +104,8 @@ class CampaignSpec:
         return {"depth": self.depth, "speed": self.speed, "guidance": g, "runs": self.runs,
                 "seed": self.seed, "mismatch": [list(m) for m in self.mismatch],
                 "offset": [list(m) for m in self.offset], "noise": [list(m) for m in self.noise],
-                "pulse": [list(m) if isinstance(m, tuple) else m for m in self.pulse]}
+                "pulse": [list(m) if isinstance(m, tuple) else m for m in self.pulse],
+                **({"manoeuvre": self.manoeuvre} if self.manoeuvre else {})}
 
     def key(self) -> str:
         """A hash of everything but the number of runs (what a resumed campaign must match)."""
@@ -145,6 +150,30 @@ def dive_campaign(depth: float = 20.0, runs: int = 300, seed: int = 1,
                         **(ISSUE_DISTRIBUTIONS if distributions is None else distributions)}})
 
 
+def spec_campaign(text: str, runs: int = 300, seed: int = 1, guidance: dict | None = None,
+                  distributions: dict | None = None) -> CampaignSpec:
+    """A campaign of the single-phase manoeuvre spec whose TOML text is ``text`` with the
+    issue's distributions (:data:`ISSUE_DISTRIBUTIONS`, or ``distributions``) (``supercav guide
+    SPEC.toml --monte-carlo N`` with a manoeuvre spec). ValueError naming the field for a spec
+    the loop cannot fly."""
+    from .horizon import horizon_spec
+    from .loop import flight_spec
+
+    horizon_spec(_manoeuvre(text))
+    flight_spec(_manoeuvre(text))
+    return replace(dive_campaign(runs=runs, seed=seed, guidance=guidance,
+                                 distributions=distributions), manoeuvre=str(text))
+
+
+def _manoeuvre(text: str):
+    """The ManoeuvreSpec of a campaign's manoeuvre TOML text."""
+    import tomllib
+
+    from ..manoeuvres.spec import spec_from_dict
+
+    return spec_from_dict(tomllib.loads(text))
+
+
 # -------------------------------------------------------------------------------- one run
 def draw(spec: CampaignSpec, index: int) -> dict:
     """The draws of run ``index`` (a dict of GuidanceConfig fields and the pulse's start),
@@ -180,9 +209,16 @@ _NOMINAL: dict = {}  # per process: campaign dive key -> (DiveConfig, nominal Di
 
 
 def _nominal(spec: CampaignSpec):
+    """(what the runs fly: the DiveConfig or the ManoeuvreSpec, its nominal result), made once
+    per process."""
     from ..manoeuvres.dive import DiveConfig, DivePlanner
 
-    key = (spec.depth, spec.speed)
+    key = (spec.depth, spec.speed, spec.manoeuvre)
+    if key not in _NOMINAL and spec.manoeuvre:
+        from ..manoeuvres.planner import Planner
+
+        ms = _manoeuvre(spec.manoeuvre)
+        _NOMINAL[key] = (ms, Planner(ms).solve())
     if key not in _NOMINAL:
         dive = DiveConfig(depth=spec.depth, mesh="paper") if spec.speed is None else \
             DiveConfig(depth=spec.depth, speed=spec.speed, mesh="paper")
@@ -204,7 +240,8 @@ def _horizon(spec: CampaignSpec, g: GuidanceConfig):
     on a cluster, tests/guidance/test_campaign.py)."""
     from .horizon import RecedingHorizon
 
-    key = ((spec.depth, spec.speed), tuple(getattr(g, k) for k in HORIZON_FIELDS))
+    key = ((spec.depth, spec.speed, spec.manoeuvre),
+           tuple(getattr(g, k) for k in HORIZON_FIELDS))
     if key not in _HORIZON:
         dive, nominal = _nominal(spec)
         _HORIZON[key] = RecedingHorizon(
@@ -315,7 +352,7 @@ def _spec_from_plain(d: dict) -> CampaignSpec:
                         offset=tuple(tuple(m) for m in d["offset"]),
                         noise=tuple(tuple(m) for m in d["noise"]),
                         pulse=tuple((k, tuple(v) if isinstance(v, list) else v)
-                                    for k, v in d["pulse"]))
+                                    for k, v in d["pulse"]), manoeuvre=d.get("manoeuvre", ""))
 
 
 # -------------------------------------------------------------------------------- storage

@@ -339,6 +339,8 @@ def guidance_report(summary: Mapping[str, Any], figures: Mapping[str, bytes] | N
     depth = summary.get("depth_m")
     title = ("Closed-loop guidance" + (f" of the {depth:g} m dive" if isinstance(
         depth, (int, float)) else ""))
+    if isinstance(summary.get("spec"), str):  # a manoeuvre spec flown (supercav guide SPEC)
+        title = f"Closed-loop guidance of the spec {summary['spec']}"
     return campaign_report(summary, figures, config=config, title=title)
 
 

@@ -103,6 +103,8 @@ def test_cli_guide_flies_climb(tmp_path):
     for name, digest in rec["sha256"].items():
         assert hashlib.sha256((out / name).read_bytes()).hexdigest() == digest, name
     assert rec["spec"] == "climb" and rec["status"] in ("reached", "missed", "failed")
+    assert "<title>Closed-loop guidance of the spec climb</title>" in \
+        (out / "report.html").read_text()
     assert code == (0 if rec["status"] == "reached" else 1)
     # the judge, again from the flown trajectory: end 10 m above the start depth, level, the
     # trim deflections at 85 m/s

@@ -132,7 +132,7 @@ def test_cli_guide_flies_climb(tmp_path):
         assert rec["plant_time_s"] == pytest.approx(float(res.solution.tf), abs=1e-9)
         time_ok = rec["final_time_s"] <= 1.05 * rec["plant_time_s"]
     else:
-        time_ok = True  # no earned oracle: the time is not judged (and the message says so)
+        time_ok = False  # no earned oracle: the time cannot be judged, never "reached"
         assert "time not judged" in rec["message"]
     assert rec["final_time_s"] == pytest.approx(t[-1], abs=1e-9)
     assert (rec["status"] == "reached") == (end_ok and bounds_ok and time_ok)

@@ -74,7 +74,8 @@ def _extremes(cmd=(1.0, 1.0), rate=(5.0, 5.0)):
 
 def test_judge_names_every_tolerance_it_misses():
     """judge: "reached" inside every tolerance; each exceeded tolerance is named in the
-    message; the time against the plant's optimum (NaN oracle: not judged) or the nominal;
+    message; the time against the plant's optimum (NaN oracle: not judged, so "missed") or the
+    nominal;
     no converged plan is "failed"; a status the loop set ("missed", "failed") is kept."""
     from supercav.guidance.loop import judge
 
@@ -91,9 +92,10 @@ def test_judge_names_every_tolerance_it_misses():
     assert st == "missed" and "delta_F rate command error 0.02" in msg
     st, msg = judge(g, err, _extremes(), 3.3 * 1.06, 3.3, 3.3, "reached", "", True)
     assert st == "missed" and "time vs the plant's own optimum error 0.06" in msg
-    # no earned oracle (lead, 20 Dec 2026): the time is not judged, and the message says so
+    # no earned oracle (lead, 20 Dec 2026): the time cannot be judged, so no earned "reached"
     st, msg = judge(g, err, _extremes(), 9.9, 3.3, float("nan"), "reached", "", True, "why")
-    assert st == "reached" and msg.endswith("; time not judged: no plant oracle (why)")
+    assert (st, msg) == ("missed", "end conditions reached within tolerance, but time not "
+                                   "judged: no plant oracle (why)")
     st, msg = judge(g, {**err, "depth_m": 0.2}, _extremes(), 3.4, 3.3, None, "reached", "", True)
     assert st == "missed" and msg.endswith("time not judged: no plant oracle")
     # a spec's end x and floor / ceiling: positions within depth_tol_m

@@ -219,8 +219,9 @@ def test_mismatch_case_reaches_the_end_state_near_the_plants_own_optimum(nominal
         assert t_plant == pytest.approx(s["plant_time_s"], rel=1e-9)
         # "reached" exactly when the time is within 5 % of the plant's optimum
         assert (s["status"] == "reached") == (s["final_time_s"] <= 1.05 * t_plant)
-    else:  # measured: "unverified" (its replay misses the depth by 0.147 m): no oracle
-        assert math.isnan(s["plant_time_s"])
+    else:  # measured: "unverified" (its replay misses the depth by 0.147 m): no oracle, so
+        # the time cannot be judged and the run is not an earned "reached"
+        assert math.isnan(s["plant_time_s"]) and s["status"] == "missed"
         assert "time not judged: no plant oracle" in s["message"]
 
 

@@ -184,7 +184,9 @@ def judge(g: GuidanceConfig, err: dict, extremes: dict, t_end: float, tf_nom: fl
     depth, pitch, deflections, a spec's end x and floor / ceiling; every command within
     ``command_tol`` of its bound; time against the plant's own optimum, or the nominal one);
     else "reached". Without an oracle (``plant_time`` None or NaN: the plant's own plan did not
-    earn "optimal", ``oracle_note`` says why) the time is not judged and the message says so."""
+    earn "optimal", ``oracle_note`` says why) the time cannot be judged: the run is "missed"
+    (never an unearned "reached", the lead's decision of 20 Dec 2026) and the message says so:
+    "... time not judged: no plant oracle (...)"."""
     if not any_plan:
         return "failed", "no re-solve converged: " + (message or "no plan")
     if status != "reached":
@@ -218,4 +220,6 @@ def judge(g: GuidanceConfig, err: dict, extremes: dict, t_end: float, tf_nom: fl
     if bad:
         return "missed", "; ".join(f"{n} error {v:.4g} {u} > {tol:.4g}"
                                    for n, v, tol, u in bad) + unjudged
-    return "reached", "end conditions reached within tolerance" + unjudged
+    if unjudged:
+        return "missed", "end conditions reached within tolerance, but" + unjudged[1:]
+    return "reached", "end conditions reached within tolerance"

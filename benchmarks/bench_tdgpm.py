@@ -382,17 +382,40 @@ print(json.dumps(out))
 """
 
 
-def rti_run(case: str, jit: bool, cache: str | None) -> dict:
+def _one_thread_run(code: str, jit: bool, cache: str | None) -> str:
+    """stdout of ``code`` run in a fresh one-thread Python (the kernels compiled or not, the
+    kernel cache ``cache``); its last line is the case's JSON."""
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), OMP_NUM_THREADS="1",
                OPENBLAS_NUM_THREADS="1", SUPERCAV_JIT="1" if jit else "0")
     if cache:
         env["SUPERCAV_CACHE"] = cache
-    code = RTI_CASE.format(case=case, jit=jit)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                          timeout=3600)
     if out.returncode != 0:
         raise RuntimeError(out.stderr[-2000:])
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    return out.stdout
+
+
+def _print_load_start():
+    load = os.getloadavg()
+    print(f"load average at start: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} "
+          f"({os.cpu_count()} cores)")
+    return load
+
+
+def _finish(report: dict, as_json: bool, lead: str = "") -> int:
+    """Print the load at the end (and the report as JSON with ``--json``)."""
+    load = os.getloadavg()
+    report["load_end"] = load
+    print(f"{lead}load average at end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+    if as_json:
+        print(json.dumps(report, indent=1))
+    return 0
+
+
+def rti_run(case: str, jit: bool, cache: str | None) -> dict:
+    stdout = _one_thread_run(RTI_CASE.format(case=case, jit=jit), jit, cache)
+    return json.loads(stdout.strip().splitlines()[-1])
 
 
 def rti_main(argv=None) -> int:
@@ -402,10 +425,7 @@ def rti_main(argv=None) -> int:
     ap.add_argument("--cases", default="dive5,horizon12,dive8x5")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    load = os.getloadavg()
-    print(f"load average at start: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} "
-          f"({os.cpu_count()} cores)")
-    report = {"load_start": load}
+    report = {"load_start": _print_load_start()}
     variants = [False, True] if args.jit else [False]
     print("| NLP (n_w) | kernels | (a) IPOPT warm median / max | (a) RTI step median / max "
           "(eval, QP) | ratio (median) | RTI failed | (b) IPOPT warm | (b) RTI to 1e-9 | "
@@ -424,12 +444,7 @@ def rti_main(argv=None) -> int:
                   f"{1e3 * b['ipopt_cpu']:.1f} ms ({b['ipopt_iter']} it.) | "
                   f"{1e3 * b['rti_cpu']:.1f} ms ({b['rti_steps']} steps, {b['rti_status']}) | "
                   f"{b['ipopt_rel_obj']:.1e} / {b['rti_rel_obj']:.1e} |", flush=True)
-    load = os.getloadavg()
-    report["load_end"] = load
-    print(f"load average at end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
-    if args.json:
-        print(json.dumps(report, indent=1))
-    return 0
+    return _finish(report, args.json)
 
 
 
@@ -548,16 +563,8 @@ def _timing_blocks(text: str) -> list[dict]:
 
 
 def profile_run(jit: bool, timing: bool, cache: str | None) -> tuple[dict, list[dict]]:
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), OMP_NUM_THREADS="1",
-               OPENBLAS_NUM_THREADS="1", SUPERCAV_JIT="1" if jit else "0")
-    if cache:
-        env["SUPERCAV_CACHE"] = cache
-    code = PROFILE_CASE.format(jit=jit, timing=timing)
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                         timeout=3600)
-    if out.returncode != 0:
-        raise RuntimeError(out.stderr[-2000:])
-    return json.loads(out.stdout.strip().splitlines()[-1]), _timing_blocks(out.stdout)
+    stdout = _one_thread_run(PROFILE_CASE.format(jit=jit, timing=timing), jit, cache)
+    return json.loads(stdout.strip().splitlines()[-1]), _timing_blocks(stdout)
 
 
 def profile_main(argv=None) -> int:
@@ -565,10 +572,7 @@ def profile_main(argv=None) -> int:
     ap.add_argument("--profile", action="store_true")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    load = os.getloadavg()
-    print(f"load average at start: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} "
-          f"({os.cpu_count()} cores)")
-    report = {"load_start": load}
+    report = {"load_start": _print_load_start()}
     for jit in (False, True):
         label = "compiled" if jit else "SX"
         r, _ = profile_run(jit, False, None)
@@ -614,12 +618,7 @@ def profile_main(argv=None) -> int:
             print(f"| expand the N = 20 Hessian | {e['hess_ms']:.2f} -> "
                   f"{e['hess_expanded_ms']:.2f} ms per call | | expand itself "
                   f"{e['expand_ms']:.0f} ms | |")
-    load = os.getloadavg()
-    report["load_end"] = load
-    print(f"\nload average at end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
-    if args.json:
-        print(json.dumps(report, indent=1))
-    return 0
+    return _finish(report, args.json, "\n")
 
 
 def main(argv=None) -> int:

@@ -74,7 +74,8 @@ def _extremes(cmd=(1.0, 1.0), rate=(5.0, 5.0)):
 
 def test_judge_names_every_tolerance_it_misses():
     """judge: "reached" inside every tolerance; each exceeded tolerance is named in the
-    message; the time against the plant's optimum (NaN oracle: not reached) or the nominal;
+    message; the time against the plant's optimum (NaN oracle: not judged, so "missed") or the
+    nominal;
     no converged plan is "failed"; a status the loop set ("missed", "failed") is kept."""
     from supercav.guidance.loop import judge
 
@@ -91,7 +92,16 @@ def test_judge_names_every_tolerance_it_misses():
     assert st == "missed" and "delta_F rate command error 0.02" in msg
     st, msg = judge(g, err, _extremes(), 3.3 * 1.06, 3.3, 3.3, "reached", "", True)
     assert st == "missed" and "time vs the plant's own optimum error 0.06" in msg
-    assert judge(g, err, _extremes(), 3.4, 3.3, float("nan"), "reached", "", True)[0] == "missed"
+    # no earned oracle (lead, 20 Dec 2026): the time cannot be judged, so no earned "reached"
+    st, msg = judge(g, err, _extremes(), 9.9, 3.3, float("nan"), "reached", "", True, "why")
+    assert (st, msg) == ("missed", "end conditions reached within tolerance, but time not "
+                                   "judged: no plant oracle (why)")
+    st, msg = judge(g, {**err, "depth_m": 0.2}, _extremes(), 3.4, 3.3, None, "reached", "", True)
+    assert st == "missed" and msg.endswith("time not judged: no plant oracle")
+    # a spec's end x and floor / ceiling: positions within depth_tol_m
+    st, msg = judge(g, {**err, "x_m": 0.05, "path_m": 0.15}, _extremes(), 3.4, 3.3, 3.3,
+                    "reached", "", True)
+    assert st == "missed" and msg == "floor / ceiling error 0.15 m > 0.1"
     nominal = GuidanceConfig(time_reference="nominal")
     assert judge(nominal, err, _extremes(), 3.3 * 1.02, 3.3, None, "reached", "", True)[0] \
         == "reached"
@@ -106,10 +116,10 @@ def test_inside_margin_moves_the_start_inside_the_planners_bounds():
     bounds of the same mapping are moved just inside them, others are kept."""
     from supercav.guidance.loop import _inside_margin
 
-    p = {"delta_N_max": 0.02, "delta_F_max": 0.03, "x0_6": -0.025, "x0_7": 0.01}
+    p = {"delta_N_max": 0.02, "delta_F_max": 0.03, "x0_delta_N": -0.025, "x0_delta_F": 0.01}
     q = _inside_margin(dict(p))
-    assert q["x0_6"] == pytest.approx(-0.02 * (1 - 1e-6), rel=1e-12)
-    assert q["x0_7"] == 0.01
+    assert q["x0_delta_N"] == pytest.approx(-0.02 * (1 - 1e-6), rel=1e-12)
+    assert q["x0_delta_F"] == 0.01
 
 
 def test_one_period_step_by_step(nominal20):
@@ -150,7 +160,7 @@ def test_one_period_step_by_step(nominal20):
     assert np.allclose(m.past[:, 1], run.x0[1], atol=1e-12)  # level flight at the start depth
     assert not correct(fl, m, corr)
     p, state8, pred8 = plan_parameters(run, m, corr)
-    assert pred8 is None and p["x0_1"] == pytest.approx(run.x0[1], abs=1e-12)
+    assert pred8 is None and p["x0_y"] == pytest.approx(run.x0[1], abs=1e-12)
     assert p["delta_N_max"] == pytest.approx(dive.bounds.delta_N_max * (1 - g.deflection_margin))
     att = plan(run, fl, m, p, state8, pred8, warm_guess(run, fl, p))
     assert att.ok and att.iterations > 0, att.status

@@ -2,25 +2,43 @@
 
 A failed or late re-solve must not leave the loop open on an open-loop-unstable vehicle. The
 fallback (:class:`PlanFeedback`) flies the last converged plan with a sampled-data,
-time-varying LQR correction computed from that plan's linearisation (docs/guidance.md "When a
-step has no plan"):
+time-varying LQR correction computed from a delay-aware linearisation of that plan
+(docs/guidance.md "3. Never open loop"):
 
-- **Linearisation** of the planner's own dynamics (the dive's, plus the model correction that
-  plan was made with) along the plan, at the start of every control period: A = df/dx,
-  B = df/du of the 8-state rate formulation (x position left out: nothing depends on it), with
-  the cavity's past taken as the straight line through the current state (the quasi-steady
-  cavity, ``cavity = "quasi-steady"`` of the dive): a deviation that is constant over the 60 ms
-  cavity window moves the hull and its cavity together. (Ours; a modelling approximation of the
-  delay for the gain only: the plan itself stays delay-aware.)
-- **Sampled data.** Per period T the correction is a constant rate v added to the plan's rates:
-  e_{k+1} = Phi_k e_k + Gamma_k v_k with [Phi Gamma] from the matrix exponential of
-  [[A, B], [0, 0]] T; the gains from the backward Riccati recursion over the plan's remaining
-  periods with Q = diag(1/s^2) on the deviations (s: 1 cm, 0.1 m/s, 0.05 deg, 0.05 deg,
-  0.5 deg/s, 0.1 deg, 0.1 deg) and R = diag(1/r^2), r = the rate bounds; terminal weight 10 Q.
+- **Linearisation** (:class:`Linearisation`, ours) of the planner's own dynamics (the horizon
+  problem's ``dynamics``, with the model correction that plan was made with) along the plan,
+  with the past it reads: the dynamics read the state at ages ``a_j(x)`` (the cavity window,
+  ``2L/V j/(m-1)``); each read ``past(t - a_j)`` is replaced by a symbolic sample ``P_j`` minus
+  the plan's own slope times the change of the age, ``P_j - xdot_ref(t - a_ref) (a_j(x) -
+  a_ref)``, so that one CasADi jacobian gives A0 = df/dx (through the state now, with the ages'
+  dependence on V), A_j = df/dP_j (the sensitivity to the past's deviation) and B = df/du.
+- **Discrete delay chain.** Sub-step h <= SUB_STEP_S (5 ms, a whole fraction of the feedback
+  period); state xi = [e(t_k) (8), e6(t_k - h), ..., e6(t_k - N h)] with e6 the 6 rigid-body
+  deviations and N h the longest age the dynamics read along the plan. Over a sub-step the
+  delayed deviations are held at their midpoint value e6(t_k + h/2 - a_j), interpolated
+  linearly between the chain's samples (h/2 < the smallest age, 2L/V/(m-1) = 3.9 ms at 85 m/s,
+  so the read is in the chain's past), A0, A_j, B at the midpoint; exact discretisation of
+  e' = A0 e + sum_j A_j e6(.) + B v over h with that input held (matrix exponential), then the
+  chain shifts by one sample.
+- **Sampled-data TV-LQR.** The correction is a constant rate v over each feedback period
+  (``fallback_period``, at most the control period): the sub-step maps composed over a period
+  give xi_{K+1} = Phi_K xi_K + Gamma_K v_K; the gains from the backward Riccati recursion over
+  the plan's remaining periods with Q = diag(1/s^2) on the deviations now (s: 1 cm, 0.1 m/s,
+  0.05 deg, 0.05 deg, 0.5 deg/s, 0.1 deg, 0.1 deg; none on x, nothing depends on it) and
+  R = diag(1/r^2), r the rate bounds; terminal weight 10 Q.
+- **The past's deviation** (the chain at a period start): the plant's past minus the plan's
+  (its own trajectory after its start, its history before), from the measured past the loop
+  hands over (``past``) or, without it, zero at the plan's start (the plan started at the
+  measured state and past) and linear to the first measurement; then every measurement the
+  feedback gets (one per feedback period) is added to its record and the chain is interpolated
+  from it.
 - **Commands.** Over the period the deflection command is the plan's plus the deviation the fins
   have now plus v tau (continuous with the flown deflection), with v limited so that the rate
   stays inside its bound and the deflection inside its bound (the actuator would saturate it
   anyway; the command itself respects them).
+
+The quasi-steady variant of before (the cavity's past replaced by a straight line:
+:class:`QuasiSteadyLinearisation`, :class:`QuasiSteadyFeedback`) is kept for comparison.
 """
 
 from __future__ import annotations
@@ -40,10 +58,192 @@ Q_SCALE = np.array([0.01, 0.1, 0.05 * _DEG, 0.05 * _DEG, 0.5 * _DEG, 0.1 * _DEG,
 TERMINAL_WEIGHT = 10.0
 #: the control weight R = diag(1 / (R_SCALE x rate bound)^2)
 R_SCALE = 1.0
+#: s, the largest sub-step of the delay-aware model (the feedback period is cut into whole ones)
+SUB_STEP_S = 0.005
+#: states of the linearisation: [x, y, V, Theta, theta, omega, delta_N, delta_F]
+N_LIN = 8
 
 
 class Linearisation:
-    """A(x, u, p), B(x, u, p) of the horizon's dynamics with the quasi-steady cavity, for the
+    """The delay-aware linearisation of a problem's dynamics (module docstring): built once from
+    ``horizon.problem`` (or an OptimalControlProblem), evaluated along any plan.
+
+    ``cols``: the past's components the dynamics read (structurally nonzero A_j columns);
+    ``reads``: the indices of the past reads that enter at all (the cavity's bracketing samples
+    at the fins and the transom)."""
+
+    def __init__(self, horizon, n: int = N_LIN):
+        prob = getattr(horizon, "problem", horizon)
+        self.problem, self.n = prob, int(n)
+        names = tuple(prob.param_names)
+        self.names = names
+        ns, nu = int(prob.n_states), int(prob.n_controls)
+        self.ns, self.nu = ns, nu
+        ps = ca.SX.sym("p", len(names))
+        p = {k: ps[i] for i, k in enumerate(names)}
+        t, x, u = ca.SX.sym("t"), ca.SX.sym("x", ns), ca.SX.sym("u", nu)
+        reads = []
+
+        def past(s):
+            j = len(reads)
+            P, D, ab = ca.SX.sym(f"P{j}", ns), ca.SX.sym(f"D{j}", ns), ca.SX.sym(f"a{j}")
+            a = t - s
+            reads.append((P, D, ab, a))
+            v = P - D * (a - ab)
+            return [v[i] for i in range(ns)]
+
+        extra = (p,) if names else ()
+        f = ca.vertcat(*list(prob.dynamics(t, x, u, past, *extra))[:self.n])
+        used, cols = [], set()
+        for j, (P, _D, _ab, _a) in enumerate(reads):
+            c = set(ca.jacobian(f, P).sparsity().get_col())
+            if c:
+                used.append(j)
+                cols |= c
+        self.reads = tuple(used)
+        self.cols = np.array(sorted(cols), dtype=int)
+        if len(self.cols) and self.cols.max() >= self.n:
+            raise ValueError("the dynamics read past states beyond the linearised ones")
+        Ps = ca.vertcat(*[reads[j][0] for j in used]) if used else ca.SX(0, 1)
+        Ds = ca.vertcat(*[reads[j][1] for j in used]) if used else ca.SX(0, 1)
+        abs_ = ca.vertcat(*[reads[j][2] for j in used]) if used else ca.SX(0, 1)
+        ages = ca.vertcat(*[reads[j][3] for j in used]) if used else ca.SX(0, 1)
+        for j, (P, D, ab, _a) in enumerate(reads):  # reads that do not enter: any value
+            if j not in used:
+                f = ca.substitute(f, ca.vertcat(P, D, ab), ca.DM.zeros(2 * ns + 1))
+        A0 = ca.jacobian(f, x)[:, :self.n]
+        B = ca.jacobian(f, u)
+        Aj = [ca.jacobian(f, reads[j][0])[:, list(self.cols)] for j in used]
+        self.ages_fn = ca.Function("lin_ages", [t, x, ps], [ages])
+        self.jac_fn = ca.Function("lin_jac", [t, x, u, Ps, Ds, abs_, ps],
+                                  [A0, B, ca.horzcat(*Aj) if Aj else ca.DM.zeros(self.n, 0)])
+        s = ca.SX.sym("s")
+        hist = prob.history(s, *extra) if prob.history is not None else [0.0] * ns
+        self.hist_fn = ca.Function("lin_hist", [s, ps], [ca.vertcat(*list(hist)[:ns])])
+
+    def pvec(self, params: dict) -> np.ndarray:
+        """The parameter vector in the problem's order (a missing one: its default)."""
+        d = dict(zip(self.problem.param_names, self.problem.param_defaults, strict=True))
+        return np.array([float(params.get(k, d[k])) for k in self.names], dtype=float)
+
+    def reference(self, plan, pv, tau) -> np.ndarray:
+        """The plan's states (len(tau), ns) at its local times ``tau``: its own trajectory from
+        its start (up to its end), its history (the past it was planned on) before."""
+        tau = np.atleast_1d(np.asarray(tau, dtype=float))
+        out = np.empty((tau.size, self.ns))
+        pos = tau >= 0.0
+        if pos.any():
+            out[pos] = np.asarray(plan.state(np.minimum(tau[pos], float(plan.tf))),
+                                  dtype=float).reshape(-1, self.ns)
+        if (~pos).any():
+            neg = tau[~pos]
+            h = self.hist_fn.map(neg.size)(neg[None, :], np.tile(pv[:, None], (1, neg.size)))
+            out[~pos] = np.asarray(h, dtype=float).T
+        return out
+
+    def slope(self, plan, pv, tau, dt: float = 1e-5) -> np.ndarray:
+        """d/dtau of :meth:`reference` (central difference, one-sided at the plan's start)."""
+        tau = np.atleast_1d(np.asarray(tau, dtype=float))
+        lo, hi = tau - dt, tau + dt
+        cross = (lo < 0.0) & (hi >= 0.0)
+        lo = np.where(cross & (tau >= 0.0), tau, lo)
+        hi = np.where(cross & (tau < 0.0), np.minimum(tau, -1e-12), hi)
+        return (self.reference(plan, pv, hi) - self.reference(plan, pv, lo)) \
+            / (hi - lo)[:, None]
+
+    def along(self, plan, params: dict, tau_mid) -> tuple:
+        """(A0 (K, n, n), B (K, n, nu), Aj (K, n, len(reads) * len(cols)), ages (K, reads)) at
+        the plan's local times ``tau_mid``."""
+        tau = np.atleast_1d(np.asarray(tau_mid, dtype=float))
+        K, pv = tau.size, self.pvec(params)
+        tc = np.minimum(tau, float(plan.tf))
+        X = np.asarray(plan.state(tc), dtype=float).reshape(K, self.ns)
+        U = np.asarray(plan.control(tc), dtype=float).reshape(K, self.nu)
+        Pm = np.tile(pv[:, None], (1, K))
+        nr = len(self.reads)
+        ages = np.asarray(self.ages_fn.map(K)(tau[None, :], X.T, Pm), dtype=float).reshape(nr, K).T
+        tq = (tau[:, None] - ages).ravel()
+        Pv = self.reference(plan, pv, tq).reshape(K, nr * self.ns)
+        Dv = self.slope(plan, pv, tq).reshape(K, nr * self.ns)
+        A0, B, Aj = self.jac_fn.map(K)(tau[None, :], X.T, U.T, Pv.T, Dv.T, ages.T, Pm)
+        n, c = self.n, len(self.cols)
+        A0 = np.asarray(A0, dtype=float).reshape(n, K, n).transpose(1, 0, 2)
+        B = np.asarray(B, dtype=float).reshape(n, K, self.nu).transpose(1, 0, 2)
+        Aj = np.asarray(Aj, dtype=float).reshape(n, K, nr * c).transpose(1, 0, 2)
+        return A0, B, Aj, ages
+
+    def chain_model(self, plan, params: dict, tau0: float, h: float, K: int) -> ChainModel:
+        """The discrete delay-chain model over K sub-steps of h from the plan's local time tau0
+        (module docstring)."""
+        tau_k = tau0 + h * np.arange(K)
+        A0, B, Aj, ages = self.along(plan, params, tau_k + 0.5 * h)
+        n, c, nr = self.n, len(self.cols), len(self.reads)
+        lag = np.maximum(ages - 0.5 * h, 0.0) / h  # in sub-steps behind t_k
+        idx = np.floor(lag).astype(int)
+        w = lag - idx
+        N = int(max(1, (idx.max() + 1) if idx.size else 1))
+        I = np.eye(n)
+        F = np.empty((K, n, n))
+        Gz = np.zeros((K, n, N * c))
+        Gb = np.empty((K, n, self.nu))
+        for k in range(K):
+            M = np.zeros((2 * n, 2 * n))
+            M[:n, :n], M[:n, n:] = A0[k] * h, I * h
+            E = expm(M)
+            Phi0, Psi = E[:n, :n], E[:n, n:]
+            G = np.zeros((n, (N + 1) * c))  # on [e6(t_k), e6(t_k - h), ..., e6(t_k - N h)]
+            for r in range(nr):
+                Ar = Aj[k][:, r * c:(r + 1) * c]
+                i0 = idx[k, r]
+                G[:, i0 * c:(i0 + 1) * c] += (1.0 - w[k, r]) * Ar
+                G[:, (i0 + 1) * c:(i0 + 2) * c] += w[k, r] * Ar
+            PG = Psi @ G
+            F[k] = Phi0
+            F[k][:, self.cols] += PG[:, :c]
+            Gz[k] = PG[:, c:]
+            Gb[k] = Psi @ B[k]
+        return ChainModel(F, Gz, Gb, self.cols, N, h)
+
+
+class ChainModel:
+    """The sub-step maps of the delay chain: xi_{k+1} = Phi_k xi_k + Gamma_k v with
+    xi = [e (n), e6(t - h), ..., e6(t - N h)] (the past's components ``cols``), stored by parts:
+    the new e = F_k e + Gz_k zeta + Gb_k v, the chain shifted by one sample."""
+
+    def __init__(self, F, Gz, Gb, cols, N: int, h: float):
+        self.F, self.Gz, self.Gb, self.cols, self.N, self.h = F, Gz, Gb, cols, int(N), float(h)
+        self.n, self.c = F.shape[1], len(cols)
+        self.dim = self.n + self.N * self.c
+
+    def apply(self, k: int, M: np.ndarray) -> np.ndarray:
+        """Phi_k @ M (M: dim x r)."""
+        n, c = self.n, self.c
+        out = np.empty_like(M)
+        out[:n] = self.F[k] @ M[:n] + self.Gz[k] @ M[n:]
+        out[n:n + c] = M[:n][self.cols]
+        out[n + c:] = M[n:self.dim - c]
+        return out
+
+    def step(self, k: int, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """xi_{k+1} for the rate correction v."""
+        out = self.apply(k, xi[:, None])[:, 0]
+        out[:self.n] += self.Gb[k] @ v
+        return out
+
+    def lifted(self, k0: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """(Phi, Gamma) over sub-steps k0 .. k0 + steps - 1 with v held."""
+        Phi = np.eye(self.dim)
+        Gam = np.zeros((self.dim, self.Gb.shape[2]))
+        for k in range(k0, min(k0 + steps, self.F.shape[0])):
+            Phi = self.apply(k, Phi)
+            Gam = self.apply(k, Gam)
+            Gam[:self.n] += self.Gb[k]
+        return Phi, Gam
+
+
+class QuasiSteadyLinearisation:
+    """(Before the delay-aware model; kept for comparison.) A(x, u, p), B(x, u, p) of the
+    horizon's dynamics with the quasi-steady cavity, for the
     7 states y, V, Theta, theta, omega, delta_N, delta_F (x position dropped). One CasADi
     Function, built once per horizon."""
 
@@ -99,10 +299,127 @@ def tvlqr_gains(Phis, Gammas, Q, R, Qf) -> list[np.ndarray]:
 
 class PlanFeedback:
     """The time-varying LQR of one plan (a horizon solution started at loop time ``t0`` with the
+    parameters ``params``) on its delay-aware linearisation, its gains on the feedback periods
+    from ``t_start`` to the plan's end. :meth:`piece` is the corrected command over one
+    period."""
+
+    def __init__(self, lin: Linearisation, plan, t0: float, params: dict, period: float,
+                 t_start: float, bounds):
+        self.lin, self.plan, self.t0, self.T = lin, plan, float(t0), float(period)
+        self.params = dict(params)
+        self.b = bounds
+        self.nsub = max(1, int(math.ceil(self.T / SUB_STEP_S - 1e-9)))
+        h = self.T / self.nsub
+        self.tl0 = tl0 = max(0.0, t_start - t0)
+        n = max(1, int(math.ceil((float(plan.tf) - tl0) / self.T - 1e-9)))
+        self.model = lin.chain_model(plan, params, tl0, h, n * self.nsub)
+        Phis, Gams = [], []
+        for k in range(n):
+            Phi, Gam = self.model.lifted(k * self.nsub, self.nsub)
+            Phis.append(Phi)
+            Gams.append(Gam)
+        dim, nl = self.model.dim, lin.n
+        q = np.zeros(dim)
+        q[1:nl] = 1.0 / Q_SCALE[:nl - 1] ** 2
+        Q = np.diag(q * self.T / 0.05)
+        R = np.diag(1.0 / (R_SCALE * np.array([bounds.rate_N_max, bounds.rate_F_max])) ** 2
+                    * self.T / 0.05)
+        self.K = tvlqr_gains(Phis, Gams, Q, R, TERMINAL_WEIGHT * np.diag(q))
+        self._rec_t: list = []
+        self._rec_e: list = []
+        self._x_off = None
+
+    def gain(self, t: float) -> np.ndarray:
+        k = int(np.clip(np.floor((t - self.t0 - self.tl0) / self.T + 1e-6), 0,
+                        len(self.K) - 1))
+        return self.K[k]
+
+    def deviation(self, t: float, x_est6, delta_flown) -> np.ndarray:
+        """e = the state (x, y, V, Theta, theta, omega, delta_N, delta_F) minus the plan's at
+        loop time t (x: in the plan's frame, aligned at the first call)."""
+        tl = float(np.clip(t - self.t0, 0.0, float(self.plan.tf)))
+        xp = np.asarray(self.plan.state(tl), dtype=float).reshape(-1)[:N_LIN]
+        x6 = np.asarray(x_est6, dtype=float).reshape(-1)
+        if self._x_off is None:
+            self._x_off = float(x6[0] - xp[0])
+        return np.concatenate([[x6[0] - self._x_off - xp[0]], x6[1:6] - xp[1:6],
+                               np.asarray(delta_flown, dtype=float) - xp[6:8]])
+
+    def _start_record(self, t: float, e: np.ndarray, past, past_t) -> None:
+        cols = self.lin.cols
+        if past is not None:
+            past = np.asarray(past, dtype=float).reshape(-1, 6)
+            pt = np.asarray(past_t, dtype=float).reshape(-1)
+            ref = self.lin.reference(self.plan, self.lin.pvec(self.params), pt - self.t0)
+            ep = past.copy()
+            ep[:, 0] += e[0] + float(np.asarray(self.plan.state(
+                float(np.clip(t - self.t0, 0, float(self.plan.tf)))), dtype=float
+            ).reshape(-1)[0])  # x relative to now -> the plan's frame
+            ep = ep - ref[:, :6]
+            order = np.argsort(pt)
+            self._rec_t = [float(v) for v in pt[order] if v < t - 1e-12]
+            self._rec_e = [ep[i][cols] for i, v in zip(order, pt[order], strict=True)
+                           if v < t - 1e-12]
+        else:  # zero at the plan's start (and before), x as now
+            z = np.zeros(len(cols))
+            z[cols == 0] = e[0]
+            if t - self.t0 > 1e-9:
+                self._rec_t, self._rec_e = [self.t0], [z]
+            else:
+                self._rec_t, self._rec_e = [], []
+
+    def chain(self, t: float, e: np.ndarray) -> np.ndarray:
+        """The delay chain's state at t: e and the recorded deviations at t - h, .., t - N h."""
+        ts = np.asarray(self._rec_t + [t])
+        es = np.asarray(self._rec_e + [e[self.lin.cols]])
+        m = self.model
+        tq = t - m.h * np.arange(1, m.N + 1)
+        z = np.column_stack([np.interp(tq, ts, es[:, i]) for i in range(es.shape[1])])
+        return np.concatenate([e, z.ravel()])
+
+    def piece(self, t: float, x_est6, delta_flown, past=None, past_t=None
+              ) -> tuple[_CorrectedPlan, np.ndarray]:
+        """The command from loop time t for one period: (a plan-like piece for the loop's
+        command, whose ``state(tl)[:, 6:8]`` are the deflections at t + tl, and the rate
+        correction v). ``past``: the plant's measured past (k, 6; x relative to now) at loop
+        times ``past_t`` (first call only; see the module docstring)."""
+        tl = float(np.clip(t - self.t0, 0.0, float(self.plan.tf)))
+        first = self._x_off is None
+        e = self.deviation(t, x_est6, delta_flown)
+        if first:
+            self._start_record(t, e, past, past_t)
+        xi = self.chain(t, e)
+        if not self._rec_t or t > self._rec_t[-1] + 1e-12:
+            self._rec_t.append(float(t))
+            self._rec_e.append(e[self.lin.cols].copy())
+        v = -self.gain(t) @ xi
+        return _CorrectedPlan(self.plan, tl, e[6:8], _limit(self.plan, self.b, tl, self.T,
+                                                            e[6:8], v)), v
+
+
+def _limit(plan, b, tl: float, T: float, d0, v) -> np.ndarray:
+    """v limited so that the plan's rate + v stays inside the rate bound over the period and
+    the deflection at the period's end inside its bound."""
+    rmax = np.array([b.rate_N_max, b.rate_F_max])
+    dmax = np.array([b.delta_N_max, b.delta_F_max])
+    tt = np.linspace(tl, min(tl + T, float(plan.tf)), 6)
+    ur = np.asarray(plan.control(tt), dtype=float).reshape(-1, 2)
+    v = np.clip(v, -rmax - ur.min(axis=0), rmax - ur.max(axis=0))
+    v = np.where(np.abs(v) > rmax, 0.0, v)  # a plan already at its rate bound: no room
+    end = np.asarray(plan.state(tt[-1]), dtype=float).reshape(-1)[6:8] + d0 + v * (tt[-1] - tl)
+    over = np.abs(end) > dmax
+    if over.any() and tt[-1] > tl:  # cut v so that the deflection ends on its bound
+        lim = (np.sign(end) * dmax - (end - v * (tt[-1] - tl))) / (tt[-1] - tl)
+        v = np.where(over, lim, v)
+    return v
+
+
+class QuasiSteadyFeedback:
+    """The time-varying LQR of one plan (a horizon solution started at loop time ``t0`` with the
     parameters ``params``), its gains on the control periods from ``t_start`` to the plan's end.
     :meth:`piece` is the corrected command over one period."""
 
-    def __init__(self, lin: Linearisation, plan, t0: float, params: dict, period: float,
+    def __init__(self, lin: QuasiSteadyLinearisation, plan, t0: float, params: dict, period: float,
                  t_start: float, bounds):
         self.plan, self.t0, self.T = plan, float(t0), float(period)
         self.b = bounds
@@ -127,7 +444,8 @@ class PlanFeedback:
                         len(self.K) - 1))
         return self.K[k]
 
-    def piece(self, t: float, x_est6, delta_flown) -> tuple[_CorrectedPlan, np.ndarray]:
+    def piece(self, t: float, x_est6, delta_flown, past=None, past_t=None
+              ) -> tuple[_CorrectedPlan, np.ndarray]:
         """The command from loop time t for one period: (a plan-like piece for the loop's
         command, whose ``state(tl)[:, 6:8]`` are the deflections at t + tl, and the rate
         correction v)."""
@@ -136,21 +454,8 @@ class PlanFeedback:
         e = np.concatenate([np.asarray(x_est6, dtype=float)[1:6] - xp[1:6],
                             np.asarray(delta_flown, dtype=float) - xp[6:8]])
         v = -self.gain(t) @ e
-        # the rate stays inside its bound over the period (plan rate + v), and the deflection
-        # at the period's end inside its bound
-        rmax = np.array([self.b.rate_N_max, self.b.rate_F_max])
-        dmax = np.array([self.b.delta_N_max, self.b.delta_F_max])
-        tt = np.linspace(tl, min(tl + self.T, float(self.plan.tf)), 6)
-        ur = np.asarray(self.plan.control(tt), dtype=float).reshape(-1, 2)
-        v = np.clip(v, -rmax - ur.min(axis=0), rmax - ur.max(axis=0))
-        v = np.where(np.abs(v) > rmax, 0.0, v)  # a plan already at its rate bound: no room
-        end = np.asarray(self.plan.state(tt[-1]), dtype=float).reshape(-1)[6:8] + e[5:7] \
-            + v * (tt[-1] - tl)
-        over = np.abs(end) > dmax
-        if over.any() and tt[-1] > tl:  # cut v so that the deflection ends on its bound
-            lim = (np.sign(end) * dmax - (end - v * (tt[-1] - tl))) / (tt[-1] - tl)
-            v = np.where(over, lim, v)
-        return _CorrectedPlan(self.plan, tl, e[5:7], v), v
+        return _CorrectedPlan(self.plan, tl, e[5:7], _limit(self.plan, self.b, tl, self.T,
+                                                            e[5:7], v)), v
 
 
 class _CorrectedPlan:

@@ -62,6 +62,9 @@ R_SCALE = 1.0
 SUB_STEP_S = 0.005
 #: states of the linearisation: [x, y, V, Theta, theta, omega, delta_N, delta_F]
 N_LIN = 8
+#: the rows of the unmodelled forcing the fallback estimates (V', Theta', omega': the rows of
+#: the loop's model correction)
+DIST_ROWS = (2, 3, 5)
 
 
 class Linearisation:
@@ -133,8 +136,14 @@ class Linearisation:
         out = np.empty((tau.size, self.ns))
         pos = tau >= 0.0
         if pos.any():
-            out[pos] = np.asarray(plan.state(np.minimum(tau[pos], float(plan.tf))),
-                                  dtype=float).reshape(-1, self.ns)
+            tf = float(plan.tf)
+            tp = tau[pos]
+            out[pos] = np.asarray(plan.state(np.minimum(tp, tf)), dtype=float).reshape(-1, self.ns)
+            late = tp > tf
+            if late.any():  # continued along the end's slope
+                xs = np.asarray(plan.state(np.array([tf - 1e-4, tf])), dtype=float)
+                out[np.flatnonzero(pos)[late]] += (tp[late] - tf)[:, None] \
+                    * (xs[1] - xs[0])[None, :] / 1e-4
         if (~pos).any():
             neg = tau[~pos]
             h = self.hist_fn.map(neg.size)(neg[None, :], np.tile(pv[:, None], (1, neg.size)))
@@ -158,7 +167,7 @@ class Linearisation:
         K, pv = tau.size, self.pvec(params)
         tc = np.minimum(tau, float(plan.tf))
         X = np.asarray(plan.state(tc), dtype=float).reshape(K, self.ns)
-        U = np.asarray(plan.control(tc), dtype=float).reshape(K, self.nu)
+        U = np.asarray(plan.control(_inside(plan, tc)), dtype=float).reshape(K, self.nu)
         Pm = np.tile(pv[:, None], (1, K))
         nr = len(self.reads)
         ages = np.asarray(self.ages_fn.map(K)(tau[None, :], X.T, Pm), dtype=float).reshape(nr, K).T
@@ -176,7 +185,8 @@ class Linearisation:
         """The discrete delay-chain model over K sub-steps of h from the plan's local time tau0
         (module docstring)."""
         tau_k = tau0 + h * np.arange(K)
-        A0, B, Aj, ages = self.along(plan, params, tau_k + 0.5 * h)
+        # after the plan's end: its end point (the last period may reach past it)
+        A0, B, Aj, ages = self.along(plan, params, np.minimum(tau_k + 0.5 * h, float(plan.tf)))
         n, c, nr = self.n, len(self.cols), len(self.reads)
         lag = np.maximum(ages - 0.5 * h, 0.0) / h  # in sub-steps behind t_k
         idx = np.floor(lag).astype(int)
@@ -186,6 +196,7 @@ class Linearisation:
         F = np.empty((K, n, n))
         Gz = np.zeros((K, n, N * c))
         Gb = np.empty((K, n, self.nu))
+        Gd = np.empty((K, n, len(DIST_ROWS)))
         for k in range(K):
             M = np.zeros((2 * n, 2 * n))
             M[:n, :n], M[:n, n:] = A0[k] * h, I * h
@@ -202,7 +213,8 @@ class Linearisation:
             F[k][:, self.cols] += PG[:, :c]
             Gz[k] = PG[:, c:]
             Gb[k] = Psi @ B[k]
-        return ChainModel(F, Gz, Gb, self.cols, N, h)
+            Gd[k] = Psi[:, list(DIST_ROWS)]
+        return ChainModel(F, Gz, Gb, self.cols, N, h, Gd)
 
 
 class ChainModel:
@@ -210,8 +222,9 @@ class ChainModel:
     xi = [e (n), e6(t - h), ..., e6(t - N h)] (the past's components ``cols``), stored by parts:
     the new e = F_k e + Gz_k zeta + Gb_k v, the chain shifted by one sample."""
 
-    def __init__(self, F, Gz, Gb, cols, N: int, h: float):
+    def __init__(self, F, Gz, Gb, cols, N: int, h: float, Gd=None):
         self.F, self.Gz, self.Gb, self.cols, self.N, self.h = F, Gz, Gb, cols, int(N), float(h)
+        self.Gd = np.zeros(F.shape[:2] + (0,)) if Gd is None else Gd
         self.n, self.c = F.shape[1], len(cols)
         self.dim = self.n + self.N * self.c
 
@@ -224,21 +237,27 @@ class ChainModel:
         out[n + c:] = M[n:self.dim - c]
         return out
 
-    def step(self, k: int, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """xi_{k+1} for the rate correction v."""
+    def step(self, k: int, xi: np.ndarray, v: np.ndarray, d=None) -> np.ndarray:
+        """xi_{k+1} for the rate correction v (and the forcing d on DIST_ROWS)."""
         out = self.apply(k, xi[:, None])[:, 0]
         out[:self.n] += self.Gb[k] @ v
+        if d is not None:
+            out[:self.n] += self.Gd[k] @ d
         return out
 
-    def lifted(self, k0: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
-        """(Phi, Gamma) over sub-steps k0 .. k0 + steps - 1 with v held."""
+    def lifted(self, k0: int, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Phi, Gamma, Gamma_d) over sub-steps k0 .. k0 + steps - 1 with v (and the forcing
+        d) held."""
         Phi = np.eye(self.dim)
         Gam = np.zeros((self.dim, self.Gb.shape[2]))
+        Gd = np.zeros((self.dim, self.Gd.shape[2]))
         for k in range(k0, min(k0 + steps, self.F.shape[0])):
             Phi = self.apply(k, Phi)
             Gam = self.apply(k, Gam)
             Gam[:self.n] += self.Gb[k]
-        return Phi, Gam
+            Gd = self.apply(k, Gd)
+            Gd[:self.n] += self.Gd[k]
+        return Phi, Gam, Gd
 
 
 class QuasiSteadyLinearisation:
@@ -301,33 +320,46 @@ class PlanFeedback:
     """The time-varying LQR of one plan (a horizon solution started at loop time ``t0`` with the
     parameters ``params``) on its delay-aware linearisation, its gains on the feedback periods
     from ``t_start`` to the plan's end. :meth:`piece` is the corrected command over one
-    period."""
+    period.
+
+    ``estimate`` (default on): the unmodelled forcing d on V', Theta', omega' (constant over a
+    period) is estimated from the chain's own prediction error over the last period (the first
+    from the plan's start, where the plan's deviation is zero) and fed forward: the LQR is that
+    of the chain augmented with d (d' = 0, unweighted)."""
 
     def __init__(self, lin: Linearisation, plan, t0: float, params: dict, period: float,
-                 t_start: float, bounds):
+                 t_start: float, bounds, estimate: bool = True):
         self.lin, self.plan, self.t0, self.T = lin, plan, float(t0), float(period)
-        self.params = dict(params)
-        self.b = bounds
+        self.params, self.b, self.estimate = dict(params), bounds, bool(estimate)
         self.nsub = max(1, int(math.ceil(self.T / SUB_STEP_S - 1e-9)))
-        h = self.T / self.nsub
+        self.h = h = self.T / self.nsub
         self.tl0 = tl0 = max(0.0, t_start - t0)
+        self.k0 = int(round(tl0 / h))
         n = max(1, int(math.ceil((float(plan.tf) - tl0) / self.T - 1e-9)))
-        self.model = lin.chain_model(plan, params, tl0, h, n * self.nsub)
+        # from the plan's start: the first estimate reads the flight before t_start
+        self.model = lin.chain_model(plan, params, 0.0, h, self.k0 + n * self.nsub)
+        dim, nl = self.model.dim, lin.n
+        nd = len(DIST_ROWS) if self.estimate else 0
         Phis, Gams = [], []
         for k in range(n):
-            Phi, Gam = self.model.lifted(k * self.nsub, self.nsub)
+            Phi, Gam, Gd = self.model.lifted(self.k0 + k * self.nsub, self.nsub)
+            if nd:
+                Phi = np.block([[Phi, Gd], [np.zeros((nd, dim)), np.eye(nd)]])
+                Gam = np.vstack([Gam, np.zeros((nd, Gam.shape[1]))])
             Phis.append(Phi)
             Gams.append(Gam)
-        dim, nl = self.model.dim, lin.n
-        q = np.zeros(dim)
+        q = np.zeros(dim + nd)
         q[1:nl] = 1.0 / Q_SCALE[:nl - 1] ** 2
         Q = np.diag(q * self.T / 0.05)
         R = np.diag(1.0 / (R_SCALE * np.array([bounds.rate_N_max, bounds.rate_F_max])) ** 2
                     * self.T / 0.05)
         self.K = tvlqr_gains(Phis, Gams, Q, R, TERMINAL_WEIGHT * np.diag(q))
+        self.d = np.zeros(nd)
+        self._w = np.concatenate([[0.0], 1.0 / Q_SCALE[:nl - 1]])  # the residual's weights
         self._rec_t: list = []
         self._rec_e: list = []
         self._x_off = None
+        self._prev = None  # (sub-step, chain state, v) of the last call
 
     def gain(self, t: float) -> np.ndarray:
         k = int(np.clip(np.floor((t - self.t0 - self.tl0) / self.T + 1e-6), 0,
@@ -377,6 +409,22 @@ class PlanFeedback:
         z = np.column_stack([np.interp(tq, ts, es[:, i]) for i in range(es.shape[1])])
         return np.concatenate([e, z.ravel()])
 
+    def _update_forcing(self, k: int, e: np.ndarray) -> None:
+        """d += the weighted least-squares forcing that explains the chain's prediction error
+        from the last call (or the plan's start) to sub-step k."""
+        if self._prev is None:
+            return
+        k1, xi, v = self._prev
+        gd = np.zeros((self.model.dim, self.d.size))
+        for j in range(k1, min(k, self.model.F.shape[0])):
+            xi = self.model.step(j, xi, v, self.d)
+            gd = self.model.apply(j, gd)
+            gd[:self.model.n] += self.model.Gd[j]
+        r = (e - xi[:self.model.n]) * self._w
+        G = gd[:self.model.n] * self._w[:, None]
+        if k > k1 and np.linalg.matrix_rank(G) == G.shape[1]:
+            self.d = self.d + np.linalg.lstsq(G, r, rcond=None)[0]
+
     def piece(self, t: float, x_est6, delta_flown, past=None, past_t=None
               ) -> tuple[_CorrectedPlan, np.ndarray]:
         """The command from loop time t for one period: (a plan-like piece for the loop's
@@ -384,17 +432,32 @@ class PlanFeedback:
         correction v). ``past``: the plant's measured past (k, 6; x relative to now) at loop
         times ``past_t`` (first call only; see the module docstring)."""
         tl = float(np.clip(t - self.t0, 0.0, float(self.plan.tf)))
+        k = int(round(tl / self.h))
         first = self._x_off is None
         e = self.deviation(t, x_est6, delta_flown)
         if first:
             self._start_record(t, e, past, past_t)
+            if self.estimate:  # the plan's start: its deviation zero but the past's
+                e0 = np.zeros_like(e)
+                e0[self.lin.cols] = np.array([np.interp(self.t0, self._rec_t + [t], np.asarray(
+                    self._rec_e + [e[self.lin.cols]])[:, i]) for i in range(len(self.lin.cols))])
+                self._prev = (0, self.chain(self.t0, e0), np.zeros(2))
         xi = self.chain(t, e)
+        if self.estimate:
+            self._update_forcing(k, e)
         if not self._rec_t or t > self._rec_t[-1] + 1e-12:
             self._rec_t.append(float(t))
             self._rec_e.append(e[self.lin.cols].copy())
-        v = -self.gain(t) @ xi
-        return _CorrectedPlan(self.plan, tl, e[6:8], _limit(self.plan, self.b, tl, self.T,
-                                                            e[6:8], v)), v
+        Kt = self.gain(t)
+        v = -Kt[:, :xi.size] @ xi - Kt[:, xi.size:] @ self.d
+        v = _limit(self.plan, self.b, tl, self.T, e[6:8], v)
+        self._prev = (k, xi, v)
+        return _CorrectedPlan(self.plan, tl, e[6:8], v), v
+
+
+def _inside(plan, tau):
+    """Local times moved inside the plan (its controls are not defined at its end point)."""
+    return np.clip(tau, 0.0, float(plan.tf) * (1.0 - 1e-9))
 
 
 def _limit(plan, b, tl: float, T: float, d0, v) -> np.ndarray:
@@ -403,7 +466,7 @@ def _limit(plan, b, tl: float, T: float, d0, v) -> np.ndarray:
     rmax = np.array([b.rate_N_max, b.rate_F_max])
     dmax = np.array([b.delta_N_max, b.delta_F_max])
     tt = np.linspace(tl, min(tl + T, float(plan.tf)), 6)
-    ur = np.asarray(plan.control(tt), dtype=float).reshape(-1, 2)
+    ur = np.asarray(plan.control(_inside(plan, tt)), dtype=float).reshape(-1, 2)
     v = np.clip(v, -rmax - ur.min(axis=0), rmax - ur.max(axis=0))
     v = np.where(np.abs(v) > rmax, 0.0, v)  # a plan already at its rate bound: no room
     end = np.asarray(plan.state(tt[-1]), dtype=float).reshape(-1)[6:8] + d0 + v * (tt[-1] - tl)
@@ -430,7 +493,7 @@ class QuasiSteadyFeedback:
         for tl in self.tl:
             tm = min(tl + 0.5 * period, float(plan.tf))
             xm = np.asarray(plan.state(tm), dtype=float).reshape(-1)
-            um = np.asarray(plan.control(tm), dtype=float).reshape(-1)
+            um = np.asarray(plan.control(_inside(plan, tm)), dtype=float).reshape(-1)
             A, B = lin(xm, um, params)
             Phi, Gam = discretise(A, B, period)
             Phis.append(Phi)

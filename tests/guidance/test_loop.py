@@ -187,4 +187,5 @@ def test_rti_step_method_flies_one_sqp_step_per_period(nominal20):
     assert len(r.steps) == 4
     for s in r.steps[1:]:
         assert s.status.startswith("RTI_") and s.iterations == 1, s.status
-        assert s.action == ("new plan" if s.success else "held previous plan")
+        assert s.action == "new plan" if s.success else \
+            s.action in ("held previous plan", "fallback: previous plan + LQR")

@@ -236,7 +236,8 @@ def test_disturbance_and_noise_case(nominal20):
     assert r.t[-1] == pytest.approx(0.8) == s["final_time_s"]
     assert len(r.steps) == 16
     assert len(s["failures"]) == s["failed_steps"]
-    assert all(f["action"] in ("held previous plan", "held trim") for f in s["failures"])
+    assert all(f["action"] in ("held previous plan", "held trim",
+                               "fallback: previous plan + LQR") for f in s["failures"])
     rng = np.random.default_rng(seed)
     e = rng.standard_normal(6)
     x0 = rec[0]["x_true"]
@@ -266,7 +267,7 @@ def test_staged_retry_flies_plans_from_the_measured_state(nominal20):
     assert staged  # some steps failed and were retried
     for k, st in staged:
         if not st.success:
-            assert st.action == "held previous plan"
+            assert st.action in ("held previous plan", "fallback: previous plan + LQR")
             continue
         sol, meas = rec[k]["solution"], rec[k]["x_meas"]
         x0 = np.asarray(sol.initial_state, dtype=float)

@@ -137,19 +137,19 @@ class GuidanceConfig:
     actuator_saturate: bool = _g(True, doc="the plant's fins and cavitator saturate at the "
                                            "deflection and rate bounds")
     # what a step without a new plan flies: "lqr" (the previous plan with the time-varying LQR
-    # of its linearisation, guidance.policy) or "hold" (the previous plan open loop, as before).
-    # "hold" is the default: on a forced 0.3 s failure the LQR held the plant 2.8x farther from
-    # the plan than the held plan, and its distance shrank to the held plan's as its gains went
-    # to zero (docs/guidance.md "Never open loop": the quasi-steady linearisation is not the
-    # delayed plant)
-    fallback: str = _g("hold", choices=("lqr", "hold"),
-                       doc='a step without a new plan flies "hold" (the previous plan open '
-                           'loop) or "lqr" (with a time-varying LQR; measured worse, '
-                           "docs/guidance.md)")
+    # of its delay-aware linearisation and a Kalman filter of the unmodelled forcing,
+    # guidance.policy) or "hold" (the previous plan open loop). "lqr" is the default: on a
+    # forced 0.3 s failure (acceptance case) it held the plant within 1.0 mm / 0.090 deg of the
+    # plan (held plan 0.80 mm / 0.128 deg), with noise 1.8 mm / 0.066 deg (held 4.0 mm / 0.195
+    # deg; docs/guidance.md "3. Never open loop")
+    fallback: str = _g("lqr", choices=("lqr", "hold"),
+                       doc='a step without a new plan flies "lqr" (the previous plan with a '
+                           'time-varying LQR, docs/guidance.md) or "hold" (the previous plan '
+                           "open loop)")
     # s, the fallback's feedback period: below the control period an inner loop re-measures
-    # and corrects this often (measured on a forced 0.3 s failure, docs/guidance.md: 10 ms did
-    # not hold the plant closer to the plan than 50 ms; the default is the control period)
-    fallback_period: float = _g(0.05, "s", 0.001, 1.0, doc="the fallback's feedback period")
+    # and corrects this often (docs/guidance.md: with the delay-aware LQR 10 ms held the plant
+    # within 1 cm / 0.1 deg of the plan over a forced 0.3 s failure, 50 ms did not)
+    fallback_period: float = _g(0.01, "s", 0.001, 1.0, doc="the fallback's feedback period")
     # fault injection: steps starting in [start, start + duration) [s] get no new plan (tests)
     fail_windows: tuple = _g((), "s", kind="raw", allowed="[start_s, duration_s] pairs",
                              doc="fault injection: [start_s, duration_s] pairs in which steps "

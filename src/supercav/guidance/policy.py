@@ -65,6 +65,17 @@ N_LIN = 8
 #: the rows of the unmodelled forcing the fallback estimates (V', Theta', omega': the rows of
 #: the loop's model correction)
 DIST_ROWS = (2, 3, 5)
+#: the fallback's Kalman filter: measurement noise std of the deviations (y [m], V [m/s], Theta,
+#: theta [rad], omega [rad/s] -- the issue's documented noise -- and the fins' positions, read
+#: back exactly) and the forcing's random walk per 10 ms (V' [m/s^2], Theta' [rad/s], omega'
+#: [rad/s^2]; ours: the acceptance case's forcing changes by about 1.5 rad/s^2 in omega' per
+#: 0.1 s)
+KF_NOISE = np.array([0.001, 0.01, 0.01 * _DEG, 0.01 * _DEG, 0.05 * _DEG, 1e-8, 1e-8])
+KF_FORCING = np.array([0.02, 0.002, 0.2])
+#: how the fallback estimates its state and the forcing: "kalman" (the filter on the chain
+#: augmented with the forcing), "lstsq" (the chain from the measurements, the forcing from the
+#: last period's prediction error) or "none" (no forcing)
+ESTIMATE = "kalman"
 
 
 class Linearisation:
@@ -197,11 +208,11 @@ class Linearisation:
         Gz = np.zeros((K, n, N * c))
         Gb = np.empty((K, n, self.nu))
         Gd = np.empty((K, n, len(DIST_ROWS)))
+        M = np.zeros((K, 2 * n, 2 * n))
+        M[:, :n, :n], M[:, :n, n:] = A0 * h, I * h
+        E = expm(M)  # batched over the sub-steps
         for k in range(K):
-            M = np.zeros((2 * n, 2 * n))
-            M[:n, :n], M[:n, n:] = A0[k] * h, I * h
-            E = expm(M)
-            Phi0, Psi = E[:n, :n], E[:n, n:]
+            Phi0, Psi = E[k, :n, :n], E[k, :n, n:]
             G = np.zeros((n, (N + 1) * c))  # on [e6(t_k), e6(t_k - h), ..., e6(t_k - N h)]
             for r in range(nr):
                 Ar = Aj[k][:, r * c:(r + 1) * c]
@@ -328,9 +339,10 @@ class PlanFeedback:
     of the chain augmented with d (d' = 0, unweighted)."""
 
     def __init__(self, lin: Linearisation, plan, t0: float, params: dict, period: float,
-                 t_start: float, bounds, estimate: bool = True):
+                 t_start: float, bounds, estimate: str | None = None):
         self.lin, self.plan, self.t0, self.T = lin, plan, float(t0), float(period)
-        self.params, self.b, self.estimate = dict(params), bounds, bool(estimate)
+        self.params, self.b = dict(params), bounds
+        self.estimate = ESTIMATE if estimate is None else estimate
         self.nsub = max(1, int(math.ceil(self.T / SUB_STEP_S - 1e-9)))
         self.h = h = self.T / self.nsub
         self.tl0 = tl0 = max(0.0, t_start - t0)
@@ -339,7 +351,7 @@ class PlanFeedback:
         # from the plan's start: the first estimate reads the flight before t_start
         self.model = lin.chain_model(plan, params, 0.0, h, self.k0 + n * self.nsub)
         dim, nl = self.model.dim, lin.n
-        nd = len(DIST_ROWS) if self.estimate else 0
+        nd = len(DIST_ROWS) if self.estimate != "none" else 0
         Phis, Gams = [], []
         for k in range(n):
             Phi, Gam, Gd = self.model.lifted(self.k0 + k * self.nsub, self.nsub)
@@ -425,6 +437,41 @@ class PlanFeedback:
         if k > k1 and np.linalg.matrix_rank(G) == G.shape[1]:
             self.d = self.d + np.linalg.lstsq(G, r, rcond=None)[0]
 
+    def _kf_start(self, xi0: np.ndarray) -> None:
+        """The Kalman filter of [chain state; forcing] at the plan's start: the deviation the
+        record gives (the measurement's error), the forcing unknown."""
+        m, nl = self.model, self.lin.n
+        sd = np.full(m.dim, 1e-6)
+        sd[1:nl] = KF_NOISE[:nl - 1]
+        cs = np.concatenate([[1e-6], KF_NOISE[:5]])[self.lin.cols]
+        sd[nl:] = np.tile(cs, m.N)
+        self._z = np.concatenate([xi0, np.zeros(self.d.size)])
+        self._P = np.diag(np.concatenate([sd, 30.0 * KF_FORCING[:self.d.size]]) ** 2)
+
+    def _kf(self, k: int, e: np.ndarray) -> np.ndarray:
+        """Predict the filter from the last call (its v held) to sub-step k, update it with the
+        measured deviation e (all but x); its forcing is self.d. Returns the chain state."""
+        m, nl, nd = self.model, self.lin.n, self.d.size
+        k1, _xi, v = self._prev
+        steps = min(k, m.F.shape[0]) - k1
+        if steps > 0:
+            Phi, Gam, Gd = m.lifted(k1, steps)
+            Pa = np.block([[Phi, Gd], [np.zeros((nd, m.dim)), np.eye(nd)]])
+            self._z = Pa @ self._z
+            self._z[:m.dim] += Gam @ v
+            Qw = np.zeros(m.dim + nd)
+            Qw[m.dim:] = KF_FORCING[:nd] ** 2 * (steps * m.h / 0.01)
+            self._P = Pa @ self._P @ Pa.T + np.diag(Qw)
+        H = np.zeros((nl - 1, m.dim + nd))
+        H[:, 1:nl] = np.eye(nl - 1)
+        S = H @ self._P @ H.T + np.diag(KF_NOISE[:nl - 1] ** 2)
+        G = np.linalg.solve(S, H @ self._P).T
+        self._z = self._z + G @ (e[1:nl] - H @ self._z)
+        self._P = (np.eye(m.dim + nd) - G @ H) @ self._P
+        self._P = 0.5 * (self._P + self._P.T)
+        self.d = self._z[m.dim:].copy()
+        return self._z[:m.dim].copy()
+
     def piece(self, t: float, x_est6, delta_flown, past=None, past_t=None
               ) -> tuple[_CorrectedPlan, np.ndarray]:
         """The command from loop time t for one period: (a plan-like piece for the loop's
@@ -437,14 +484,19 @@ class PlanFeedback:
         e = self.deviation(t, x_est6, delta_flown)
         if first:
             self._start_record(t, e, past, past_t)
-            if self.estimate:  # the plan's start: its deviation zero but the past's
+            if self.estimate != "none":  # the plan's start: its deviation zero but the past's
                 e0 = np.zeros_like(e)
                 e0[self.lin.cols] = np.array([np.interp(self.t0, self._rec_t + [t], np.asarray(
                     self._rec_e + [e[self.lin.cols]])[:, i]) for i in range(len(self.lin.cols))])
                 self._prev = (0, self.chain(self.t0, e0), np.zeros(2))
-        xi = self.chain(t, e)
-        if self.estimate:
-            self._update_forcing(k, e)
+                if self.estimate == "kalman":
+                    self._kf_start(self._prev[1])
+        if self.estimate == "kalman":
+            xi = self._kf(k, e)
+        else:
+            xi = self.chain(t, e)
+            if self.estimate == "lstsq":
+                self._update_forcing(k, e)
         if not self._rec_t or t > self._rec_t[-1] + 1e-12:
             self._rec_t.append(float(t))
             self._rec_e.append(e[self.lin.cols].copy())

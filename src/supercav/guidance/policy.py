@@ -414,6 +414,8 @@ class PlanFeedback:
 
     def chain(self, t: float, e: np.ndarray) -> np.ndarray:
         """The delay chain's state at t: e and the recorded deviations at t - h, .., t - N h."""
+        if not len(self.lin.cols):  # dynamics without a past (the quasi-steady cavity)
+            return e.copy()
         ts = np.asarray(self._rec_t + [t])
         es = np.asarray(self._rec_e + [e[self.lin.cols]])
         m = self.model

@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from supercav.guidance.policy import Linearisation
+from supercav.guidance.policy import SUB_STEP_S, Linearisation
 from supercav.manoeuvres.builder import build_problem
 from supercav.manoeuvres.dive import DiveConfig, DivePlanner
 from supercav.manoeuvres.flight import PolynomialControls, simulate
@@ -20,7 +20,7 @@ from supercav.vehicle.forces import ContactModel
 
 _DEG = math.pi / 180.0
 T = 0.3  # s of flight compared
-H = 0.005  # s, the chain's sub-step
+H = SUB_STEP_S  # s, the chain's sub-step (10 ms)
 # the deviation scales the error is measured in (y, V, Theta, theta, omega)
 SCALE = np.array([0.01, 0.1, 0.05 * _DEG, 0.05 * _DEG, 0.5 * _DEG])
 
@@ -65,11 +65,12 @@ def setup():
 
 def test_the_dynamics_read_the_cavity_samples_at_the_fins_and_transom(setup):
     """Only the bracketing samples of the cavity enter (3 of the 11 past reads) and all six
-    rigid-body states of the past; the chain spans their largest age (23 ms at 85 m/s)."""
+    rigid-body states of the past; the chain spans their largest age (23 ms at 85 m/s) less
+    the half sub-step (the delayed deviation is read at the sub-step's midpoint)."""
     _fly, _x0, _ref, lin, model = setup
     assert lin.reads == (3, 4, 5)
     assert list(lin.cols) == [0, 1, 2, 3, 4, 5]
-    assert model.N * H >= 2.0 * 1.8 / 85.0 * 5 / 11
+    assert model.N * H >= 2.0 * 1.8 / 85.0 * 5 / 11 - H / 2
     assert model.dim == 8 + 6 * model.N
 
 
@@ -79,8 +80,8 @@ def test_linear_prediction_is_second_order_against_the_dde(setup, kind):
     correction, of sizes 2 eps, eps, eps/2: the deviation the DDE integrator flies over 0.3 s
     against the chain's prediction, in the LQR's deviation scales. The error is a small part of
     the deviation and falls by > 3 per halving (second order; exactly 4 for a linearisation
-    without discretisation error: the chain's 5 ms sub-step leaves a small first-order part,
-    0.15 % of the pitch response)."""
+    without discretisation error: the chain's 10 ms sub-step leaves a small first-order part,
+    0.14 % of the pitch response)."""
     fly, x0, ref, _lin, model = setup
     K = int(round(T / H))
     tg = H * np.arange(K + 1)

@@ -1,43 +1,49 @@
 """What the loop flies when a step has no new plan: the previous plan with feedback.
 
 A failed or late re-solve must not leave the loop open on an open-loop-unstable vehicle. The
-fallback (:class:`PlanFeedback`) flies the last converged plan with a sampled-data,
-time-varying LQR correction computed from a delay-aware linearisation of that plan
-(docs/guidance.md "3. Never open loop"):
+fallback (:class:`PlanFeedback`, ``fallback = "lqr"``, the default) flies the last converged
+plan with a sampled-data, time-varying LQR correction on a delay-aware linearisation of that
+plan, with a Kalman filter of the deviation and of the unmodelled forcing (docs/guidance.md
+"3. Never open loop"; all of it ours):
 
-- **Linearisation** (:class:`Linearisation`, ours) of the planner's own dynamics (the horizon
+- **Linearisation** (:class:`Linearisation`) of the planner's own dynamics (the horizon
   problem's ``dynamics``, with the model correction that plan was made with) along the plan,
   with the past it reads: the dynamics read the state at ages ``a_j(x)`` (the cavity window,
   ``2L/V j/(m-1)``); each read ``past(t - a_j)`` is replaced by a symbolic sample ``P_j`` minus
   the plan's own slope times the change of the age, ``P_j - xdot_ref(t - a_ref) (a_j(x) -
   a_ref)``, so that one CasADi jacobian gives A0 = df/dx (through the state now, with the ages'
-  dependence on V), A_j = df/dP_j (the sensitivity to the past's deviation) and B = df/du.
-- **Discrete delay chain.** Sub-step h <= SUB_STEP_S (5 ms, a whole fraction of the feedback
+  dependence on V), A_j = df/dP_j (the sensitivity to the past's deviation) and B = df/du. Only
+  the reads that enter are kept (the dive: samples 3-5 of 12, the cavity's bracketing samples
+  at the fins and the transom, ages 15-23 ms at 85 m/s). The plan's past before its start is
+  its history (the measured past it was planned on).
+- **Discrete delay chain.** Sub-step h <= SUB_STEP_S (10 ms, a whole fraction of the feedback
   period); state xi = [e(t_k) (8), e6(t_k - h), ..., e6(t_k - N h)] with e6 the 6 rigid-body
-  deviations and N h the longest age the dynamics read along the plan. Over a sub-step the
-  delayed deviations are held at their midpoint value e6(t_k + h/2 - a_j), interpolated
-  linearly between the chain's samples (h/2 < the smallest age, 2L/V/(m-1) = 3.9 ms at 85 m/s,
-  so the read is in the chain's past), A0, A_j, B at the midpoint; exact discretisation of
-  e' = A0 e + sum_j A_j e6(.) + B v over h with that input held (matrix exponential), then the
-  chain shifts by one sample.
+  deviations and N h covering the longest age read along the plan. Over a sub-step the delayed
+  deviations are held at their midpoint value e6(t_k + h/2 - a_j), interpolated linearly
+  between the chain's samples (h/2 below the smallest age read, so the read is in the chain's
+  past), A0, A_j, B at the midpoint; exact discretisation of e' = A0 e + sum_j A_j e6(.) + B v
+  (+ a forcing d on V', Theta', omega') over h with those inputs held (matrix exponential),
+  then the chain shifts by one sample. Checked against the DDE integrator:
+  tests/guidance/test_fallback_linearisation.py (second order in the perturbation).
 - **Sampled-data TV-LQR.** The correction is a constant rate v over each feedback period
-  (``fallback_period``, at most the control period): the sub-step maps composed over a period
-  give xi_{K+1} = Phi_K xi_K + Gamma_K v_K; the gains from the backward Riccati recursion over
-  the plan's remaining periods with Q = diag(1/s^2) on the deviations now (s: 1 cm, 0.1 m/s,
-  0.05 deg, 0.05 deg, 0.5 deg/s, 0.1 deg, 0.1 deg; none on x, nothing depends on it) and
-  R = diag(1/r^2), r the rate bounds; terminal weight 10 Q.
-- **The past's deviation** (the chain at a period start): the plant's past minus the plan's
-  (its own trajectory after its start, its history before), from the measured past the loop
-  hands over (``past``) or, without it, zero at the plan's start (the plan started at the
-  measured state and past) and linear to the first measurement; then every measurement the
-  feedback gets (one per feedback period) is added to its record and the chain is interpolated
-  from it.
+  (``fallback_period``, default 10 ms, the loop's inner rate): the sub-step maps composed over a
+  period give [xi; d]_{K+1} = Phi_K [xi; d]_K + Gamma_K v_K (d' = 0); the gains from the
+  backward Riccati recursion over the plan's remaining periods with Q = diag(1/s^2) on the
+  deviations now (s: 1 cm, 0.1 m/s, 0.05 deg, 0.05 deg, 0.5 deg/s, 0.1 deg, 0.1 deg; none on x,
+  on the chain and on d) and R = diag(1/r^2), r the rate bounds; terminal weight 10 Q. The
+  gain on d is its feedforward.
+- **Kalman filter** (``ESTIMATE = "kalman"``) of [xi; d] on the same period maps: it starts at
+  the plan's start (deviation zero to the measurement noise, d unknown), predicts with the v
+  flown, updates with each measured deviation (all but x) with the noise KF_NOISE (the issue's
+  documented noise); d is a random walk (KF_FORCING per 10 ms). Reason (measured): the
+  acceptance mismatch is an omega' forcing of about 1.5 rad/s^2 that changes sign within 0.1 s
+  (the plan's model correction lags it); without its estimate the LQR did not beat the held plan.
 - **Commands.** Over the period the deflection command is the plan's plus the deviation the fins
   have now plus v tau (continuous with the flown deflection), with v limited so that the rate
   stays inside its bound and the deflection inside its bound (the actuator would saturate it
   anyway; the command itself respects them).
 
-The quasi-steady variant of before (the cavity's past replaced by a straight line:
+The quasi-steady variant of before (the cavity's past replaced by a straight line, no forcing:
 :class:`QuasiSteadyLinearisation`, :class:`QuasiSteadyFeedback`) is kept for comparison.
 """
 
@@ -59,7 +65,7 @@ TERMINAL_WEIGHT = 10.0
 #: the control weight R = diag(1 / (R_SCALE x rate bound)^2)
 R_SCALE = 1.0
 #: s, the largest sub-step of the delay-aware model (the feedback period is cut into whole ones)
-SUB_STEP_S = 0.005
+SUB_STEP_S = 0.01
 #: states of the linearisation: [x, y, V, Theta, theta, omega, delta_N, delta_F]
 N_LIN = 8
 #: the rows of the unmodelled forcing the fallback estimates (V', Theta', omega': the rows of
@@ -333,10 +339,11 @@ class PlanFeedback:
     from ``t_start`` to the plan's end. :meth:`piece` is the corrected command over one
     period.
 
-    ``estimate`` (default on): the unmodelled forcing d on V', Theta', omega' (constant over a
-    period) is estimated from the chain's own prediction error over the last period (the first
-    from the plan's start, where the plan's deviation is zero) and fed forward: the LQR is that
-    of the chain augmented with d (d' = 0, unweighted)."""
+    ``estimate`` (default :data:`ESTIMATE`): "kalman" (the module docstring), "lstsq" (the
+    chain from the measured deviations, the forcing d on V', Theta', omega' from the chain's own
+    prediction error over the last period, the first from the plan's start) or "none" (no
+    forcing). The forcing is fed forward: the LQR is that of the chain augmented with d (d' = 0,
+    unweighted)."""
 
     def __init__(self, lin: Linearisation, plan, t0: float, params: dict, period: float,
                  t_start: float, bounds, estimate: str | None = None):

@@ -521,12 +521,14 @@ def _inside(plan, tau):
     return np.clip(tau, 0.0, float(plan.tf) * (1.0 - 1e-9))
 
 
-def _limit(plan, b, tl: float, T: float, d0, v) -> np.ndarray:
-    """v limited so that the plan's rate + v stays inside the rate bound over the period and
-    the deflection at the period's end inside its bound."""
+def _limit(plan, b, tl: float, T: float, d0, v, points: int = 11) -> np.ndarray:
+    """v limited so that the plan's rate + v stays inside the rate bound over the period (at
+    ``points`` points; a plan already at its rate bound gets no correction there) and the
+    command at the period's end (the plan's deflection + d0 + v T) inside the deflection
+    bound."""
     rmax = np.array([b.rate_N_max, b.rate_F_max])
     dmax = np.array([b.delta_N_max, b.delta_F_max])
-    tt = np.linspace(tl, min(tl + T, float(plan.tf)), 6)
+    tt = np.linspace(tl, min(tl + T, float(plan.tf)), points)
     ur = np.asarray(plan.control(_inside(plan, tt)), dtype=float).reshape(-1, 2)
     v = np.clip(v, -rmax - ur.min(axis=0), rmax - ur.max(axis=0))
     v = np.where(np.abs(v) > rmax, 0.0, v)  # a plan already at its rate bound: no room

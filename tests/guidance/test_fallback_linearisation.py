@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from supercav.guidance.policy import SUB_STEP_S, Linearisation
+from supercav.guidance.policy import DIST_ROWS, SUB_STEP_S, Linearisation, PlanFeedback
 from supercav.manoeuvres.builder import build_problem
 from supercav.manoeuvres.dive import DiveConfig, DivePlanner
 from supercav.manoeuvres.flight import PolynomialControls, simulate
@@ -60,14 +60,14 @@ def setup():
     ref = fly(x0, np.zeros(2))
     lin = Linearisation(prob)
     model = lin.chain_model(_Flown(ref, sol), params, 0.0, H, int(round(T / H)))
-    return fly, x0, ref, lin, model
+    return fly, x0, ref, lin, model, {"dive": dive, "sol": sol, "params": params}
 
 
 def test_the_dynamics_read_the_cavity_samples_at_the_fins_and_transom(setup):
     """Only the bracketing samples of the cavity enter (3 of the 11 past reads) and all six
     rigid-body states of the past; the chain spans their largest age (23 ms at 85 m/s) less
     the half sub-step (the delayed deviation is read at the sub-step's midpoint)."""
-    _fly, _x0, _ref, lin, model = setup
+    _fly, _x0, _ref, lin, model, _ex = setup
     assert lin.reads == (3, 4, 5)
     assert list(lin.cols) == [0, 1, 2, 3, 4, 5]
     assert model.N * H >= 2.0 * 1.8 / 85.0 * 5 / 11 - H / 2
@@ -82,7 +82,7 @@ def test_linear_prediction_is_second_order_against_the_dde(setup, kind):
     the deviation and falls by > 3 per halving (second order; exactly 4 for a linearisation
     without discretisation error: the chain's 10 ms sub-step leaves a small first-order part,
     0.14 % of the pitch response)."""
-    fly, x0, ref, _lin, model = setup
+    fly, x0, ref, _lin, model, _ex = setup
     K = int(round(T / H))
     tg = H * np.arange(K + 1)
     x_ref = np.asarray(ref.history(tg), dtype=float).reshape(-1, 6)
@@ -107,3 +107,35 @@ def test_linear_prediction_is_second_order_against_the_dde(setup, kind):
         assert err < 0.1 * size
         errs.append(err)
     assert errs[0] / errs[1] > 3.0 and errs[1] / errs[2] > 3.0, errs
+
+
+def test_the_filter_finds_a_constant_forcing_and_the_lqr_cancels_it(setup):
+    """The feedback on its own linear model as the plant: the nominal plan from 0.05 s, a
+    constant forcing on omega' (0.5 rad/s^2, about a third of the acceptance mismatch's) and
+    on Theta' (0.002 rad/s) from the plan's start, no noise, the feedback every 10 ms. The
+    Kalman filter's forcing converges to the true one (to 2 %; measured 1e-5 relative) and,
+    after 0.15 s of feedback, the LQR holds the pitch deviation under a quarter of the
+    open-loop drift (measured 0.020 deg against 0.126 deg)."""
+    _fly, _x0, _ref, lin, _model, ex = setup
+    sol, params, b = ex["sol"], ex["params"], ex["dive"].bounds
+    fb = PlanFeedback(lin, sol, 0.0, params, 0.01, 0.05, b)
+    m = fb.model
+    d_true = np.zeros(len(DIST_ROWS))
+    d_true[DIST_ROWS.index(5)] = 0.5
+    d_true[DIST_ROWS.index(3)] = 0.002
+    xi_ol = np.zeros(m.dim)
+    xi = np.zeros(m.dim)
+    for k in range(5):  # the plan's first 50 ms flown as it is
+        xi = m.step(k, xi, np.zeros(2), d_true)
+        xi_ol = m.step(k, xi_ol, np.zeros(2), d_true)
+    worst, worst_ol = 0.0, 0.0
+    for k in range(5, 35):
+        t = k * m.h
+        xp = np.asarray(sol.state(t), dtype=float).reshape(-1)
+        _piece, v = fb.piece(t, xp[:6] + xi[:6], xp[6:8] + xi[6:8])
+        xi = m.step(k, xi, v, d_true)
+        xi_ol = m.step(k, xi_ol, np.zeros(2), d_true)
+        if k >= 20:  # after 0.15 s of feedback
+            worst, worst_ol = max(worst, abs(xi[4])), max(worst_ol, abs(xi_ol[4]))
+    assert np.allclose(fb.d, d_true, rtol=0.02, atol=1e-4), fb.d
+    assert worst < 0.25 * worst_ol, (worst / _DEG, worst_ol / _DEG)

@@ -41,7 +41,8 @@ plan, with a Kalman filter of the deviation and of the unmodelled forcing (docs/
 - **Commands.** Over the period the deflection command is the plan's plus the deviation the fins
   have now plus v tau (continuous with the flown deflection), with v limited so that the rate
   stays inside its bound and the deflection inside its bound (the actuator would saturate it
-  anyway; the command itself respects them).
+  anyway; the command itself respects them). In the plan's last END_S (0.15 s) v only brings
+  the fins back onto the plan by its end (the plan ends on trim near the rate bound).
 
 The quasi-steady variant of before (the cavity's past replaced by a straight line, no forcing:
 :class:`QuasiSteadyLinearisation`, :class:`QuasiSteadyFeedback`) is kept for comparison.
@@ -62,6 +63,10 @@ _DEG = math.pi / 180.0
 #: deviation scales of the LQR's state weight (y, V, Theta, theta, omega, delta_N, delta_F)
 Q_SCALE = np.array([0.01, 0.1, 0.05 * _DEG, 0.05 * _DEG, 0.5 * _DEG, 0.1 * _DEG, 0.1 * _DEG])
 TERMINAL_WEIGHT = 10.0
+#: s, in the plan's last END_S the delay-aware fallback only brings the fins back onto the plan
+#: by its end (the plan ends on trim, near the rate bound: a correction's lag there cannot be
+#: caught up; measured, docs/guidance.md section 3)
+END_S = 0.15
 #: the control weight R = diag(1 / (R_SCALE x rate bound)^2)
 R_SCALE = 1.0
 #: s, the largest sub-step of the delay-aware model (the feedback period is cut into whole ones)
@@ -511,6 +516,9 @@ class PlanFeedback:
             self._rec_e.append(e[self.lin.cols].copy())
         Kt = self.gain(t)
         v = -Kt[:, :xi.size] @ xi - Kt[:, xi.size:] @ self.d
+        left = float(self.plan.tf) - tl
+        if left <= END_S:  # the fins back onto the plan by its end (its end is trim)
+            v = -e[6:8] / max(left, self.T)
         v = _limit(self.plan, self.b, tl, self.T, e[6:8], v)
         self._prev = (k, xi, v)
         return _CorrectedPlan(self.plan, tl, e[6:8], v), v

@@ -1,4 +1,5 @@
-"""Closed-loop receding-horizon guidance of the dive (delay-aware, docs/guidance.md).
+"""Closed-loop receding-horizon guidance of the dive or a single-phase manoeuvre spec
+(delay-aware, docs/guidance.md; a spec's target, judge and oracle: guidance/target.py).
 
 At every control period the loop measures the plant's state (with seeded noise if configured),
 takes the plant's actual past from the simulator's history buffer, re-solves the REMAINING
@@ -14,9 +15,10 @@ manoeuvre from there and applies the new plan's deflections until the next perio
   states and the 2 commanded deflections) and the past over the cavity window [-H, 0],
   H = 2L/V_min, are runtime parameters. The past is a Chebyshev series of degree
   ``history_degree`` per state in tau = 2 s / H + 1 (s clamped to [-H, 0]) whose coefficients
-  are parameters, fitted to the plant's history buffer at Chebyshev points. x is taken relative to
-  the current x (the dynamics are invariant to it). The dynamics are the dive's
-  (``dive._dive_functions``, smoothed contact of the last stage's width).
+  are parameters, fitted to the plant's history buffer at Chebyshev points. For the dive x is
+  taken relative to the current x (the dynamics are invariant to it; a spec's x is absolute: its
+  floor and end x depend on it). The problem is the one builder's (``build_problem`` with a
+  ``ParametricStart``; smoothed contact of the last stage's width).
 - **Warm start: shift.** Each re-solve starts from the previous step's primal-dual point with
   the primal replaced by the previous plan shifted by one period (its trajectory from "now" to its
   end, re-sampled on the new horizon's nodes).
@@ -57,10 +59,12 @@ import numpy as np
 from ..dde import InitialHistory
 from ..manoeuvres.dive import DiveConfig, DivePlanner, DiveResult
 from ..manoeuvres.flight import simulate
+from ..manoeuvres.spec import ManoeuvreSpec
 from ..vehicle import level_flight_history
 from .config import _DEG, GuidanceConfig, plant_params
 from .estimation import _ModelCorrection, _StateFilter
 from .horizon import (
+    X0,
     RecedingHorizon,
     _correction_key,
     _predicted_parameters,
@@ -69,6 +73,15 @@ from .horizon import (
 )
 from .plant import ActuatorModel, Actuators, _Command, _ForceProfile, _initial_state
 from .policy import Linearisation, PlanFeedback
+from .target import (  # noqa: F401 - judge, flight_spec, plant_minimum_time: their old home
+    end_errors,
+    flight_spec,
+    flight_target,
+    judge,
+    path_violation,
+    plant_minimum_time,
+    plant_oracle,
+)
 
 
 @dataclass(frozen=True)
@@ -114,6 +127,8 @@ class GuidanceResult:
     actuators: dict = field(default_factory=dict)  # largest command / flown vs bounds
     open_loop_actuators: dict = field(default_factory=dict)
     plant_time: float = float("nan")  # s, the plant's own minimum time (the oracle)
+    spec: Any = None  # the ManoeuvreSpec flown (None: the dive of ``dive``)
+    oracle: dict = field(default_factory=dict)  # the plant oracle's mesh, status and reason
 
     @property
     def solve_times(self) -> np.ndarray:
@@ -129,14 +144,21 @@ class GuidanceResult:
         tf_nom = float(self.nominal.solution.tf)
         failed = [s for s in self.steps if not s.success]
         q = (lambda f: float(f(st))) if st.size else (lambda f: float("nan"))
+        extra = {}
+        if self.spec is not None:
+            extra = {"spec": self.spec.name, "x_error_m": self.errors.get("x_m"),
+                     "path_violation_m": self.errors.get("path_m")}
         return {
             "status": self.status,
             "message": self.message,
-            "depth_m": float(self.dive.depth),
+            **extra,
+            "depth_m": float(self.dive.depth) if self.spec is None
+            else float(self.dive.y0 - self.target["y"]),
             "final_time_s": float(self.final_time),
             "nominal_time_s": tf_nom,
             "time_ratio": float(self.final_time / tf_nom),
             "plant_time_s": float(self.plant_time),
+            "plant_oracle": dict(self.oracle),
             "plant_time_ratio": float(self.final_time / self.plant_time),
             "depth_error_m": self.errors["depth_m"],
             "pitch_error_deg": self.errors["pitch_deg"],
@@ -191,13 +213,7 @@ def _quantiles(a, p99: bool = False) -> dict:
     return {k: out[k] for k in keys}
 
 
-def _end_errors(x_end, u_end, target, rate_max: float = float("nan")) -> dict:
-    return {"depth_m": float(x_end[1] - target["y"]),
-            "path_angle_deg": float(x_end[3]) / _DEG,
-            "pitch_deg": float(x_end[4]) / _DEG,
-            "pitch_rate_degps": float(x_end[5]) / _DEG,
-            "deflection_deg": float(np.max(np.abs(np.asarray(u_end) - target["u"]))) / _DEG,
-            "max_rate_degps": rate_max}
+_end_errors = end_errors  # the old name (guidance.target.end_errors)
 
 
 
@@ -218,6 +234,7 @@ class _Run:
     degree: int  # polynomial degree handed to the plant's command pieces
     acceptable: dict | None  # IPOPT's "acceptable" options of the in-flight attempts
     build_time: float
+    spec: Any = None  # the ManoeuvreSpec flown (None: the dive)
 
     @property
     def tf_nom(self) -> float:
@@ -276,14 +293,18 @@ class PlanAttempt:
     cpu_s: float
 
 
-def _setup(dive, g, planner, nominal, horizon) -> _Run:
+def _setup(dive, g, planner, nominal, horizon, spec=None) -> _Run:
     tic = time.perf_counter()
     if nominal is None:
-        planner = DivePlanner(dive) if planner is None else planner
+        if planner is None:
+            from ..manoeuvres.planner import Planner
+
+            planner = DivePlanner(dive) if spec is None else Planner(spec)
         nominal = planner.solve()
     tr = nominal.trim
     if horizon is None:
-        horizon = RecedingHorizon(dive, tr, nominal, g.nodes, g.history_degree, g.cavity,
+        horizon = RecedingHorizon(dive if spec is None else spec, tr, nominal, g.nodes,
+                                  g.history_degree, g.cavity,
                                   g.ipopt_tol, g.breaks, g.bound_points, g.max_solve_cpu_s,
                                   g.bias_time_s, g.max_iter, g.rate_weight, jit=g.jit,
                                   bound_controls=g.bound_controls,
@@ -302,10 +323,12 @@ def _setup(dive, g, planner, nominal, horizon) -> _Run:
         "ipopt.acceptable_tol": g.acceptable_tol, "ipopt.acceptable_iter": g.acceptable_iter,
         "ipopt.acceptable_constr_viol_tol": g.ipopt_tol, "ipopt.acceptable_dual_inf_tol": 1e10,
         "ipopt.acceptable_compl_inf_tol": g.ipopt_tol, "ipopt.acceptable_obj_change_tol": 1e20}
+    target = {"y": dive.y0 - dive.depth, "u": u_trim} if spec is None else \
+        flight_target(horizon, u_trim)
     return _Run(dive=dive, g=g, nominal=nominal, horizon=horizon, x0=x0, history0=history0,
-                sim_kw=sim_kw, target={"y": dive.y0 - dive.depth, "u": u_trim}, u_trim=u_trim,
+                sim_kw=sim_kw, target=target, u_trim=u_trim,
                 noise=noise, degree=horizon.max_degree + 1, acceptable=acceptable,
-                build_time=build_time)
+                build_time=build_time, spec=spec)
 
 
 def _open_loop(run: _Run):
@@ -357,7 +380,8 @@ def estimate(run: _Run, fl: _Flight, x_meas, u_fins, filt=None) -> Measurement:
     else:  # before the first period the past is the initial function (level flight)
         past = np.column_stack([np.broadcast_to(np.asarray(v, dtype=float), s_fit.shape)
                                 for v in run.history0.fn(s_fit)])
-    past[:, 0] -= fl.x_now[0]
+    if hz.x_relative:  # the dive's x is relative to now; a spec's absolute
+        past[:, 0] -= fl.x_now[0]
     past += (x_est - fl.x_now)[None, :]
     state8 = hz.clip_state(np.concatenate([x_est, u_cmd]))
     return Measurement(x_meas=x_meas, x_est=np.asarray(x_est, dtype=float), u_cmd=u_cmd,
@@ -626,39 +650,8 @@ def fly(run: _Run, fl: _Flight, cmd: _Command, act: Actuators, t_next: float, ac
     return True
 
 
-def judge(g: GuidanceConfig, err: dict, extremes: dict, t_end: float, tf_nom: float,
-          plant_time: float | None, status: str, message: str, any_plan: bool):
-    """The run's status and message: "failed" without any converged re-solve or when the plant
-    failed; "missed" when the loop did not end or a tolerance of "reached" is exceeded (end
-    depth, pitch, deflections; every command within ``command_tol`` of its bound; time against
-    the plant's own optimum, or the nominal one); else "reached"."""
-    if not any_plan:
-        return "failed", "no re-solve converged: " + (message or "no plan")
-    if status != "reached":
-        return status, message
-    checks = [("depth", abs(err["depth_m"]), g.depth_tol_m, "m"),
-              ("pitch", abs(err["pitch_deg"]), g.pitch_tol_deg, "deg"),
-              ("deflection", err["deflection_deg"], g.deflection_tol_deg, "deg")]
-    for k, name in ((0, "delta_N"), (1, "delta_F")):
-        checks.append((f"{name} command", extremes["max_command_deg"][k]
-                       / extremes["deflection_bound_deg"][k] - 1.0, g.command_tol,
-                       "(relative, over bound)"))
-        checks.append((f"{name} rate command", extremes["max_command_rate_degps"][k]
-                       / extremes["rate_bound_degps"][k] - 1.0, g.command_tol,
-                       "(relative, over bound)"))
-    if g.time_reference == "plant":
-        checks.append(("time vs the plant's own optimum", t_end / plant_time - 1.0
-                       if plant_time is not None and math.isfinite(plant_time)
-                       else float("inf"), g.plant_time_tol, "(relative)"))
-    else:
-        checks.append(("time", abs(t_end / tf_nom - 1.0), g.time_tol, "(relative)"))
-    bad = [c for c in checks if not c[1] <= c[2]]
-    if bad:
-        return "missed", "; ".join(f"{n} error {v:.4g} {u} > {tol:.4g}" for n, v, tol, u in bad)
-    return "reached", "end conditions reached within tolerance"
-
-
-def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None = None, *,
+def run_guidance(dive: DiveConfig | ManoeuvreSpec | None = None,
+                 config: GuidanceConfig | None = None, *,
                  planner: DivePlanner | None = None, nominal: DiveResult | None = None,
                  horizon: RecedingHorizon | None = None, record: list | None = None,
                  plant_time: float | None = None, progress=None) -> GuidanceResult:
@@ -671,10 +664,16 @@ def run_guidance(dive: DiveConfig | None = None, config: GuidanceConfig | None =
 
     One control period is the sequence :func:`measure`, :func:`estimate`, :func:`correct`,
     :func:`plan_parameters`, :func:`warm_guess`, :func:`plan`, :func:`choose_command`,
-    :func:`record_step`, :func:`next_time`, :func:`fly`; :func:`judge` gives the status."""
+    :func:`record_step`, :func:`next_time`, :func:`fly`; :func:`judge` gives the status.
+
+    ``dive`` may be a single-phase :class:`~supercav.manoeuvres.spec.ManoeuvreSpec` (rate
+    formulation, no thrust control or contact integral, level trim start): the loop flies it
+    to its end conditions (:mod:`supercav.guidance.target`) on the horizon the one builder
+    makes of it; ``planner`` then is its Planner. A dive preset spec is its DiveConfig."""
     dive = DiveConfig(depth=20.0, mesh="paper") if dive is None else dive
+    spec, dive = flight_spec(dive)
     g = GuidanceConfig() if config is None else config
-    run = _setup(dive, g, planner, nominal, horizon)
+    run = _setup(dive, g, planner, nominal, horizon, spec)
     ol, ol_err, ol_actuators = _open_loop(run)
     rng = np.random.default_rng(g.seed)
     cmd = _Command(run.u_trim)
@@ -724,33 +723,27 @@ def _result(run: _Run, fl: _Flight, act: Actuators, ol, ol_err, ol_actuators, pl
         err = _end_errors(X[-1], U[-1], run.target, rmax)
     else:
         err = _end_errors(np.full(6, np.nan), np.full(2, np.nan), run.target, rmax)
+    if run.spec is not None:
+        err["path_m"] = path_violation(X, run.target)
     g = run.g
+    oracle: dict = {}
     if fl.status == "reached" and any(s.success for s in fl.steps) and plant_time is None \
             and g.time_reference == "plant":
-        plant_time = plant_minimum_time(run.dive, g)
+        oracle = plant_oracle(run.dive if run.spec is None else run.spec, g)
+        plant_time = oracle["time_s"]
+        note = "" if oracle["status"] == "optimal" else \
+            f"its plan on mesh {oracle['mesh']!r} is {oracle['status']}: {oracle['reason']}"
+    else:
+        note = "the plant's own plan did not earn 'optimal'" if plant_time is not None else ""
     status, message = judge(g, err, act.extremes(), fl.t, run.tf_nom, plant_time, fl.status,
-                            fl.message, any(s.success for s in fl.steps))
+                            fl.message, any(s.success for s in fl.steps), note[:300])
     return GuidanceResult(dive=run.dive, config=g, nominal=run.nominal, t=T, x=X, u=U, h0=H0,
                           open_loop=ol, steps=tuple(fl.steps), final_time=float(fl.t),
                           errors=err, open_loop_errors=ol_err, status=status, message=message,
                           build_time=run.build_time, target=run.target,
                           actuators=act.extremes(), open_loop_actuators=ol_actuators,
-                          plant_time=float("nan") if plant_time is None else float(plant_time))
-
-
-def plant_minimum_time(dive: DiveConfig, g: GuidanceConfig) -> float:
-    """The oracle of "reached": the plant's own minimum time, the same dive solved with the
-    plant's TRUE parameters (its own trim) from its true start (the depth and speed offsets; a
-    pitch offset is not represented: the dive starts level), by the dive planner. NaN when that
-    solve does not converge."""
-    from dataclasses import replace
-
-    try:
-        own = DivePlanner(replace(dive, params=plant_params(dive, g))).solve(
-            depth=dive.depth - g.offset_depth_m, speed=dive.speed + g.offset_speed_mps)
-    except Exception:  # noqa: BLE001 - no oracle: the run cannot be judged on time
-        return float("nan")
-    return float(own.solution.tf) if own.success else float("nan")
+                          plant_time=float("nan") if plant_time is None else float(plant_time),
+                          spec=run.spec, oracle=oracle)
 
 
 def _margin(p: dict, state8, bounds, margin: float) -> None:
@@ -762,7 +755,7 @@ def _margin(p: dict, state8, bounds, margin: float) -> None:
         p[key] = lim
         v = min(max(float(state8[i]), -lim * (1 - 1e-6)), lim * (1 - 1e-6))
         state8[i] = v
-        p[f"x0_{i}"] = v
+        p[X0[i]] = v
 
 
 def _inside_margin(p: dict) -> dict:
@@ -771,7 +764,7 @@ def _inside_margin(p: dict) -> dict:
     outside the margined bounds is a bad problem (the engine raises), not an infeasible one."""
     for i, key in ((6, "delta_N_max"), (7, "delta_F_max")):
         lim = float(p[key]) * (1 - 1e-6)
-        p[f"x0_{i}"] = min(max(float(p[f"x0_{i}"]), -lim), lim)
+        p[X0[i]] = min(max(float(p[X0[i]]), -lim), lim)
     return p
 
 

@@ -252,6 +252,18 @@ class GuidanceConfig:
     # the step's cap, so that no iteration starts that cannot end before the deadline
     predictive_cap: bool = _g(True, doc="with max_step_cpu_s: never start an IPOPT iteration "
                                         "that cannot finish before the deadline")
+    # with max_step_cpu_s: the anytime re-solve. An attempt that runs out of its budget
+    # (IPOPT's iteration or CPU cap) passes its last primal-dual iterate on: the next period's
+    # attempt starts from it, shifted in time like a converged plan, with the new measured
+    # state and past as parameters (no retry in between: the iterate is the continuation); the
+    # command meanwhile is the last converged plan under the fallback. At most anytime_max
+    # consecutive continuations, then the shifted converged plan again (docs/guidance.md
+    # section 4)
+    anytime: bool = _g(True, doc="with max_step_cpu_s: an attempt that runs out of its budget "
+                                 "passes its last iterate on as the next attempt's warm start")
+    anytime_max: int = _g(10, "-", 1, 1000, doc="consecutive anytime continuations before the "
+                                                "shifted converged plan is the warm start "
+                                                "again")
     # IPOPT iteration cap of an in-flight attempt (unbounded cold retries ran up to 40 s)
     max_iter: int = _g(60, "-", 1, 10000, doc="IPOPT iteration cap of an in-flight attempt "
                                               "(unbounded cold retries ran up to 40 s)")

@@ -101,6 +101,13 @@ class StepRecord:
     # of the fins' incidence
     correction: tuple = ()
     solve_cpu_s: float = float("nan")  # CPU time of the step's solve(s) [s] (process time)
+    # the real-time step (docs/guidance.md section 4): "converged" (a new plan), "continued"
+    # (out of budget: its last iterate is the next attempt's warm start, the command the last
+    # converged plan under the fallback) or "fallback" (no new plan, no iterate passed on)
+    kind: str = ""
+    warm_from: str = ""  # this attempt's start: "plan" (shifted), "iterate" (shifted), "nominal"
+    iteration_cpu_s: float = float("nan")  # the running estimate of one iteration's CPU [s]
+    step_cpu_s: float = float("nan")  # CPU of the whole period's computation (measure..command)
 
 
 
@@ -183,6 +190,12 @@ class GuidanceResult:
             # in flight (the pre-launch plan, step 0, is made before the manoeuvre starts)
             "inflight_step_cpu_s": _quantiles(self.solve_cpu_times[1:], p99=True),
             "fallback_steps": sum(1 for s in self.steps if s.action.startswith("fallback")),
+            # the real-time steps in flight (docs/guidance.md section 4)
+            "converged_steps": sum(1 for s in self.steps[1:] if s.kind == "converged"),
+            "continued_steps": sum(1 for s in self.steps[1:] if s.kind == "continued"),
+            "no_plan_steps": sum(1 for s in self.steps[1:] if s.kind == "fallback"),
+            "inflight_period_cpu_s": _quantiles([s.step_cpu_s for s in self.steps[1:]],
+                                                p99=True),
             "actuators": dict(self.actuators),
             "step_iterations_median": float(np.median([s.iterations for s in self.steps]))
             if self.steps else float("nan"),
@@ -254,6 +267,13 @@ class _Flight:
     last_ok: Any = None  # the last converged solution (warm start) and its start time
     last_ok_t0: float = 0.0
     it_cpu: float | None = None  # s, running estimate of one in-flight IPOPT iteration's CPU
+    # the anytime re-solve: the last out-of-budget attempt's iterate (a Solution of the
+    # horizon's solver, not converged), its start time and the consecutive continuations
+    iterate: Any = None
+    iterate_t0: float = 0.0
+    continued: int = 0
+    warm_from: str = ""  # what this period's warm start was made from
+    fb_cpu: float | None = None  # s, running estimate of the CPU of one PlanFeedback build
     lin: Any = None  # the fallback's linearisation (made at the first step without a new plan)
     feedback: Any = None  # the fallback's time-varying LQR of the plan being held
     steps: list = field(default_factory=list)
@@ -291,6 +311,7 @@ class PlanAttempt:
     params: dict
     solve_s: float
     cpu_s: float
+    iterate: Any = None  # the out-of-budget attempt's last iterate (the anytime re-solve)
 
 
 def _setup(dive, g, planner, nominal, horizon, spec=None) -> _Run:
@@ -426,29 +447,76 @@ def plan_parameters(run: _Run, m: Measurement, corr: _ModelCorrection):
 
 
 def warm_guess(run: _Run, fl: _Flight, p: dict):
-    """The re-solve's start: the last converged plan shifted to now (its multipliers kept), or
-    the nominal solution before the first plan."""
+    """The re-solve's start: the last out-of-budget attempt's iterate shifted to now (the
+    anytime re-solve, its multipliers kept) when there is one, else the last converged plan
+    shifted to now (its multipliers kept), or the nominal solution before the first plan.
+    Sets ``fl.warm_from``."""
+    if fl.iterate is not None:
+        guess = run.horizon.shifted(fl.iterate, fl.t - fl.iterate_t0, p)
+        if guess is not None and not isinstance(guess, dict):
+            fl.warm_from = "iterate"
+            return guess
+        fl.iterate, fl.continued = None, 0  # cannot be shifted (or the NLP was widened)
     if fl.last_ok is not None:
+        fl.warm_from = "plan"
         return run.horizon.shifted(fl.last_ok, fl.t - fl.last_ok_t0, p) or fl.last_ok
+    fl.warm_from = "nominal" if fl.plan is None else ""
     return run.nominal.solution if fl.plan is None else None
 
 
-def _set_step_limits(run: _Run, fl: _Flight) -> None:
+#: IPOPT's statuses of an attempt that ran out of its budget (not of a failed one)
+OUT_OF_BUDGET = ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded")
+
+
+def _anytime(run: _Run, fl: _Flight, sol) -> bool:
+    """True when this in-flight attempt ran out of its step budget with an iterate of the
+    horizon's solver that the next period's attempt can continue from (the anytime re-solve:
+    then no retry is made)."""
+    g = run.g
+    return bool(fl.steps and g.anytime and g.max_step_cpu_s is not None and sol is not None
+                and not sol.success and str(sol.status) in OUT_OF_BUDGET
+                and run.horizon.solver.owns(sol))
+
+
+def _reserved_cpu(run: _Run, fl: _Flight) -> float:
+    """CPU [s] of this step's budget kept for the fallback: with a budget and the LQR fallback,
+    the running estimate of one :class:`~.policy.PlanFeedback` build when the plan being
+    flown has none yet (the first step after a new plan that does not converge builds it)."""
+    g = run.g
+    if g.max_step_cpu_s is None or g.fallback != "lqr" or fl.plan is None \
+            or fl.feedback is not None or fl.fb_cpu is None:
+        return 0.0
+    return float(fl.fb_cpu)
+
+
+def _step_budget(run: _Run, fl: _Flight) -> float | None:
+    """The CPU [s] this step's IPOPT attempt may use: ``max_step_cpu_s`` less the fallback's
+    reserve (:func:`_reserved_cpu`); None without a budget."""
+    g = run.g
+    return None if g.max_step_cpu_s is None else g.max_step_cpu_s - _reserved_cpu(run, fl)
+
+
+def _set_step_limits(run: _Run, fl: _Flight) -> bool:
     """IPOPT's caps of this step's first attempt: none before launch; in flight the CPU caps,
     with the predictive cap (no iteration is started that cannot end before the step's deadline:
     one iteration's CPU time, a running estimate, is kept back from the cap; the iteration count
-    likewise)."""
+    likewise; the fallback's reserve is taken off the budget first). False when the budget
+    leaves no room for two iterations: then no attempt is made this period."""
     g, hz = run.g, run.horizon
     if not fl.steps:
         hz.set_limits(None, 1000)
-        return
-    caps = [c for c in (g.max_solve_cpu_s, g.max_step_cpu_s) if c is not None]
+        return True
+    budget = _step_budget(run, fl)
+    caps = [c for c in (g.max_solve_cpu_s, budget) if c is not None]
     cap = min(caps) if caps else None
     iters = g.max_iter
-    if g.max_step_cpu_s is not None and g.predictive_cap and fl.it_cpu is not None:
+    if budget is not None and g.predictive_cap and fl.it_cpu is not None:
+        if budget < 3 * fl.it_cpu:
+            return False
         cap = max(0.01, math.floor((cap - fl.it_cpu) * 100) / 100)
-        iters = max(1, min(iters, int((g.max_step_cpu_s - fl.it_cpu) / fl.it_cpu)))
+        iters = max(1, min(iters, int((budget - fl.it_cpu) / fl.it_cpu)))
     hz.set_limits(cap, iters, run.acceptable)
+    return True
 
 
 def _retry(run: _Run, fl: _Flight, m: Measurement, p: dict, state8, pred8, guess, sol, st: str,
@@ -530,11 +598,15 @@ def plan(run: _Run, fl: _Flight, m: Measurement, p: dict, state8, pred8, guess) 
                                 deadline_cpu_s=g.max_step_cpu_s)
             ok, st, its = bool(sol.success), str(sol.status), 1
             return _attempt(sol, ok, st, its, p, tic, cpu0, fl)
-        _set_step_limits(run, fl)
+        if not _set_step_limits(run, fl):  # the period's CPU goes to the fallback's feedback
+            return _attempt(None, False, "no attempt: the step's CPU budget is reserved for "
+                            "the fallback's feedback of the new plan", 0, p, tic, cpu0, fl)
         sol = hz.solve(p, guess)
         ok, st, its = bool(sol.success), str(sol.status), int(sol.iterations)
         if not ok and not fl.steps:
             sol, ok, st, its = _prelaunch_retry(hz, p, guess, sol, st, its)
+        if _anytime(run, fl, sol):  # out of budget: the iterate is the continuation
+            return _attempt(sol, ok, st, its, p_used, tic, cpu0, fl, iterate=sol)
         if not ok and fl.steps:
             sol, ok, st, its, p_used = _retry(run, fl, m, p, state8, pred8, guess, sol, st, its,
                                               cpu0)
@@ -546,13 +618,13 @@ def plan(run: _Run, fl: _Flight, m: Measurement, p: dict, state8, pred8, guess) 
     return _attempt(sol, ok, st, its, p_used, tic, cpu0, fl)
 
 
-def _attempt(sol, ok, st, its, p_used, tic, cpu0, fl: _Flight) -> PlanAttempt:
+def _attempt(sol, ok, st, its, p_used, tic, cpu0, fl: _Flight, iterate=None) -> PlanAttempt:
     solve_s, cpu_s = time.perf_counter() - tic, time.process_time() - cpu0
     if fl.steps and its > 0:  # running estimate of one IPOPT iteration's CPU time
         one = cpu_s / its
         fl.it_cpu = one if fl.it_cpu is None else 0.8 * fl.it_cpu + 0.2 * one
     return PlanAttempt(solution=sol, ok=ok, status=st, iterations=its, params=p_used,
-                       solve_s=solve_s, cpu_s=cpu_s)
+                       solve_s=solve_s, cpu_s=cpu_s, iterate=iterate)
 
 
 def choose_command(run: _Run, fl: _Flight, att: PlanAttempt, m: Measurement, cmd: _Command
@@ -561,19 +633,30 @@ def choose_command(run: _Run, fl: _Flight, att: PlanAttempt, m: Measurement, cmd
     (``"lqr"``: the previous plan with the time-varying LQR of its linearisation; ``"hold"``:
     the previous plan as it is; trim before any plan). Returns the step's action."""
     g, t = run.g, fl.t
+    if att.ok or att.iterate is None or fl.continued >= g.anytime_max:
+        fl.iterate, fl.continued = None, 0
+    else:  # the anytime re-solve: the next period's attempt continues from this iterate
+        fl.iterate, fl.iterate_t0, fl.continued = att.iterate, t, fl.continued + 1
     if att.ok:
         fl.plan, fl.plan_t0, fl.plan_params = att.solution, t, att.params
         fl.last_ok, fl.last_ok_t0 = att.solution, t
         fl.feedback = None
         cmd.add(t, t + float(att.solution.tf), att.solution)
+        if not fl.steps and g.fallback == "lqr" and g.max_step_cpu_s is not None:
+            # with a budget: the fallback's linearisation and the pre-launch plan's feedback
+            # are made before launch (their CPU is not in flight; it gives the first estimate of
+            # a feedback build's CPU, kept back from the budget of the step that may need one)
+            try:
+                fl.lin = Linearisation(run.horizon) if fl.lin is None else fl.lin
+                _build_feedback(run, fl, t)
+            except Exception:  # noqa: BLE001 - then it is made when first needed
+                fl.feedback = None
         return "new plan"
     if fl.plan is not None and g.fallback == "lqr":
         try:
             if fl.feedback is None:
                 fl.lin = Linearisation(run.horizon) if fl.lin is None else fl.lin
-                fl.feedback = PlanFeedback(fl.lin, fl.plan, fl.plan_t0, fl.plan_params,
-                                           min(g.fallback_period, g.period), t,
-                                           run.dive.bounds)
+                _build_feedback(run, fl, t)
             piece, _v = fl.feedback.piece(t, m.x_est, m.u_cmd)
             cmd.add(t, t + piece.tf, piece)
             return "fallback: previous plan + LQR"
@@ -582,15 +665,31 @@ def choose_command(run: _Run, fl: _Flight, att: PlanAttempt, m: Measurement, cmd
     return "held previous plan" if fl.plan is not None else "held trim"
 
 
-def record_step(fl: _Flight, att: PlanAttempt, action: str, corr: _ModelCorrection
-                ) -> StepRecord:
-    """Append this period's :class:`StepRecord` (with the correction the plan used)."""
+def _build_feedback(run: _Run, fl: _Flight, t: float) -> None:
+    """The fallback's TV-LQR of the plan being flown from ``t`` (``fl.feedback``), with the
+    running estimate of its CPU time (``fl.fb_cpu``: the largest of the last build and 0.8 of
+    the estimate, a cautious reserve)."""
+    g, cpu0 = run.g, time.process_time()
+    fl.feedback = PlanFeedback(fl.lin, fl.plan, fl.plan_t0, fl.plan_params,
+                               min(g.fallback_period, g.period), t, run.dive.bounds)
+    one = time.process_time() - cpu0
+    fl.fb_cpu = one if fl.fb_cpu is None else max(one, 0.8 * fl.fb_cpu)
+
+
+def record_step(fl: _Flight, att: PlanAttempt, action: str, corr: _ModelCorrection,
+                step_cpu_s: float = float("nan")) -> StepRecord:
+    """Append this period's :class:`StepRecord` (with the correction the plan used, the
+    real-time kind of the step and its CPU time)."""
     remaining = (fl.plan_t0 + float(fl.plan.tf) - fl.t) if fl.plan is not None else float("nan")
+    kind = "converged" if att.ok else ("continued" if fl.iterate is not None and
+                                       fl.iterate is att.iterate else "fallback")
     rec = StepRecord(t=float(fl.t), solve_s=att.solve_s, iterations=att.iterations,
                      status=att.status, success=att.ok, action=action,
                      remaining_s=float(remaining),
                      correction=tuple(float(v) for v in np.concatenate(corr.coefficients())),
-                     solve_cpu_s=att.cpu_s)
+                     solve_cpu_s=att.cpu_s, kind=kind, warm_from=fl.warm_from,
+                     iteration_cpu_s=float("nan") if fl.it_cpu is None else float(fl.it_cpu),
+                     step_cpu_s=float(step_cpu_s))
     fl.steps.append(rec)
     return rec
 
@@ -689,6 +788,7 @@ def run_guidance(dive: DiveConfig | ManoeuvreSpec | None = None,
         if g.estimator == "kalman" else None
     fl = _Flight(t=0.0, hist=run.history0, x_now=run.x0.copy())
     while not fl.done:
+        cpu_step = time.process_time()
         m = estimate(run, fl, measure(fl.x_now, run.noise, rng), act.delta, filt)
         correct(fl, m, corr)
         p, state8, pred8 = plan_parameters(run, m, corr)
@@ -699,7 +799,7 @@ def run_guidance(dive: DiveConfig | ManoeuvreSpec | None = None,
                            "x_true": fl.x_now.copy(), "x_meas": m.x_meas.copy(),
                            "x_est": m.x_est.copy()})
         action = choose_command(run, fl, att, m, cmd)
-        rec = record_step(fl, att, action, corr)
+        rec = record_step(fl, att, action, corr, time.process_time() - cpu_step)
         if progress is not None:
             failed = sum(not r.success for r in fl.steps)
             progress(f"t = {rec.t:.2f} s, step {len(fl.steps)}, {failed} failed, "

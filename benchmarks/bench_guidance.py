@@ -113,6 +113,53 @@ def _baseline(rev: str, case: str, budget: float | None = None) -> dict:
         return json.loads(out.stdout)["rows"][0]
 
 
+def _anytime_row(name: str, budget, r) -> dict:
+    """One row of the real-time comparison (``--anytime``): status, end errors, time against
+    the plant optimum, the in-flight steps by kind, the step's CPU (the solve; and the whole
+    period's computation, measure to command) median / p99 / max [ms]."""
+    s = r.summary()
+    period = [st.step_cpu_s for st in r.steps[1:]]
+    return {"case": name, "budget_s": budget, "status": s["status"],
+            "depth_error_m": round(s["depth_error_m"], 4),
+            "pitch_error_deg": round(s["pitch_error_deg"], 3),
+            "deflection_error_deg": round(s["deflection_error_deg"], 3),
+            "plant_time_ratio": None if not np.isfinite(s["plant_time_ratio"])
+            else round(s["plant_time_ratio"], 4),
+            "steps": s["steps"] - 1, "converged": s["converged_steps"],
+            "continued": s["continued_steps"], "fallback": s["no_plan_steps"],
+            "solve_cpu_ms": _q([st.solve_cpu_s for st in r.steps[1:]]),
+            "period_cpu_ms": _q(period), "cpu_targets_met": _targets(_q(period)),
+            "message": s["message"][:160]}
+
+
+def anytime_table(budget: float, runs: int = 4, seed: int = 1, out=None) -> list[dict]:
+    """The real-time comparison of docs/guidance.md section 4: the acceptance case and runs
+    0..runs-1 of ``dive_campaign(20.0, seed=seed)`` (the issue's distributions and noise), each
+    flown with no step budget (the default) and with ``max_step_cpu_s = budget`` (the anytime
+    re-solve), the same plant oracle for both. Rows printed as they come (``out``)."""
+    from supercav.guidance.campaign import _config_for, _nominal, dive_campaign, draw
+    from supercav.guidance.loop import plant_minimum_time
+
+    cases = []
+    dive = DiveConfig(depth=20.0)
+    cases.append(("acceptance", dive, DivePlanner(dive).solve(),
+                  GuidanceConfig(**CASES["acceptance"], open_loop_replay=False)))
+    spec = dive_campaign(20.0, runs=runs, seed=seed)
+    cdive, cnom = _nominal(spec)
+    for i in range(runs):
+        cases.append((f"campaign seed {seed} run {i}", cdive, cnom,
+                      replace(_config_for(spec, draw(spec, i)), open_loop_replay=False)))
+    rows = []
+    for name, dv, nom, g in cases:
+        t_plant = plant_minimum_time(dv, g)
+        for b in (None, budget):
+            r = run_guidance(dv, replace(g, max_step_cpu_s=b), nominal=nom, plant_time=t_plant)
+            rows.append(_anytime_row(name, b, r))
+            if out is not None:
+                print(json.dumps(rows[-1]), file=out, flush=True)
+    return rows
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--case", choices=sorted(CASES), default="acceptance")
@@ -123,7 +170,15 @@ def main() -> int:
     ap.add_argument("--label", default="current code, default horizon mesh")
     ap.add_argument("--step-budget", type=float, default=None,
                     help="max_step_cpu_s of the loop (CPU budget per step), also for the baseline")
+    ap.add_argument("--anytime", type=float, default=None, metavar="BUDGET",
+                    help="the real-time comparison: the acceptance case and campaign runs "
+                         "without a step budget and with this one (the anytime re-solve)")
+    ap.add_argument("--runs", type=int, default=4, help="campaign runs of --anytime")
     args = ap.parse_args()
+    if args.anytime is not None:
+        rows = anytime_table(args.anytime, args.runs, out=sys.stdout)
+        _anytime_summary(rows, args.anytime)
+        return 0
     if os.environ.get("OMP_NUM_THREADS") != "1":
         print("note: run with OMP_NUM_THREADS=1 for one-core numbers", file=sys.stderr)
     dive = DiveConfig(depth=20.0)
@@ -152,6 +207,29 @@ def main() -> int:
         a, b = rows[0]["wall_ms"]["median"], rows[-1]["wall_ms"]["median"]
         print(f"median wall ratio baseline / current: {b / a:.1f}")
     return 0
+
+
+def _anytime_summary(rows: list[dict], budget: float) -> None:
+    """The totals of :func:`anytime_table` per budget, with the ratio of the median period CPU
+    (no budget / budget, the same run: the baseline is the default loop)."""
+    for b in (None, budget):
+        sel = [r for r in rows if r["budget_s"] == b]
+        med = [r["period_cpu_ms"]["median"] for r in sel]
+        print(json.dumps({"budget_s": b, "runs": len(sel),
+                          "reached": sum(r["status"] == "reached" for r in sel),
+                          "end_within_0.1m_0.2deg": sum(
+                              abs(r["depth_error_m"]) < 0.1 and abs(r["pitch_error_deg"]) < 0.2
+                              for r in sel),
+                          "converged": sum(r["converged"] for r in sel),
+                          "continued": sum(r["continued"] for r in sel),
+                          "fallback": sum(r["fallback"] for r in sel),
+                          "worst_period_cpu_max_ms": max(r["period_cpu_ms"]["max"] or 0
+                                                         for r in sel),
+                          "median_of_median_period_cpu_ms": float(np.median(med))}))
+    base = [r["period_cpu_ms"]["median"] for r in rows if r["budget_s"] is None]
+    cur = [r["period_cpu_ms"]["median"] for r in rows if r["budget_s"] == budget]
+    print(f"median period CPU ratio, no budget / budget {budget:g} s (same run): "
+          f"{float(np.median(base)) / max(float(np.median(cur)), 1e-9):.2f}")
 
 
 if __name__ == "__main__":

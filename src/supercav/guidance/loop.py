@@ -106,7 +106,8 @@ class StepRecord:
     # converged plan under the fallback) or "fallback" (no new plan, no iterate passed on)
     kind: str = ""
     warm_from: str = ""  # this attempt's start: "plan" (shifted), "iterate" (shifted), "nominal"
-    iteration_cpu_s: float = float("nan")  # the running estimate of one iteration's CPU [s]
+    # the running estimate of one iteration's CPU [s] this step's caps were set with
+    iteration_cpu_s: float = float("nan")
     step_cpu_s: float = float("nan")  # CPU of the whole period's computation (measure..command)
 
 
@@ -274,6 +275,7 @@ class _Flight:
     continued: int = 0
     warm_from: str = ""  # what this period's warm start was made from
     fb_cpu: float | None = None  # s, running estimate of the CPU of one PlanFeedback build
+    fb_plan: Any = None  # the plan whose feedback build was attempted (made or failed)
     lin: Any = None  # the fallback's linearisation (made at the first step without a new plan)
     feedback: Any = None  # the fallback's time-varying LQR of the plan being held
     steps: list = field(default_factory=list)
@@ -312,6 +314,7 @@ class PlanAttempt:
     solve_s: float
     cpu_s: float
     iterate: Any = None  # the out-of-budget attempt's last iterate (the anytime re-solve)
+    it_cpu_s: float = float("nan")  # the estimate of one iteration's CPU the caps were set with
 
 
 def _setup(dive, g, planner, nominal, horizon, spec=None) -> _Run:
@@ -475,7 +478,18 @@ def _anytime(run: _Run, fl: _Flight, sol) -> bool:
     g = run.g
     return bool(fl.steps and g.anytime and g.max_step_cpu_s is not None and sol is not None
                 and not sol.success and str(sol.status) in OUT_OF_BUDGET
-                and run.horizon.solver.owns(sol))
+                and run.horizon.solver.owns(sol) and _progressed(sol))
+
+
+def _progressed(sol) -> bool:
+    """True when IPOPT's iterations reduced the primal infeasibility and the dual infeasibility
+    did not grow tenfold (an iterate that moves away is not passed on; the next attempt starts
+    from the shifted converged plan). True when IPOPT recorded no iterations."""
+    it = (sol.stats or {}).get("iterations") or {}
+    pr, du = list(it.get("inf_pr", [])), list(it.get("inf_du", []))
+    if len(pr) < 2 or len(du) < 2:
+        return True
+    return bool(pr[-1] < pr[0] and du[-1] < 10.0 * max(du[0], 1e-12))
 
 
 def _reserved_cpu(run: _Run, fl: _Flight) -> float:
@@ -484,7 +498,7 @@ def _reserved_cpu(run: _Run, fl: _Flight) -> float:
     flown has none yet (the first step after a new plan that does not converge builds it)."""
     g = run.g
     if g.max_step_cpu_s is None or g.fallback != "lqr" or fl.plan is None \
-            or fl.feedback is not None or fl.fb_cpu is None:
+            or fl.fb_plan is fl.plan or fl.fb_cpu is None:
         return 0.0
     return float(fl.fb_cpu)
 
@@ -500,8 +514,9 @@ def _set_step_limits(run: _Run, fl: _Flight) -> bool:
     """IPOPT's caps of this step's first attempt: none before launch; in flight the CPU caps,
     with the predictive cap (no iteration is started that cannot end before the step's deadline:
     one iteration's CPU time, a running estimate, is kept back from the cap; the iteration count
-    likewise; the fallback's reserve is taken off the budget first). False when the budget
-    leaves no room for two iterations: then no attempt is made this period."""
+    likewise; the fallback's reserve is taken off the budget first; before any estimate, the
+    first in-flight attempt gets half the budget). False when the fallback's reserve leaves no
+    room for two iterations: then no attempt is made this period."""
     g, hz = run.g, run.horizon
     if not fl.steps:
         hz.set_limits(None, 1000)
@@ -510,8 +525,10 @@ def _set_step_limits(run: _Run, fl: _Flight) -> bool:
     caps = [c for c in (g.max_solve_cpu_s, budget) if c is not None]
     cap = min(caps) if caps else None
     iters = g.max_iter
-    if budget is not None and g.predictive_cap and fl.it_cpu is not None:
-        if budget < 3 * fl.it_cpu:
+    if budget is not None and g.predictive_cap and fl.it_cpu is None:
+        cap = max(0.01, math.floor(0.5 * cap * 100) / 100)
+    elif budget is not None and g.predictive_cap:
+        if _reserved_cpu(run, fl) > 0 and budget < 3 * fl.it_cpu:
             return False
         cap = max(0.01, math.floor((cap - fl.it_cpu) * 100) / 100)
         iters = max(1, min(iters, int((budget - fl.it_cpu) / fl.it_cpu)))
@@ -620,11 +637,12 @@ def plan(run: _Run, fl: _Flight, m: Measurement, p: dict, state8, pred8, guess) 
 
 def _attempt(sol, ok, st, its, p_used, tic, cpu0, fl: _Flight, iterate=None) -> PlanAttempt:
     solve_s, cpu_s = time.perf_counter() - tic, time.process_time() - cpu0
+    before = float("nan") if fl.it_cpu is None else float(fl.it_cpu)
     if fl.steps and its > 0:  # running estimate of one IPOPT iteration's CPU time
         one = cpu_s / its
         fl.it_cpu = one if fl.it_cpu is None else 0.8 * fl.it_cpu + 0.2 * one
     return PlanAttempt(solution=sol, ok=ok, status=st, iterations=its, params=p_used,
-                       solve_s=solve_s, cpu_s=cpu_s, iterate=iterate)
+                       solve_s=solve_s, cpu_s=cpu_s, iterate=iterate, it_cpu_s=before)
 
 
 def choose_command(run: _Run, fl: _Flight, att: PlanAttempt, m: Measurement, cmd: _Command
@@ -670,6 +688,7 @@ def _build_feedback(run: _Run, fl: _Flight, t: float) -> None:
     running estimate of its CPU time (``fl.fb_cpu``: the largest of the last build and 0.8 of
     the estimate, a cautious reserve)."""
     g, cpu0 = run.g, time.process_time()
+    fl.fb_plan = fl.plan
     fl.feedback = PlanFeedback(fl.lin, fl.plan, fl.plan_t0, fl.plan_params,
                                min(g.fallback_period, g.period), t, run.dive.bounds)
     one = time.process_time() - cpu0
@@ -688,7 +707,7 @@ def record_step(fl: _Flight, att: PlanAttempt, action: str, corr: _ModelCorrecti
                      remaining_s=float(remaining),
                      correction=tuple(float(v) for v in np.concatenate(corr.coefficients())),
                      solve_cpu_s=att.cpu_s, kind=kind, warm_from=fl.warm_from,
-                     iteration_cpu_s=float("nan") if fl.it_cpu is None else float(fl.it_cpu),
+                     iteration_cpu_s=att.it_cpu_s,
                      step_cpu_s=float(step_cpu_s))
     fl.steps.append(rec)
     return rec

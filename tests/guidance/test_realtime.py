@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from supercav.guidance import GuidanceConfig, run_guidance
+from supercav.guidance.horizon import X0
 from supercav.guidance.loop import OUT_OF_BUDGET
 from supercav.manoeuvres.dive import DiveConfig, DivePlanner
 
@@ -122,3 +123,26 @@ def test_without_a_budget_no_iterate_is_passed_on():
                        open_loop_replay=False, retry="none")
     r = run_guidance(dive, g, nominal=nom)
     assert all(s.kind != "continued" and s.warm_from != "iterate" for s in r.steps)
+
+
+def test_frozen_continuation_resumes_the_same_nlp():
+    """``anytime_resume = "frozen"`` (measured, not the default): the next attempt is the same
+    NLP again - the out-of-budget iterate itself as the start (its primal and dual point
+    unchanged) and the parameters that iterate was made with, not the new measurement."""
+    dive = DiveConfig(depth=20.0)
+    nom = DivePlanner(dive).solve()
+    g = GuidanceConfig(mass=0.05, sigma=0.10, offset_depth_m=0.3, max_step_cpu_s=BUDGET,
+                       max_iter=4, stop_at_s=0.2, open_loop_replay=False,
+                       anytime_resume="frozen")
+    rec: list = []
+    r = run_guidance(dive, g, nominal=nom, record=rec)
+    pairs = [k for k in range(1, len(r.steps) - 1)
+             if r.steps[k].kind == "continued" and r.steps[k + 1].warm_from == "iterate (frozen)"]
+    assert pairs
+    for k in pairs:
+        it, nxt = rec[k]["solution"], rec[k + 1]
+        assert nxt["guess"] is it
+        made = nxt["solution"]._extra["parameters"]
+        assert made == it._extra["parameters"]
+        # the measurement moved on (the state now differs), the attempt did not follow it
+        assert any(nxt["parameters"][k] != made[k] for k in X0[1:6])

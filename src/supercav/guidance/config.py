@@ -261,6 +261,15 @@ class GuidanceConfig:
     # section 4)
     anytime: bool = _g(True, doc="with max_step_cpu_s: an attempt that runs out of its budget "
                                  "passes its last iterate on as the next attempt's warm start")
+    # what the continuation re-solves: "shifted" (the iterate's trajectory shifted to now, the
+    # new measured state and past as parameters) or "frozen" (the same NLP again, the iterate
+    # exactly and the parameters it was made with: IPOPT resumes where it stopped; a plan that
+    # converges is adopted with its start at the time its state was measured, the fallback's
+    # feedback correcting the difference)
+    anytime_resume: str = _g("shifted", choices=("shifted", "frozen"),
+                             doc='the anytime continuation: "shifted" (to now, the new '
+                                 'measurement) or "frozen" (the same NLP resumed, its plan '
+                                 'started when its state was measured)')
     anytime_max: int = _g(10, "-", 1, 1000, doc="consecutive anytime continuations before the "
                                                 "shifted converged plan is the warm start "
                                                 "again")

@@ -72,7 +72,7 @@ from .horizon import (
     _state_key,
 )
 from .plant import ActuatorModel, Actuators, _Command, _ForceProfile, _initial_state
-from .policy import Linearisation, PlanFeedback
+from .policy import Linearisation, PlanFeedback, _CorrectedPlan
 from .target import (  # noqa: F401 - judge, flight_spec, plant_minimum_time: their old home
     end_errors,
     flight_spec,
@@ -272,6 +272,7 @@ class _Flight:
     # horizon's solver, not converged), its start time and the consecutive continuations
     iterate: Any = None
     iterate_t0: float = 0.0
+    iterate_params: dict = field(default_factory=dict)  # the parameters it was made with
     continued: int = 0
     warm_from: str = ""  # what this period's warm start was made from
     fb_cpu: float | None = None  # s, running estimate of the CPU of one PlanFeedback build
@@ -454,6 +455,9 @@ def warm_guess(run: _Run, fl: _Flight, p: dict):
     anytime re-solve, its multipliers kept) when there is one, else the last converged plan
     shifted to now (its multipliers kept), or the nominal solution before the first plan.
     Sets ``fl.warm_from``."""
+    if fl.iterate is not None and run.g.anytime_resume == "frozen":
+        fl.warm_from = "iterate (frozen)"  # the same NLP resumed from its iterate exactly
+        return fl.iterate
     if fl.iterate is not None:
         guess = run.horizon.shifted(fl.iterate, fl.t - fl.iterate_t0, p)
         if guess is not None and not isinstance(guess, dict):
@@ -618,6 +622,8 @@ def plan(run: _Run, fl: _Flight, m: Measurement, p: dict, state8, pred8, guess) 
         if not _set_step_limits(run, fl):  # the period's CPU goes to the fallback's feedback
             return _attempt(None, False, "no attempt: the step's CPU budget is reserved for "
                             "the fallback's feedback of the new plan", 0, p, tic, cpu0, fl)
+        if fl.warm_from == "iterate (frozen)":  # the parameters the iterate was made with
+            p = p_used = fl.iterate_params
         sol = hz.solve(p, guess)
         ok, st, its = bool(sol.success), str(sol.status), int(sol.iterations)
         if not ok and not fl.steps:
@@ -653,8 +659,25 @@ def choose_command(run: _Run, fl: _Flight, att: PlanAttempt, m: Measurement, cmd
     g, t = run.g, fl.t
     if att.ok or att.iterate is None or fl.continued >= g.anytime_max:
         fl.iterate, fl.continued = None, 0
-    else:  # the anytime re-solve: the next period's attempt continues from this iterate
+    elif fl.warm_from != "iterate (frozen)":  # the anytime re-solve: the next period's
+        # attempt continues from this iterate (made from now)
         fl.iterate, fl.iterate_t0, fl.continued = att.iterate, t, fl.continued + 1
+        fl.iterate_params = att.params
+    else:  # frozen: the same NLP again next period (its start time and parameters kept)
+        fl.iterate, fl.continued = att.iterate, fl.continued + 1
+    if att.ok and fl.warm_from == "iterate (frozen)" and fl.iterate_t0 < t - 1e-9:
+        # a frozen continuation converged: its plan starts when its state was measured; this
+        # period flies it from now with the fins' present offset held (continuous, the plan's
+        # rates); the next period builds its feedback
+        t0 = fl.iterate_t0
+        fl.plan, fl.plan_t0, fl.plan_params = att.solution, t0, att.params
+        fl.last_ok, fl.last_ok_t0 = att.solution, t0
+        fl.feedback = None
+        tl = min(t - t0, float(att.solution.tf))
+        d0 = m.u_cmd - np.asarray(att.solution.state(tl), dtype=float).reshape(-1)[6:8]
+        piece = _CorrectedPlan(att.solution, tl, d0, np.zeros(2))
+        cmd.add(t, t + piece.tf, piece)
+        return "new plan (frozen continuation, started at its measurement)"
     if att.ok:
         fl.plan, fl.plan_t0, fl.plan_params = att.solution, t, att.params
         fl.last_ok, fl.last_ok_t0 = att.solution, t

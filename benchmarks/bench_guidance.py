@@ -21,6 +21,13 @@ Targets (issue 21, CPU per in-flight step, 50 ms period, one core): median <= 10
 percentile <= 40 ms, max <= 50 ms; each row says which hold. ``--step-budget 0.05`` runs the
 loop under that deadline (the predictive iteration cap, and the fallback when a step runs out of
 time): the step's CPU time is then bounded by the budget plus one IPOPT iteration at most.
+
+``--anytime 0.04 [--runs 4]``: the real-time comparison of docs/guidance.md section 4 - the
+acceptance case and runs 0..runs-1 of ``dive_campaign(20.0, seed=1)``, each with no step budget
+(the default loop: the baseline, in the same run) and with the budget and the anytime re-solve;
+per run the status, end errors, time / plant optimum, the in-flight steps converged / continued
+/ without a plan, the solve's and the whole period's CPU median / p95 / p99 / max; then the
+totals and the ratio of the median period CPU (no budget / budget).
 """
 
 from __future__ import annotations

@@ -40,6 +40,13 @@ manoeuvre from there and applies the new plan's deflections until the next perio
   re-solves from the last converged solution (a staged retry with a lagged correction, a retry
   with the model correction off, from a cold start, or none are options: ``retry``).
 
+- **Real time** (``max_step_cpu_s``, off by default; docs/guidance.md section 4): the step's
+  CPU budget with the predictive iteration cap; an attempt that runs out passes its last
+  primal-dual iterate on as the next period's warm start (``anytime``, shifted in time like a
+  converged plan, or the same NLP resumed: ``anytime_resume``), the last converged plan flying
+  under the fallback meanwhile; each step is recorded converged / continued / fallback with its
+  CPU. Measured: the budgeted loop reaches less often than the unbudgeted one, hence off.
+
 The plant is ``flight.simulate`` with the EXACT contact model and a vehicle whose parameters
 differ from the planner's (:class:`GuidanceConfig`: mass, inertia, cavitation number, cavitator
 drag coefficient, fin lift (fin chord) as relative errors), initial offsets, vertical force

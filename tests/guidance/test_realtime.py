@@ -15,6 +15,9 @@ from supercav.guidance.horizon import X0
 from supercav.guidance.loop import OUT_OF_BUDGET
 from supercav.manoeuvres.dive import DiveConfig, DivePlanner
 
+# each test flies a short budgeted flight (about 5 s): the quick loop leaves them out
+pytestmark = pytest.mark.slow
+
 BUDGET = 0.04
 #: the samples of the horizon's shift (RecedingHorizon.shifted: 8 per node of the mesh)
 SAMPLES = 8 * sum(GuidanceConfig().nodes) + 1

@@ -159,13 +159,10 @@ def test_the_network_check_sees_a_page_that_fetches(tmp_path):
 
 # ---------------------------------------------------------------------------- real results
 @pytest.fixture(scope="module")
-def dive_page():
-    from supercav.manoeuvres.dive import DiveConfig, solve_dive
+def dive_page(reduced_dive, reduced_replay):
     from supercav.manoeuvres.report import assess, dive_record
-    from supercav.manoeuvres.verify import verify_dive
 
-    result = solve_dive(DiveConfig(nodes=(4, 6)))
-    v = verify_dive(result)
+    result, v = reduced_dive, reduced_replay  # this run's (tests/conftest.py)
     a = assess(result, v)
     record = dive_record(result, v, a)
     pngs = plots.result_pngs(result)
@@ -173,15 +170,13 @@ def dive_page():
 
 
 @pytest.fixture(scope="module")
-def plan_page():
-    from supercav.manoeuvres.library import assess_manoeuvre, plan
+def plan_page(builtin_plan):
+    from supercav.manoeuvres.library import assess_manoeuvre
     from supercav.manoeuvres.report import dive_record
-    from supercav.manoeuvres.spec import load_spec
-    from supercav.manoeuvres.verify import verify_dive
 
     path = ROOT / "examples" / "manoeuvres" / "obstacle.toml"
-    result = plan(load_spec(path))
-    v = verify_dive(result)
+    result = builtin_plan("obstacle")[1]  # planned in this run (tests/conftest.py)
+    v = builtin_plan.replay("obstacle")
     record = dive_record(result, v, assess_manoeuvre(result, v))
     record["constraint_violations"] = result.constraint_violations()
     text = path.read_bytes()

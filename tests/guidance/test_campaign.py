@@ -100,9 +100,12 @@ def test_summary_counts_and_bound():
 
 
 # a cheap campaign: the 20 m dive's pre-launch plan and first control period of each run (a run
-# stopped early has no oracle), SX kernels (no compile), 20 runs
+# stopped early has no oracle), SX kernels (no compile), 20 runs; a coarse horizon (3 segments of
+# 3 nodes instead of 4 of 4-6: ~0.3 s of CPU a run instead of ~0.85 s, measured) - the rerun
+# property is the horizon's and the draws', whatever its mesh
 CHEAP = {"dive": {"depth": 20.0},
-         "guidance": {"stop_at_s": 0.05, "jit": False},
+         "guidance": {"stop_at_s": 0.05, "jit": False, "nodes": [3, 3, 3],
+                      "breaks": [0.0, 0.1, 0.4, 1.0]},
          "monte_carlo": {"runs": 20, "seed": 11,
                          "mismatch": {"mass": 0.05, "sigma": 0.1},
                          "offset": {"depth": 0.3, "pitch": 0.3},
@@ -139,6 +142,7 @@ def test_20_run_campaign_rows_identical_on_a_rerun(tmp_path):
     assert len({r["noise_seed"] for r in rows}) == 20 and len({r["mass"] for r in rows}) == 20
     assert all(r["status"] == "missed" and "stop_at_s" in r["message"] for r in rows)
     assert all(r["steps"] == 1 and r["final_time_s"] == 0.05 for r in rows)  # it flew
+    assert all(r["failed_steps"] == 0 for r in rows)  # on plans the coarse horizon solved
     # each row keeps its trajectory, downsampled (the dispersion figure): from the plant's start
     # (the drawn depth offset below the nominal start) to the run's end
     for r in rows:

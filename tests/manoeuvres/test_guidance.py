@@ -153,7 +153,10 @@ def test_failed_solves_hold_the_plan(nominal20, cap):
     loop is then the open-loop replay of that plan, checked against an independent simulation;
     no exception."""
     dive, nom = nominal20
-    g = GuidanceConfig(**{cap: 1e-6}, offset_depth_m=0.3, stop_at_s=0.5, **LEGACY)
+    # anytime off: a starved attempt's iterate is not passed on (the anytime re-solve has its
+    # own tests, tests/guidance/test_realtime.py)
+    g = GuidanceConfig(**{cap: 1e-6}, offset_depth_m=0.3, stop_at_s=0.5, anytime=False,
+                       **LEGACY)
     rec: list = []
     r = run_guidance(dive, g, nominal=nom, record=rec)
     assert r.status in ("reached", "missed")

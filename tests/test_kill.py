@@ -79,8 +79,9 @@ def _wait_for(predicate, proc, timeout=300.0, step=0.002) -> bool:
 def test_interrupt_during_solve_leaves_old_set(tmp_path, old_set, sig, code, delay):
     out = _copy_set(old_set, tmp_path / "dive")
     before = read_set(out)["run_id"]
-    # a long mesh (~30 s of solving) so that the signal arrives during the solve
-    proc = _start(out, "--depth", "12", "--nodes", "5,100")
+    # a long solve (paper mode, N = 100: ~25 s on the quiet machine; the default mesh's 5,100
+    # ended in under 6 s, so the 6 s case skipped) so that the signal arrives during the solve
+    proc = _start(out, "--depth", "12", "--nodes", "5,100", "--mesh", "paper")
     time.sleep(delay)
     proc.send_signal(sig)
     t0 = time.monotonic()

@@ -44,20 +44,18 @@ plan, with a Kalman filter of the deviation and of the unmodelled forcing (docs/
   anyway; the command itself respects them). In the plan's last END_S (0.15 s) v only brings
   the fins back onto the plan by its end (the plan ends on trim near the rate bound).
 
-The quasi-steady variant of before (the cavity's past replaced by a straight line, no forcing:
-:class:`QuasiSteadyLinearisation`, :class:`QuasiSteadyFeedback`) is kept for comparison.
+The quasi-steady variant of before (the cavity's past replaced by a straight line, no forcing;
+measured in docs/guidance.md section 3) was removed after the comparison: it is in the history
+(``QuasiSteadyLinearisation`` / ``QuasiSteadyFeedback``, commit 2f00581).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import casadi as ca
 import numpy as np
 from scipy.linalg import expm
-
-from ..manoeuvres.dive import _dive_functions
 
 _DEG = math.pi / 180.0
 #: deviation scales of the LQR's state weight (y, V, Theta, theta, omega, delta_N, delta_F)
@@ -280,39 +278,6 @@ class ChainModel:
             Gd = self.apply(k, Gd)
             Gd[:self.n] += self.Gd[k]
         return Phi, Gam, Gd
-
-
-class QuasiSteadyLinearisation:
-    """(Before the delay-aware model; kept for comparison.) A(x, u, p), B(x, u, p) of the
-    horizon's dynamics with the quasi-steady cavity, for the
-    7 states y, V, Theta, theta, omega, delta_N, delta_F (x position dropped). One CasADi
-    Function, built once per horizon."""
-
-    def __init__(self, horizon):
-        cfg = replace(horizon.config, cavity="quasi-steady")
-        dyn, _ = _dive_functions(cfg)
-        x = ca.SX.sym("x", 8)
-        u = ca.SX.sym("u", 2)
-        names = ("thrust", "contact_width", "bias_V", "bias_Theta", "bias_omega", "slope_V",
-                 "slope_Theta", "slope_omega")
-        ps = ca.SX.sym("p", len(names))
-        p = {k: ps[i] for i, k in enumerate(names)}
-        f = dyn(0.0, [x[i] for i in range(8)], [u[0], u[1]], None, p)
-        alpha = x[4] - x[3] + x[7]
-        f = list(f)
-        f[2] = f[2] + p["bias_V"] + p["slope_V"] * alpha
-        f[3] = f[3] + p["bias_Theta"] + p["slope_Theta"] * alpha
-        f[5] = f[5] + p["bias_omega"] + p["slope_omega"] * alpha
-        fv = ca.vertcat(*f)[1:]
-        xs = x[1:]
-        self.names = names
-        self.fn = ca.Function("guidance_lin", [x, u, ps],
-                              [ca.jacobian(fv, xs), ca.jacobian(fv, u)])
-
-    def __call__(self, x8, u2, params: dict):
-        pv = [float(params[k]) for k in self.names]
-        A, B = self.fn(np.asarray(x8, dtype=float), np.asarray(u2, dtype=float), pv)
-        return np.asarray(A, dtype=float), np.asarray(B, dtype=float)
 
 
 def discretise(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
@@ -546,50 +511,6 @@ def _limit(plan, b, tl: float, T: float, d0, v, points: int = 11) -> np.ndarray:
         lim = (np.sign(end) * dmax - (end - v * (tt[-1] - tl))) / (tt[-1] - tl)
         v = np.where(over, lim, v)
     return v
-
-
-class QuasiSteadyFeedback:
-    """The time-varying LQR of one plan (a horizon solution started at loop time ``t0`` with the
-    parameters ``params``), its gains on the control periods from ``t_start`` to the plan's end.
-    :meth:`piece` is the corrected command over one period."""
-
-    def __init__(self, lin: QuasiSteadyLinearisation, plan, t0: float, params: dict, period: float,
-                 t_start: float, bounds):
-        self.plan, self.t0, self.T = plan, float(t0), float(period)
-        self.b = bounds
-        tl0 = max(0.0, t_start - t0)
-        n = max(1, int(math.ceil((float(plan.tf) - tl0) / period)))
-        self.tl = tl0 + period * np.arange(n)
-        Phis, Gams = [], []
-        for tl in self.tl:
-            tm = min(tl + 0.5 * period, float(plan.tf))
-            xm = np.asarray(plan.state(tm), dtype=float).reshape(-1)
-            um = np.asarray(plan.control(_inside(plan, tm)), dtype=float).reshape(-1)
-            A, B = lin(xm, um, params)
-            Phi, Gam = discretise(A, B, period)
-            Phis.append(Phi)
-            Gams.append(Gam)
-        Q = np.diag(1.0 / Q_SCALE ** 2)
-        R = np.diag(1.0 / (R_SCALE * np.array([bounds.rate_N_max, bounds.rate_F_max])) ** 2)
-        self.K = tvlqr_gains(Phis, Gams, Q, R, TERMINAL_WEIGHT * Q)
-
-    def gain(self, t: float) -> np.ndarray:
-        k = int(np.clip(np.floor((t - self.t0 - self.tl[0]) / self.T + 1e-6), 0,
-                        len(self.K) - 1))
-        return self.K[k]
-
-    def piece(self, t: float, x_est6, delta_flown, past=None, past_t=None
-              ) -> tuple[_CorrectedPlan, np.ndarray]:
-        """The command from loop time t for one period: (a plan-like piece for the loop's
-        command, whose ``state(tl)[:, 6:8]`` are the deflections at t + tl, and the rate
-        correction v)."""
-        tl = float(np.clip(t - self.t0, 0.0, float(self.plan.tf)))
-        xp = np.asarray(self.plan.state(tl), dtype=float).reshape(-1)
-        e = np.concatenate([np.asarray(x_est6, dtype=float)[1:6] - xp[1:6],
-                            np.asarray(delta_flown, dtype=float) - xp[6:8]])
-        v = -self.gain(t) @ e
-        return _CorrectedPlan(self.plan, tl, e[5:7], _limit(self.plan, self.b, tl, self.T,
-                                                            e[5:7], v)), v
 
 
 class _CorrectedPlan:

@@ -26,7 +26,7 @@ from ..vehicle.states import State
 from .config import _DEG, GuidanceConfig, plant_params
 
 __all__ = ["flight_target", "end_errors", "path_violation", "plant_oracle", "oracle_target",
-           "spec_plant_minimum_time", "plant_minimum_time", "flight_spec", "judge"]
+           "plant_minimum_time", "flight_spec", "judge"]
 
 
 def flight_target(horizon, u_trim) -> dict:
@@ -145,11 +145,6 @@ def plant_oracle(target, g: GuidanceConfig) -> dict:
     ok = st == "optimal"
     return {"time_s": float(out.result.solution.tf) if ok else float("nan"), "mesh": mesh,
             "status": st, "reason": "" if ok else out.assessment.reason}
-
-
-def spec_plant_minimum_time(spec, g: GuidanceConfig) -> float:
-    """The plant's own minimum time of a spec (:func:`plant_oracle`'s ``time_s``)."""
-    return plant_oracle(spec, g)["time_s"]
 
 
 def flight_spec(target) -> tuple[ManoeuvreSpec | None, DiveConfig]:
